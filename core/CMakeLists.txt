@@ -1,0 +1,18 @@
+# core: everything numerical. Eigen and OpenCV (core, imgproc, imgcodecs) only;
+# nlohmann-json is header-only and used inside .cpp files for the JSON formats.
+add_library(digiteyes_core STATIC
+  camera.cpp
+  draw.cpp
+  ik.cpp
+  init.cpp
+  kinematics.cpp
+  model.cpp
+  record.cpp
+  state.cpp
+  yaml_util.cpp
+)
+target_include_directories(digiteyes_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(digiteyes_core PUBLIC Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs
+  PRIVATE nlohmann_json::nlohmann_json)
+target_compile_options(digiteyes_core PUBLIC -Wno-deprecated-enum-enum-conversion)
+digiteyes_warnings(digiteyes_core)

@@ -1,0 +1,71 @@
+#include "core/draw.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/kinematics.hpp"
+
+namespace digiteyes {
+
+cv::Scalar chainColor(const std::string& chain) {
+  if (chain == "palm") return {200, 200, 200};
+  if (chain == "thumb") return {60, 60, 255};
+  if (chain == "index") return {60, 220, 60};
+  if (chain == "middle") return {255, 160, 40};
+  if (chain == "ring") return {40, 220, 255};
+  if (chain == "pinky") return {255, 60, 255};
+  size_t h = std::hash<std::string>{}(chain);
+  return {double(h & 255), double((h >> 8) & 255), double((h >> 16) & 255)};
+}
+
+void drawModel(cv::Mat& image, const HandModel& model, const Camera& camera_in,
+               const HandState& state, const DrawOptions& opt) {
+  const Camera camera = camera_in.scaled(double(image.cols) / camera_in.width);
+  const Pose pose = forwardKinematics(model, state);
+  const int kShift = 4;  // sub-pixel drawing
+  auto P = [&](const Eigen::Vector3d& p, cv::Point& out) {
+    if (p.z() <= 1) return false;
+    Eigen::Vector2d w = camera.project(p);
+    if (!w.allFinite() || w.cwiseAbs().maxCoeff() > 1e5) return false;
+    out = cv::Point(int(std::lround(w.x() * (1 << kShift))), int(std::lround(w.y() * (1 << kShift))));
+    return true;
+  };
+  if (opt.outlines) {
+    for (size_t i = 0; i < model.links.size(); ++i) {
+      const Link& l = model.links[i];
+      cv::Scalar c = i < opt.link_colors.size() ? opt.link_colors[i] : chainColor(l.chain);
+      std::vector<cv::Point> poly;
+      bool ok = true;
+      for (const auto& b : l.boundary) {
+        cv::Point q;
+        ok = ok && P(pose.camera_T_link[i] * Eigen::Vector3d(b.x(), b.y(), 0), q);
+        poly.push_back(q);
+      }
+      if (ok) cv::polylines(image, poly, true, c, opt.thickness, cv::LINE_AA, kShift);
+    }
+  }
+  if (opt.skeleton) {
+    for (size_t i = 1; i < model.links.size(); ++i) {
+      const Link& l = model.links[i];
+      cv::Point a, b;
+      Eigen::Vector3d base = pose.camera_T_link[i].translation();
+      Eigen::Vector3d tip = pose.camera_T_link[i] * Eigen::Vector3d(0, l.length_mm, 0);
+      if (P(base, a) && P(tip, b)) {
+        cv::line(image, a, b, cv::Scalar(255, 255, 255), opt.thickness + 1, cv::LINE_AA, kShift);
+        cv::line(image, a, b, chainColor(l.chain), opt.thickness, cv::LINE_AA, kShift);
+      }
+    }
+    auto names = model.keypointNames();
+    auto kp = keypoints3d(model, pose);
+    for (size_t k = 0; k < kp.size(); ++k) {
+      cv::Point a;
+      if (!P(kp[k], a)) continue;
+      cv::circle(image, a, 3 << kShift, cv::Scalar(0, 0, 0), -1, cv::LINE_AA, kShift);
+      cv::circle(image, a, 2 << kShift, cv::Scalar(255, 255, 255), -1, cv::LINE_AA, kShift);
+      if (opt.keypoint_names)
+        cv::putText(image, names[k], cv::Point(a.x >> kShift, a.y >> kShift) + cv::Point(4, -4),
+                    cv::FONT_HERSHEY_PLAIN, 0.8, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+    }
+  }
+}
+
+}  // namespace digiteyes

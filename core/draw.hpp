@@ -1,0 +1,27 @@
+// Drawing the model over an image with OpenCV (pose pictures, overlays of
+// headless runs). The GLFW view has its own shader overlays; this is for files.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include "core/camera.hpp"
+#include "core/model.hpp"
+#include "core/state.hpp"
+
+namespace digiteyes {
+
+struct DrawOptions {
+  bool outlines = true;        // template boundaries, projected exactly
+  bool skeleton = true;
+  bool keypoint_names = false;
+  int thickness = 1;
+  // Per link colour (BGR); empty = a colour per chain.
+  std::vector<cv::Scalar> link_colors;
+};
+
+cv::Scalar chainColor(const std::string& chain);
+// Draws into `image` (8-bit BGR) at its own size; the camera is scaled to it.
+void drawModel(cv::Mat& image, const HandModel& model, const Camera& camera, const HandState& state,
+               const DrawOptions& opt = {});
+
+}  // namespace digiteyes

@@ -1,0 +1,48 @@
+// Fitting the model to keypoints (inverse kinematics): to 3D keypoints (mm,
+// camera frame) and to 2D keypoints (px, by reprojection with the model's hand
+// size). Damped Gauss-Newton with joint limits; palm pose started from the
+// rigid palm keypoints (wrist, MCPs, thumb CMC). Also used by click-drag
+// initialisation (drag a point to a pixel).
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "core/camera.hpp"
+#include "core/init.hpp"
+#include "core/model.hpp"
+#include "core/state.hpp"
+
+namespace digiteyes {
+
+struct IkOptions {
+  int iterations = 60;
+  double prior_weight = 1e-3;  // pull of the joints toward rest, keeps unobserved DOFs sane
+  bool fit_shape = false;      // 3D only: scale link lengths to the observed bones
+};
+
+struct IkResult {
+  HandState state;
+  HandModel model;        // the model used (mirrored or shape-fitted copy)
+  double rms = 0;         // mm (3D) or px (2D)
+  bool ok = false;
+};
+
+IkResult fitKeypoints3d(const HandModel& model, const std::map<std::string, Eigen::Vector3d>& kp,
+                        const IkOptions& opt = {});
+IkResult fitKeypoints2d(const HandModel& model, const Camera& cam,
+                        const std::map<std::string, Eigen::Vector2d>& kp, const IkOptions& opt = {},
+                        const HandState* start = nullptr);
+
+// Drag target: pull point p_link on `link` to pixel `target`, keeping the rest
+// near `start` (the click-drag solver).
+HandState dragPoint(const HandModel& model, const Camera& cam, const HandState& start, int link,
+                    const Eigen::Vector3d& p_link, const Eigen::Vector2d& target, bool palm_only);
+
+// State from an init file: state as given, or fitted to the keypoints. With
+// try_both_hands, the fit is run for the model and its mirror and the better
+// one is kept (the returned model says which).
+IkResult initialState(const HandModel& model, const Camera& cam, const InitSpec& init,
+                      bool try_both_hands = false, const IkOptions& opt = {});
+
+}  // namespace digiteyes

@@ -1,0 +1,186 @@
+#include "core/record.hpp"
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "core/error.hpp"
+
+namespace digiteyes {
+
+using nlohmann::json;
+
+namespace {
+json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+}  // namespace
+
+double FrameRecord::stateValue(const std::string& name, double fallback) const {
+  for (const auto& [n, v] : state)
+    if (n == name) return v;
+  return fallback;
+}
+const Eigen::Vector2d* FrameRecord::keypoint2d(const std::string& name) const {
+  for (const auto& [n, v] : keypoints2d)
+    if (n == name) return &v;
+  return nullptr;
+}
+const Eigen::Vector3d* FrameRecord::keypoint3d(const std::string& name) const {
+  for (const auto& [n, v] : keypoints3d)
+    if (n == name) return &v;
+  return nullptr;
+}
+
+std::string toJsonLine(const FrameRecord& r) {
+  json j = json::object();
+  j["frame"] = r.frame;
+  j["t"] = num(r.t);
+  json s = json::object();
+  for (const auto& [n, v] : r.state) s[n] = num(v);
+  j["state"] = s;
+  json k2 = json::object();
+  for (const auto& [n, v] : r.keypoints2d) k2[n] = {num(v.x()), num(v.y())};
+  j["keypoints2d"] = k2;
+  json k3 = json::object();
+  for (const auto& [n, v] : r.keypoints3d) k3[n] = {num(v.x()), num(v.y()), num(v.z())};
+  j["keypoints3d"] = k3;
+  j["residual"] = num(r.residual);
+  j["visibility_order"] = r.visibility_order;
+  j["iterations"] = r.iterations;
+  j["ms"] = num(r.ms);
+  j["lost"] = r.lost;
+  json links = json::object();
+  for (const auto& [n, v] : r.links) links[n] = {{"visible", num(v.visible)}, {"occluded_by", v.occluded_by}};
+  j["links"] = links;
+  json kv = json::object();
+  for (const auto& [n, v] : r.keypoints_visible) kv[n] = v;
+  j["keypoints_visible"] = kv;
+  if (r.skipped) j["skipped"] = true;
+  if (!r.phase.empty()) j["phase"] = r.phase;
+  for (const auto& [n, v] : r.extra) j[n] = num(v);
+  if (!r.events.empty()) j["events"] = r.events;
+  return j.dump();
+}
+
+namespace {
+
+double getNum(const json& v, const std::string& where) {
+  if (!v.is_number()) throw InputError(where + ": expected a number");
+  return v.get<double>();
+}
+
+}  // namespace
+
+FrameRecord parseJsonLine(const std::string& line, const std::string& origin) {
+  json j;
+  try {
+    j = json::parse(line);
+  } catch (const json::parse_error& e) {
+    throw InputError(origin + ": not valid JSON (" + std::string(e.what()) + ")");
+  }
+  if (!j.is_object()) throw InputError(origin + ": expected a JSON object");
+  FrameRecord r;
+  const std::string o = origin + ": ";
+  if (!j.contains("frame")) throw InputError(o + "frame: missing");
+  r.frame = static_cast<int64_t>(getNum(j["frame"], o + "frame"));
+  if (j.contains("t")) r.t = getNum(j["t"], o + "t");
+  if (j.contains("state")) {
+    if (!j["state"].is_object()) throw InputError(o + "state: expected an object");
+    for (auto& [n, v] : j["state"].items()) r.state.emplace_back(n, getNum(v, o + "state." + n));
+  }
+  auto vecN = [&](const json& v, const std::string& where, int n) {
+    if (!v.is_array() || static_cast<int>(v.size()) != n)
+      throw InputError(where + ": expected [" + std::string(n == 2 ? "x, y" : "x, y, z") + "]");
+    Eigen::Vector3d out(0, 0, 0);
+    for (int i = 0; i < n; ++i) out[i] = getNum(v[i], where);
+    return out;
+  };
+  if (j.contains("keypoints2d")) {
+    if (!j["keypoints2d"].is_object()) throw InputError(o + "keypoints2d: expected an object");
+    for (auto& [n, v] : j["keypoints2d"].items())
+      r.keypoints2d.emplace_back(n, vecN(v, o + "keypoints2d." + n, 2).head<2>());
+  }
+  if (j.contains("keypoints3d")) {
+    if (!j["keypoints3d"].is_object()) throw InputError(o + "keypoints3d: expected an object");
+    for (auto& [n, v] : j["keypoints3d"].items())
+      r.keypoints3d.emplace_back(n, vecN(v, o + "keypoints3d." + n, 3));
+  }
+  if (j.contains("residual") && !j["residual"].is_null()) r.residual = getNum(j["residual"], o + "residual");
+  if (j.contains("visibility_order") && j["visibility_order"].is_array())
+    for (auto& v : j["visibility_order"])
+      if (v.is_string()) r.visibility_order.push_back(v.get<std::string>());
+  if (j.contains("iterations") && j["iterations"].is_number()) r.iterations = j["iterations"].get<int>();
+  if (j.contains("ms") && j["ms"].is_number()) r.ms = j["ms"].get<double>();
+  if (j.contains("lost")) {
+    if (!j["lost"].is_boolean()) throw InputError(o + "lost: expected true or false");
+    r.lost = j["lost"].get<bool>();
+  }
+  if (j.contains("links") && j["links"].is_object()) {
+    for (auto& [n, v] : j["links"].items()) {
+      LinkVisibility lv;
+      if (!v.is_object() || !v.contains("visible"))
+        throw InputError(o + "links." + n + ": expected {\"visible\": ..., \"occluded_by\": [...]}");
+      lv.visible = getNum(v["visible"], o + "links." + n + ".visible");
+      if (v.contains("occluded_by") && v["occluded_by"].is_array())
+        for (auto& x : v["occluded_by"])
+          if (x.is_string()) lv.occluded_by.push_back(x.get<std::string>());
+      r.links.emplace_back(n, lv);
+    }
+  }
+  if (j.contains("keypoints_visible") && j["keypoints_visible"].is_object())
+    for (auto& [n, v] : j["keypoints_visible"].items()) {
+      if (!v.is_boolean()) throw InputError(o + "keypoints_visible." + n + ": expected true or false");
+      r.keypoints_visible.emplace_back(n, v.get<bool>());
+    }
+  if (j.contains("skipped") && j["skipped"].is_boolean()) r.skipped = j["skipped"].get<bool>();
+  if (j.contains("phase") && j["phase"].is_string()) r.phase = j["phase"].get<std::string>();
+  return r;
+}
+
+std::vector<FrameRecord> readJsonLines(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path + ": cannot open file");
+  std::vector<FrameRecord> out;
+  std::string line;
+  int n = 0;
+  while (std::getline(in, line)) {
+    ++n;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    if (in.eof())  // the last line had no newline: a writer was cut off mid-line
+      throw InputError(path + ":" + std::to_string(n) + ": truncated last line (no newline)");
+    out.push_back(parseJsonLine(line, path + ":" + std::to_string(n)));
+  }
+  return out;
+}
+
+JsonLinesWriter::JsonLinesWriter(const std::string& path) : path_(path) {
+  f_ = std::fopen(path.c_str(), "wb");
+  if (!f_) throw InputError(path + ": cannot open for writing: " + std::strerror(errno));
+}
+
+JsonLinesWriter::~JsonLinesWriter() {
+  if (f_) std::fclose(f_);
+}
+
+void JsonLinesWriter::write(const FrameRecord& r) { writeRaw(toJsonLine(r)); }
+
+void JsonLinesWriter::writeRaw(const std::string& s) {
+  if (!f_) throw InputError(path_ + ": writer is closed");
+  std::string line = s + "\n";
+  // One fwrite + fflush per line: a failure leaves at most this line incomplete,
+  // and that is reported, never silently continued.
+  if (std::fwrite(line.data(), 1, line.size(), f_) != line.size() || std::fflush(f_) != 0)
+    throw InputError(path_ + ": write failed: " + std::strerror(errno));
+}
+
+void JsonLinesWriter::close() {
+  if (f_ && std::fclose(f_) != 0) {
+    f_ = nullptr;
+    throw InputError(path_ + ": close failed: " + std::strerror(errno));
+  }
+  f_ = nullptr;
+}
+
+}  // namespace digiteyes

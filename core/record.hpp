@@ -1,0 +1,71 @@
+// One frame of tracking output (or ground truth) in the JSON-lines form of
+// design.md, with a writer that only ever leaves complete lines and a reader
+// whose errors name the file and line. Used by track, synth and eval.
+#pragma once
+
+#include <cstdio>
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace digiteyes {
+
+struct LinkVisibility {
+  double visible = 1.0;                  // fraction of the link's template area visible
+  std::vector<std::string> occluded_by;  // link names
+};
+
+struct FrameRecord {
+  int64_t frame = 0;
+  double t = 0;  // seconds
+  std::vector<std::pair<std::string, double>> state;
+  std::vector<std::pair<std::string, Eigen::Vector2d>> keypoints2d;
+  std::vector<std::pair<std::string, Eigen::Vector3d>> keypoints3d;
+  double residual = 0;
+  std::vector<std::string> visibility_order;
+  int iterations = 0;
+  double ms = 0;
+  bool lost = false;
+  std::vector<std::pair<std::string, LinkVisibility>> links;
+  std::vector<std::pair<std::string, bool>> keypoints_visible;
+  bool skipped = false;           // written only when true
+  std::string phase;              // written only when non-empty ("init", "track")
+  std::map<std::string, double> extra;  // further numbers (latency_ms, confidence, ...)
+  std::vector<std::string> events;      // e.g. occlusion events; written when non-empty
+
+  double stateValue(const std::string& name, double fallback = 0) const;
+  const Eigen::Vector2d* keypoint2d(const std::string& name) const;
+  const Eigen::Vector3d* keypoint3d(const std::string& name) const;
+};
+
+// One line of JSON, no trailing newline. Non-finite numbers are a programming
+// error upstream; they are written as null so the line stays valid JSON.
+std::string toJsonLine(const FrameRecord& r);
+// Throws InputError "<origin>: <what>" (origin is typically "file:line").
+FrameRecord parseJsonLine(const std::string& line, const std::string& origin);
+// Reads a whole file; a truncated (unterminated or unparsable) line is an error
+// naming the file and line.
+std::vector<FrameRecord> readJsonLines(const std::string& path);
+
+// Appends complete lines to a file, flushing each; write failures (disk full)
+// throw InputError naming the file. Thread-bound.
+class JsonLinesWriter {
+ public:
+  explicit JsonLinesWriter(const std::string& path);
+  ~JsonLinesWriter();
+  JsonLinesWriter(const JsonLinesWriter&) = delete;
+  JsonLinesWriter& operator=(const JsonLinesWriter&) = delete;
+  void write(const FrameRecord& r);
+  void writeRaw(const std::string& json_line);
+  void close();
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+  std::FILE* f_ = nullptr;
+};
+
+}  // namespace digiteyes

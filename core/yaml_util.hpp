@@ -1,0 +1,27 @@
+// Helpers around cv::FileStorage for reading hand-written YAML/JSON parameter
+// files: open with messages that name the file and line, and typed field
+// access that names the field when it is missing or of the wrong type.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+namespace digiteyes {
+
+// Opens YAML text (the %YAML:1.0 header is added when missing) or a file.
+// Throws InputError "<origin>: line N: <what>" on a syntax error.
+cv::FileStorage openYamlText(const std::string& text, const std::string& origin);
+cv::FileStorage openYamlFile(const std::string& path);
+std::string readTextFile(const std::string& path);  // throws InputError if unreadable
+
+// Field access: `where` is a human path like "links[3].joints[0]".
+double readNumber(const cv::FileNode& node, const std::string& where);
+std::string readString(const cv::FileNode& node, const std::string& where);
+std::vector<double> readNumbers(const cv::FileNode& node, const std::string& where,
+                                size_t expected = 0);
+Eigen::Vector3d readVector3(const cv::FileNode& node, const std::string& where);
+
+}  // namespace digiteyes

@@ -1,0 +1,1 @@
+# shaders: GLSL sources, embedded into a generated header at build time.

@@ -1,0 +1,141 @@
+// Forward kinematics at hand-checked poses; the analytic point, projection and
+// affine-map Jacobians against central differences for every DOF of both models.
+#include <gtest/gtest.h>
+
+#include "core/kinematics.hpp"
+#include "tests/test_util.hpp"
+
+using namespace digiteyes;
+
+namespace {
+
+HandState identityPalm(const HandModel& m) {
+  HandState s = HandState::rest(m);
+  s.camera_R_palm = Eigen::Quaterniond::Identity();
+  s.camera_t_palm_mm = Eigen::Vector3d(0, 0, 500);
+  s.joints_rad.setZero();
+  return s;
+}
+
+Eigen::Vector3d kp(const HandModel& m, const HandState& s, const std::string& name) {
+  Pose p = forwardKinematics(m, s);
+  auto [l, pl] = m.keypoint(name);
+  EXPECT_GE(l, 0) << name;
+  return p.camera_T_link[l] * pl;
+}
+
+}  // namespace
+
+TEST(Kinematics, FlatHandPutsFingertipsAlongPalmY) {
+  HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  HandState s = identityPalm(m);
+  // Middle finger: anchor (5, 95, 0), straight along +y: 47 + 29 + 20 = 96 mm.
+  EXPECT_TRUE(kp(m, s, "middle_finger_tip").isApprox(Eigen::Vector3d(5, 95 + 96, 500), 1e-9));
+  EXPECT_TRUE(kp(m, s, "middle_finger_pip").isApprox(Eigen::Vector3d(5, 95 + 47, 500), 1e-9));
+  // Index is splayed by -6 degrees about z: its tip lies at anchor + 87 (sin 6, cos 6, 0).
+  double L = 43 + 25 + 19, a = 6 * M_PI / 180;
+  EXPECT_TRUE(kp(m, s, "index_finger_tip")
+                  .isApprox(Eigen::Vector3d(25 + L * std::sin(a), 90 + L * std::cos(a), 500), 1e-9));
+  EXPECT_TRUE(kp(m, s, "wrist").isApprox(Eigen::Vector3d(0, 0, 500), 1e-12));
+}
+
+TEST(Kinematics, FistCurlsTipsTowardPalmSide) {
+  HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  HandState s = identityPalm(m);
+  // Middle finger at 90, 90, 0 degrees: proximal along +z (palm side), middle
+  // back along -y, distal along -y.
+  s.joints_rad[m.jointIndex("middle_mcp")] = M_PI / 2;
+  s.joints_rad[m.jointIndex("middle_pip")] = M_PI / 2;
+  Eigen::Vector3d pip = kp(m, s, "middle_finger_pip"), tip = kp(m, s, "middle_finger_tip");
+  EXPECT_NEAR((pip - Eigen::Vector3d(5, 95, 547)).norm(), 0, 1e-9);
+  EXPECT_NEAR((tip - Eigen::Vector3d(5, 95 - 49, 547)).norm(), 0, 1e-9);
+}
+
+TEST(Kinematics, ThumbAcrossPalmMovesTipTowardPinkySide) {
+  HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  HandState s = identityPalm(m);
+  Eigen::Vector3d rest_tip = kp(m, s, "thumb_tip");
+  // Rest thumb points out to the thumb side (+x).
+  EXPECT_GT(rest_tip.x(), 40);
+  s.joints_rad[m.jointIndex("thumb_cmc_flex")] = 50 * M_PI / 180;
+  s.joints_rad[m.jointIndex("thumb_mcp")] = 60 * M_PI / 180;
+  s.joints_rad[m.jointIndex("thumb_ip")] = 40 * M_PI / 180;
+  Eigen::Vector3d tip = kp(m, s, "thumb_tip");
+  // Flexed thumb: tip in front of the palm (z > palm plane) and toward the pinky (-x).
+  EXPECT_LT(tip.x(), rest_tip.x() - 30);
+  EXPECT_GT(tip.z(), 500 + 20);
+  // Bone lengths are preserved by any pose: |cmc -> mcp| = 45.
+  EXPECT_NEAR((kp(m, s, "thumb_mcp") - kp(m, s, "thumb_cmc")).norm(), 45, 1e-9);
+}
+
+class JacobianTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(JacobianTest, PointJacobianMatchesCentralDifferences) {
+  HandModel m = loadModel(test::data("models/" + GetParam()));
+  std::mt19937 rng(1);
+  const double h = 1e-6;
+  for (int trial = 0; trial < 20; ++trial) {
+    HandState s = test::randomState(m, rng);
+    test::shrinkInside(m, s, 1e-3);
+    Pose pose = forwardKinematics(m, s);
+    for (size_t l = 0; l < m.links.size(); ++l) {
+      Eigen::Vector3d pl(3, m.links[l].length_mm * 0.7, 2);
+      Matrix3X J = pointJacobian(m, s, pose, static_cast<int>(l), pl);
+      for (int k = 0; k < m.numDofs(); ++k) {
+        Eigen::VectorXd d = Eigen::VectorXd::Zero(m.numDofs());
+        d[k] = h;
+        Eigen::Vector3d pp = forwardKinematics(m, applyUpdate(m, s, d)).camera_T_link[l] * pl;
+        Eigen::Vector3d pm = forwardKinematics(m, applyUpdate(m, s, -d)).camera_T_link[l] * pl;
+        Eigen::Vector3d num = (pp - pm) / (2 * h);
+        EXPECT_LT((num - J.col(k)).norm(), 1e-5 * (1 + num.norm()))
+            << "link " << m.links[l].name << " dof " << m.updateNames()[k];
+      }
+    }
+  }
+}
+
+TEST_P(JacobianTest, AffineMapJacobianMatchesCentralDifferences) {
+  HandModel m = loadModel(test::data("models/" + GetParam()));
+  Camera cam = Camera::fromFov(60, 640, 480);
+  cam.k1 = -0.2;
+  cam.p2 = 0.001;
+  std::mt19937 rng(2);
+  const double h = 1e-6;
+  for (int trial = 0; trial < 10; ++trial) {
+    HandState s = test::randomState(m, rng);
+    test::shrinkInside(m, s, 1e-3);
+    Pose pose = forwardKinematics(m, s);
+    for (size_t l = 0; l < m.links.size(); ++l) {
+      AffineSupport sup{Eigen::Vector2d(0, m.links[l].length_mm / 2), 8, m.links[l].length_mm / 2};
+      Eigen::Matrix<double, 6, Eigen::Dynamic> dA;
+      AffineMap A = linkAffine(m, s, pose, cam, static_cast<int>(l), sup, &dA);
+      // The map reproduces the exact projection at its support points.
+      auto sp = affineSupportPoints(sup);
+      for (auto& q : sp)
+        EXPECT_LT((A.apply(q) - cam.project(pose.camera_T_link[l] * Eigen::Vector3d(q.x(), q.y(), 0))).norm(), 1e-9);
+      for (int k = 0; k < m.numDofs(); ++k) {
+        Eigen::VectorXd d = Eigen::VectorXd::Zero(m.numDofs());
+        d[k] = h;
+        HandState sp_ = applyUpdate(m, s, d), sm = applyUpdate(m, s, -d);
+        auto Ap = linkAffine(m, sp_, forwardKinematics(m, sp_), cam, static_cast<int>(l), sup);
+        auto Am = linkAffine(m, sm, forwardKinematics(m, sm), cam, static_cast<int>(l), sup);
+        Eigen::Matrix<double, 2, 3> num = (Ap.A - Am.A) / (2 * h);
+        Eigen::Map<const Eigen::Matrix<double, 6, 1>> numv(num.data());
+        EXPECT_LT((numv - dA.col(k)).norm(), 1e-4 * (1 + numv.norm()))
+            << "link " << m.links[l].name << " dof " << m.updateNames()[k];
+      }
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(BothModels, JacobianTest, ::testing::Values("full-hand.yaml", "two-finger.yaml"));
+
+TEST(Kinematics, UpdateAndDifferenceAreInverse) {
+  HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  std::mt19937 rng(3);
+  HandState a = test::randomState(m, rng);
+  test::shrinkInside(m, a, 0.05);
+  Eigen::VectorXd d = Eigen::VectorXd::Random(m.numDofs()) * 0.02;
+  HandState b = applyUpdate(m, a, d);
+  EXPECT_LT((stateDifference(m, a, b) - d).norm(), 1e-9);
+}

@@ -1,0 +1,1 @@
+# ui: the GLFW window, GL resources, overlays and mouse interaction.
