@@ -11,5 +11,8 @@ namespace digiteyes::app {
 using Run = std::function<int()>;
 
 void addPoseCommand(CLI::App& app, Run& run);
+void addDevicesCommand(CLI::App& app, Run& run);
+void addTrackCommand(CLI::App& app, Run& run);
+void addCalibrateCommand(CLI::App& app, Run& run);
 
 }  // namespace digiteyes::app

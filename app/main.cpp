@@ -20,6 +20,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   digiteyes::app::Run run;
   digiteyes::app::addPoseCommand(app, run);
+  digiteyes::app::addDevicesCommand(app, run);
+  digiteyes::app::addTrackCommand(app, run);
+  digiteyes::app::addCalibrateCommand(app, run);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,5 +1,14 @@
 # capture: frame sources, the capture thread and the lock-free ring. Depends on
-# core's frame type only.
-add_library(digiteyes_capture INTERFACE)
-target_include_directories(digiteyes_capture INTERFACE ${PROJECT_SOURCE_DIR})
-target_link_libraries(digiteyes_capture INTERFACE digiteyes_core Threads::Threads)
+# core's frame type only (plus V4L2 headers, libcamera, OpenCV videoio/imgcodecs).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBCAMERA REQUIRED IMPORTED_TARGET libcamera)
+add_library(digiteyes_capture STATIC
+  capture_thread.cpp
+  file_source.cpp
+  libcamera_source.cpp
+  v4l2_source.cpp
+)
+target_include_directories(digiteyes_capture PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(digiteyes_capture PUBLIC digiteyes_core Threads::Threads
+  PRIVATE opencv_videoio opencv_imgcodecs opencv_imgproc PkgConfig::LIBCAMERA)
+digiteyes_warnings(digiteyes_capture)

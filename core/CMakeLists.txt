@@ -1,14 +1,22 @@
 # core: everything numerical. Eigen and OpenCV (core, imgproc, imgcodecs) only;
 # nlohmann-json is header-only and used inside .cpp files for the JSON formats.
 add_library(digiteyes_core STATIC
+  board_render.cpp
   camera.cpp
+  capture_templates.cpp
   draw.cpp
   ik.cpp
   init.cpp
   kinematics.cpp
+  log_filter.cpp
   model.cpp
+  onepass.cpp
   record.cpp
+  reference_pass.cpp
   state.cpp
+  templates.cpp
+  tracker.cpp
+  warp.cpp
   yaml_util.cpp
 )
 target_include_directories(digiteyes_core PUBLIC ${PROJECT_SOURCE_DIR})

@@ -69,3 +69,42 @@ void drawModel(cv::Mat& image, const HandModel& model, const Camera& camera_in,
 }
 
 }  // namespace digiteyes
+
+#include "core/capture_templates.hpp"
+#include "core/warp.hpp"
+
+namespace digiteyes {
+
+void drawTrackOverlay(cv::Mat& image, const HandModel& model, const Camera& camera,
+                      const HandState& state, const std::vector<int>& order, bool lost,
+                      const std::string& status) {
+  // Segmentation tint: the owner of each pixel under the visibility order.
+  auto warps = computeWarps(model, camera, state, Deformation::Perspective, 1.0);
+  cv::Rect box;
+  for (const auto& w : warps)
+    if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
+  box &= cv::Rect(0, 0, image.cols, image.rows);
+  for (int y = box.y; y < box.y + box.height; ++y)
+    for (int x = box.x; x < box.x + box.width; ++x) {
+      int j = topLinkAt(warps, order, Eigen::Vector2d(x, y), 1.0);
+      if (j < 0) continue;
+      cv::Scalar c = chainColor(model.links[j].chain);
+      cv::Vec3b& px = image.at<cv::Vec3b>(y, x);
+      for (int k = 0; k < 3; ++k) px[k] = cv::saturate_cast<uchar>(0.75 * px[k] + 0.25 * c[k]);
+    }
+  DrawOptions opt;
+  opt.skeleton = true;
+  opt.thickness = 1;
+  opt.link_colors.resize(model.links.size());
+  for (size_t r = 0; r < order.size(); ++r) {
+    const double f = 1.0 - 0.6 * double(r) / std::max<size_t>(order.size() - 1, 1);
+    cv::Scalar c = chainColor(model.links[order[r]].chain);
+    opt.link_colors[order[r]] = cv::Scalar(c[0] * f, c[1] * f, c[2] * f);
+  }
+  drawModel(image, model, camera, state, opt);
+  const cv::Scalar sc = lost ? cv::Scalar(0, 0, 255) : cv::Scalar(255, 255, 255);
+  cv::putText(image, status, cv::Point(8, 20), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
+  cv::putText(image, status, cv::Point(8, 20), cv::FONT_HERSHEY_SIMPLEX, 0.5, sc, 1, cv::LINE_AA);
+}
+
+}  // namespace digiteyes

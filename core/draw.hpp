@@ -25,3 +25,15 @@ void drawModel(cv::Mat& image, const HandModel& model, const Camera& camera, con
                const DrawOptions& opt = {});
 
 }  // namespace digiteyes
+
+namespace digiteyes {
+
+// The headless overlay of a tracked frame (like the report's Fig. 15): a tint
+// per link over the pixels it owns in the segmentation, the template
+// boundaries coloured by visibility rank (most visible brightest), the
+// skeleton, and a status line.
+void drawTrackOverlay(cv::Mat& image, const HandModel& model, const Camera& camera,
+                      const HandState& state, const std::vector<int>& order, bool lost,
+                      const std::string& status);
+
+}  // namespace digiteyes

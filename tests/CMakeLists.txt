@@ -15,3 +15,11 @@ digiteyes_test(test_model test_model.cpp)
 digiteyes_test(test_kinematics test_kinematics.cpp)
 digiteyes_test(test_camera test_camera.cpp)
 digiteyes_test(test_cli test_cli.cpp)
+# Calibration code lives in app (it links calib3d); the test compiles it in.
+digiteyes_test(test_calibrate test_calibrate.cpp ../app/calibration.cpp)
+target_link_libraries(test_calibrate PRIVATE opencv_calib3d opencv_videoio)
+digiteyes_test(test_pass_jacobian test_pass_jacobian.cpp)
+digiteyes_test(test_onepass test_onepass.cpp)
+# Capture: the SPSC ring (also under the tsan preset), file and folder sources, the pipeline.
+digiteyes_test(test_ring test_ring.cpp)
+target_link_libraries(test_ring PRIVATE digiteyes_capture)

@@ -1,0 +1,207 @@
+// The live pipeline: source -> capture thread -> SPSC ring -> tracker thread ->
+// (latest-value slot for the view, and a sink such as the JSON-lines writer).
+// Headless and live runs share this one path; only the callbacks differ.
+//
+// Use (e.g. `digiteyes track`):
+//
+//   auto source = digiteyes::openSource(uri, source_options, extra_schemes);  // throws InputError
+//   digiteyes::app::Pipeline<MyResult> pipeline(std::move(source), config,
+//       [&](const digiteyes::Frame& f) { return tracker.track(f); },          // tracker thread
+//       [&](const digiteyes::app::Snapshot<MyResult>& s) { writer.write(...); },  // tracker thread
+//       [&] { writer.close(); });                                             // after the tracker ends
+//   pipeline.start();                      // throws InputError if the source cannot start
+//   // headless: just wait. With a view (main thread):
+//   //   while (!pipeline.done() && !window.shouldClose()) draw(pipeline.latest());
+//   //   pipeline.stop();
+//   digiteyes::app::PipelineSummary summary = pipeline.wait();  // ordered shutdown, see below
+//   std::cerr << summary.text();
+//   if (!summary.error.empty()) throw digiteyes::InputError(summary.error);
+//
+// Threads: the constructor, start, wait and the destructor belong to one
+// owning thread (main); stop(), done() and latest() may be called from any
+// thread. `process` and `sink` run on the tracker thread, one frame at a time,
+// in frame order; `flush` runs on the thread that calls wait().
+//
+// The Frame given to `process` lives in a ring slot that is recycled after the
+// call: copy (clone) whatever must outlive it. Frames the source could not
+// decode are passed on too (frame.skipped, reason in frame.note); the
+// end-of-stream marker is not.
+//
+// Shutdown order (the one place it is written, implemented in wait()):
+//   1. capture stop   - the capture thread stops reading, stops the device and
+//                       publishes the end-of-stream marker (on end of file, a
+//                       device error or stall it has done so already);
+//   2. drain          - the tracker thread processes what is still in the ring,
+//                       up to that marker, and publishes each result;
+//   3. tracker stop   - the tracker thread ends and is joined;
+//   4. sinks flush    - `flush` is called once; no sink call comes after it.
+// SIGINT/SIGTERM (with handle_signals) and stop() start step 1; a second signal
+// kills the process the default way. Sinks that write whole lines per call
+// (JsonLinesWriter) thus always leave complete lines.
+//
+// Latency: per frame, from the capture timestamp (the driver's clock when it
+// is CLOCK_MONOTONIC, else arrival in the capture thread) to the moment the
+// result is published to the latest-value slot; in every Snapshot and
+// summarised in PipelineSummary.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <exception>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "capture/capture_thread.hpp"
+#include "capture/ring.hpp"
+#include "capture/source.hpp"
+#include "core/frame.hpp"
+
+namespace digiteyes::app {
+
+struct PipelineConfig {
+  std::size_t ring_capacity = 0;     // frames that may wait; 0 = 2 for live sources, 4 for files
+  std::optional<RingPolicy> policy;  // default: latest-wins for live sources, blocking for files
+  CaptureConfig capture;             // poll interval, stall timeout
+  bool handle_signals = true;        // SIGINT/SIGTERM start the ordered shutdown
+  bool snapshot_image = true;        // snapshots carry their own copy of the frame image (for the view)
+};
+
+// What the tracker thread publishes for one frame; immutable once published.
+template <class Result>
+struct Snapshot {
+  Frame frame;             // metadata; image is a private copy when snapshot_image, else empty
+  Result result;
+  double latency_ms = 0;   // capture timestamp -> published
+  uint64_t drops = 0;      // frames dropped by the ring so far
+  int64_t processed = 0;   // frames processed so far, this one included
+};
+
+struct LatencySummary {
+  int64_t count = 0;
+  double mean_ms = 0, median_ms = 0, p95_ms = 0, max_ms = 0;
+};
+
+struct PipelineSummary {
+  std::string source;        // the source's description
+  std::string policy;        // "latest-wins" or "blocking", with the capacity
+  int64_t captured = 0;      // frames the capture thread published
+  int64_t processed = 0;     // frames the tracker thread processed
+  int64_t skipped = 0;       // captured frames the source could not decode
+  uint64_t dropped = 0;      // frames the ring dropped (latest-wins)
+  LatencySummary latency;
+  double wall_s = 0;         // start() to the end of wait()
+  bool interrupted = false;  // ended by SIGINT/SIGTERM or stop()
+  int signal = 0;            // the signal number, if any
+  std::string error;         // the source failed (device vanished, stall); "" otherwise
+  std::string text() const;  // a few human-readable lines, newline-terminated
+};
+
+// The non-template part: threads, ring, signals, statistics (pipeline.cpp).
+class PipelineBase {
+ public:
+  PipelineBase(const PipelineBase&) = delete;
+  PipelineBase& operator=(const PipelineBase&) = delete;
+
+  void start();
+  PipelineSummary wait();
+  void stop();
+  // The pipeline has ended, or a stop (or signal) was asked for: call wait().
+  bool done() const;
+
+ protected:
+  using Step = std::function<void(const CapturedFrame&)>;
+  PipelineBase(std::unique_ptr<FrameSource> source, PipelineConfig config, Step step, std::function<void()> flush);
+  ~PipelineBase();
+  // For the step: the ring's drop count and the latency bookkeeping.
+  uint64_t ringDrops() const { return ring_->drops(); }
+  int64_t processedSoFar() const { return processed_; }
+  double recordLatency(const CapturedFrame& cf);  // measures now - capture time; tracker thread
+  const PipelineConfig& config() const { return config_; }
+
+ private:
+  void trackerLoop();
+
+  PipelineConfig config_;
+  Step step_;
+  std::function<void()> flush_;
+  std::string description_;
+  std::unique_ptr<FrameRing> ring_;
+  std::unique_ptr<CaptureThread> capture_;
+  std::thread tracker_;
+  bool started_ = false;
+  bool waited_ = false;
+  bool signals_installed_ = false;
+  std::chrono::steady_clock::time_point t_start_;
+
+  std::atomic<bool> stop_requested_{false};
+  std::atomic<bool> tracker_done_{false};
+  std::mutex done_mutex_;
+  std::condition_variable done_cv_;
+
+  // Tracker-thread data, read by wait() after the join.
+  int64_t processed_ = 0;
+  std::vector<float> latencies_ms_;
+  std::exception_ptr failure_;
+};
+
+template <class Result>
+class Pipeline : public PipelineBase {
+ public:
+  using Process = std::function<Result(const Frame&)>;
+  using Sink = std::function<void(const Snapshot<Result>&)>;
+
+  Pipeline(std::unique_ptr<FrameSource> source, PipelineConfig config, Process process, Sink sink = {},
+           std::function<void()> flush = {})
+      : PipelineBase(std::move(source), std::move(config), [this](const CapturedFrame& cf) { step(cf); },
+                     std::move(flush)),
+        process_(std::move(process)),
+        sink_(std::move(sink)) {}
+  ~Pipeline() {
+    // Shut down before process_/sink_ go; errors are lost here, call wait() to see them.
+    try {
+      stop();
+      wait();
+    } catch (...) {
+    }
+  }
+
+  // The newest published snapshot (nullptr before the first). Any thread.
+  std::shared_ptr<const Snapshot<Result>> latest() const {
+    std::lock_guard<std::mutex> lock(latest_mutex_);
+    return latest_;
+  }
+
+ private:
+  void step(const CapturedFrame& cf) {
+    auto snap = std::make_shared<Snapshot<Result>>();
+    snap->result = process_(cf.frame);
+    const Frame& f = cf.frame;
+    snap->frame.t_ns = f.t_ns;
+    snap->frame.index = f.index;
+    snap->frame.sequence = f.sequence;
+    snap->frame.skipped = f.skipped;
+    snap->frame.note = f.note;
+    if (config().snapshot_image) f.image.copyTo(snap->frame.image);
+    snap->drops = ringDrops();
+    snap->processed = processedSoFar() + 1;
+    snap->latency_ms = recordLatency(cf);
+    {
+      std::lock_guard<std::mutex> lock(latest_mutex_);
+      latest_ = snap;
+    }
+    if (sink_) sink_(*snap);
+  }
+
+  Process process_;
+  Sink sink_;
+  mutable std::mutex latest_mutex_;
+  std::shared_ptr<const Snapshot<Result>> latest_;  // guarded by latest_mutex_
+};
+
+}  // namespace digiteyes::app

@@ -1,0 +1,51 @@
+#include "app/tracking_options.hpp"
+
+#include "core/error.hpp"
+
+namespace digiteyes::app {
+
+void TrackingOptions::add(CLI::App& c) {
+  c.add_option("--optimizer", optimizer, "gd (the report's gradient descent), gn or lm")->capture_default_str();
+  c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)");
+  c.add_option("--pyramid", pyramid, "Pyramid levels, coarse to fine (1 = none)")->capture_default_str();
+  c.add_option("--deformation", deformation, "affine (the report's) or perspective")->capture_default_str();
+  c.add_option("--pass", pass, "reference (list-priority) or onepass (scan-line)")->capture_default_str();
+  c.add_flag("--no-boundary", no_boundary, "Drop the occlusion-boundary term (ablation)");
+  c.add_flag("--no-windows", no_windows, "No window functions: every template fully visible (ablation)");
+  c.add_option("--huber", huber, "Huber threshold on residuals, LoG units (0 = plain SSD)");
+  c.add_option("--log-size", log_size, "LoG kernel size (odd)")->capture_default_str();
+  c.add_option("--log-sigma", log_sigma, "LoG sigma, px")->capture_default_str();
+  c.add_option("--gd-step", gd_step, "Gradient-descent step")->capture_default_str();
+  c.add_flag("--background", background, "Capture a background template from the first frame");
+  c.add_option("--order", order, "Visibility order: kinematic or depth")->capture_default_str();
+}
+
+TrackerConfig TrackingOptions::config() const {
+  TrackerConfig cfg;
+  cfg.optimizer = parseOptimizer(optimizer);
+  cfg.iterations = iterations > 0 ? iterations : (cfg.optimizer == Optimizer::GradientDescent ? 2 : 5);
+  if (iterations == 0 || iterations > 100) throw InputError("--iterations: expected 1..100");
+  if (pyramid < 1 || pyramid > 5) throw InputError("--pyramid: expected 1..5 levels");
+  cfg.pyramid_levels = pyramid;
+  if (deformation == "affine") cfg.deformation = Deformation::Affine;
+  else if (deformation == "perspective") cfg.deformation = Deformation::Perspective;
+  else throw InputError("--deformation: expected affine or perspective, got '" + deformation + "'");
+  if (pass == "reference") cfg.pass = PassKind::Reference;
+  else if (pass == "onepass") cfg.pass = PassKind::OnePass;
+  else throw InputError("--pass: expected reference or onepass, got '" + pass + "'");
+  cfg.pass_config.boundary_term = !no_boundary;
+  cfg.pass_config.windows = !no_windows;
+  if (huber < 0) throw InputError("--huber: must be >= 0");
+  cfg.pass_config.huber_k = huber;
+  if (log_size < 3 || log_size % 2 == 0 || log_size > 61) throw InputError("--log-size: expected an odd size 3..61");
+  if (!(log_sigma > 0.3 && log_sigma < 20)) throw InputError("--log-sigma: expected 0.3..20");
+  cfg.filter.ksize = log_size;
+  cfg.filter.sigma = log_sigma;
+  if (!(gd_step > 0 && gd_step <= 2)) throw InputError("--gd-step: expected (0, 2]");
+  cfg.gd_step = gd_step;
+  cfg.background_template = background;
+  if (order != "kinematic" && order != "depth") throw InputError("--order: expected kinematic or depth");
+  return cfg;
+}
+
+}  // namespace digiteyes::app

@@ -1,0 +1,32 @@
+// Tracker options shared by `track` and `live`: registered on a CLI11
+// subcommand, turned into a TrackerConfig.
+#pragma once
+
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "core/tracker.hpp"
+
+namespace digiteyes::app {
+
+struct TrackingOptions {
+  std::string optimizer = "lm";
+  int iterations = -1;  // -1: the optimizer's default (gd 2, as the report; gn/lm 5)
+  int pyramid = 1;
+  std::string deformation = "perspective";
+  std::string pass = "onepass";
+  bool no_boundary = false;
+  bool no_windows = false;
+  double huber = 0;
+  int log_size = 13;
+  double log_sigma = 2.0;
+  double gd_step = 0.5;
+  bool background = false;
+  std::string order = "kinematic";
+
+  void add(CLI::App& c);
+  TrackerConfig config() const;  // throws InputError on bad values
+};
+
+}  // namespace digiteyes::app

@@ -1,0 +1,383 @@
+#include "core/tracker.hpp"
+
+#include <chrono>
+#include <cmath>
+
+#include <Eigen/Cholesky>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.hpp"
+#include "core/kinematics.hpp"
+
+namespace digiteyes {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double msSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+}  // namespace
+
+const char* optimizerName(Optimizer o) {
+  switch (o) {
+    case Optimizer::GradientDescent: return "gd";
+    case Optimizer::GaussNewton: return "gn";
+    case Optimizer::LevenbergMarquardt: return "lm";
+  }
+  return "?";
+}
+
+Optimizer parseOptimizer(const std::string& s) {
+  if (s == "gd") return Optimizer::GradientDescent;
+  if (s == "gn") return Optimizer::GaussNewton;
+  if (s == "lm") return Optimizer::LevenbergMarquardt;
+  throw InputError("--optimizer: expected gd, gn or lm, got '" + s + "'");
+}
+
+std::vector<int> depthOrder(const HandModel& model, const HandState& s) {
+  const Pose pose = forwardKinematics(model, s);
+  std::vector<std::pair<double, int>> d;
+  for (size_t j = 0; j < model.links.size(); ++j) {
+    const Link& l = model.links[j];
+    Eigen::Vector2d c = Eigen::Vector2d::Zero();
+    for (const auto& b : l.boundary) c += b;
+    c /= double(l.boundary.size());
+    d.emplace_back((pose.camera_T_link[j] * Eigen::Vector3d(c.x(), c.y(), 0)).z(), static_cast<int>(j));
+  }
+  std::sort(d.begin(), d.end());
+  std::vector<int> o;
+  for (auto& p : d) o.push_back(p.second);
+  return o;
+}
+
+Tracker::Tracker(HandModel model, Camera camera, TrackerConfig cfg)
+    : model_(std::move(model)), camera_(camera), cfg_(std::move(cfg)) {
+  pinhole_ = camera_;
+  pinhole_.k1 = pinhole_.k2 = pinhole_.p1 = pinhole_.p2 = pinhole_.k3 = 0;
+  if (camera_.hasDistortion()) {
+    // Map from the undistorted (pinhole) image to the distorted frame, once.
+    undistort_x_.create(camera_.height, camera_.width, CV_32F);
+    undistort_y_.create(camera_.height, camera_.width, CV_32F);
+    for (int y = 0; y < camera_.height; ++y)
+      for (int x = 0; x < camera_.width; ++x) {
+        Eigen::Vector3d ray((x - pinhole_.cx) / pinhole_.fx, (y - pinhole_.cy) / pinhole_.fy, 1);
+        Eigen::Vector2d d = camera_.project(ray);
+        undistort_x_.at<float>(y, x) = float(d.x());
+        undistort_y_.at<float>(y, x) = float(d.y());
+      }
+  }
+  cfg_.pyramid_levels = std::clamp(cfg_.pyramid_levels, 1, 5);
+  for (int l = 0; l < cfg_.pyramid_levels; ++l) level_cams_.push_back(pinhole_.scaled(std::pow(0.5, l)));
+  state_ = HandState::rest(model_);
+}
+
+std::vector<int> Tracker::orderFor(const HandState& s, const Eigen::VectorXd& velocity) const {
+  if (cfg_.order_fn) return cfg_.order_fn(model_, pinhole_, s, velocity);
+  return depthOrder(model_, s);
+}
+
+void Tracker::setState(const HandState& s) {
+  state_ = s;
+  last_good_ = s;
+  have_prev_ = false;
+  lost_ = false;
+}
+
+void Tracker::filterFrame(const cv::Mat& image, const HandState& around) {
+  if (image.empty()) throw InputError("empty frame");
+  if (image.cols != camera_.width || image.rows != camera_.height)
+    throw InputError("frame size " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
+                     " differs from the camera's " + std::to_string(camera_.width) + "x" +
+                     std::to_string(camera_.height));
+  toGrayFloat(image, gray_);
+  if (!undistort_x_.empty()) {
+    cv::Mat u;
+    cv::remap(gray_, u, undistort_x_, undistort_y_, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    gray_ = u;
+  }
+  buildPyramid(gray_, cfg_.pyramid_levels, pyr_);
+  log_.resize(pyr_.size());
+  roi_.resize(pyr_.size());
+  // The region the hand can reach: its templates' boxes at `around`, plus a margin.
+  auto warps = computeWarps(model_, pinhole_, around, cfg_.deformation, cfg_.pass_config.ramp_px);
+  cv::Rect box;
+  for (const auto& w : warps)
+    if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
+  const cv::Rect full(0, 0, gray_.cols, gray_.rows);
+  if (box.empty()) box = full;
+  const int m = cfg_.roi_margin_px;
+  box = cv::Rect(box.x - m, box.y - m, box.width + 2 * m, box.height + 2 * m) & full;
+  if (box.empty()) box = cv::Rect(0, 0, 1, 1);
+  for (size_t l = 0; l < pyr_.size(); ++l) {
+    const double s = std::pow(0.5, double(l));
+    cv::Rect r(int(std::floor(box.x * s)), int(std::floor(box.y * s)), int(std::ceil(box.width * s)) + 1,
+               int(std::ceil(box.height * s)) + 1);
+    roi_[l] = r & cv::Rect(0, 0, pyr_[l].cols, pyr_[l].rows);
+    logFilter(pyr_[l], roi_[l], cfg_.filter, log_[l]);
+  }
+}
+
+void Tracker::initialise(const cv::Mat& image, const HandState& state) {
+  setState(state);
+  // Capture over the whole image so that every texel sees real filtered pixels.
+  const int saved_margin = cfg_.roi_margin_px;
+  cfg_.roi_margin_px = std::max(saved_margin, 64);
+  filterFrame(image, state);
+  cfg_.roi_margin_px = saved_margin;
+  templates_ = TemplateSet{};
+  templates_.model_name = model_.name;
+  templates_.image_width = camera_.width;
+  templates_.image_height = camera_.height;
+  templates_.levels.resize(pyr_.size());
+  const std::vector<int> order = orderFor(state, Eigen::VectorXd::Zero(model_.numDofs()));
+  for (size_t l = 0; l < pyr_.size(); ++l) {
+    captureLevel(model_, level_cams_[l], state, cfg_.deformation, log_[l], order, cfg_.pass_config.ramp_px,
+                 cfg_.capture, templates_.levels[l]);
+    if (cfg_.background_template) templates_.levels[l].background = log_[l].clone();
+  }
+  prev_order_ = order;
+}
+
+PassInput Tracker::passInput(const std::vector<LinkWarp>& warps, int level, const std::vector<int>& order,
+                             const HandState& s) const {
+  PassInput in;
+  in.image = &log_[level];
+  in.roi = roi_[level];
+  in.warps = &warps;
+  in.order = order;
+  in.num_dofs = model_.numDofs();
+  in.tpl.assign(model_.links.size(), nullptr);
+  const Pose pose = forwardKinematics(model_, s);
+  const TemplateLevel& tl = templates_.levels[level];
+  for (size_t j = 0; j < model_.links.size(); ++j) {
+    if (j >= tl.views.size() || tl.views[j].empty()) continue;
+    Eigen::Vector3d dir = pose.camera_T_link[j].linear().transpose() * pose.camera_T_link[j].translation().normalized();
+    in.tpl[j] = &tl.views[j][templates_.bestView(level, static_cast<int>(j), dir)];
+  }
+  in.background = tl.background.empty() ? nullptr : &tl.background;
+  return in;
+}
+
+PassOutput Tracker::runPass(const PassInput& in, bool jacobian) const {
+  if (cfg_.pass == PassKind::OnePass) {
+    if (!onepass_) onepass_ = std::make_unique<OnePassKernel>(cfg_.threads);
+    return onepass_->run(in, cfg_.pass_config, jacobian);
+  }
+  return referencePass(in, cfg_.pass_config, jacobian);
+}
+
+void Tracker::prepare(const cv::Mat& image, const HandState& around) { filterFrame(image, around); }
+
+PassOutput Tracker::evaluate(const HandState& s, int level, bool jacobian,
+                             const std::vector<int>* given_order) const {
+  auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px);
+  std::vector<int> order = given_order ? *given_order : orderFor(s, Eigen::VectorXd::Zero(model_.numDofs()));
+  return runPass(passInput(warps, level, order, s), jacobian);
+}
+
+HandState Tracker::solveLevel(int level, HandState s, int iterations, const std::vector<int>& order,
+                              TrackOutput& out) {
+  const int n = model_.numDofs();
+  const int jo = model_.jointOffset();
+  double lambda = cfg_.lm_lambda;
+  for (int it = 0; it < iterations; ++it) {
+    auto t0 = Clock::now();
+    auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px);
+    PassOutput po = runPass(passInput(warps, level, order, s), true);
+    out.passes++;
+    out.timings.pass_ms += msSince(t0);
+    auto t1 = Clock::now();
+    out.iterations++;
+    Eigen::MatrixXd H = po.ne.fullH();
+    Eigen::VectorXd b = po.ne.b;
+    if (po.ne.pixels == 0 || !H.allFinite() || !b.allFinite()) break;
+    // Joint limits: a joint at a limit that the gradient pushes further out is
+    // held (active set); the step of the others is then clamped by applyUpdate.
+    std::vector<bool> fixed(n, false);
+    for (size_t k = 0; k < model_.joints.size(); ++k) {
+      const Joint& J = model_.joints[k];
+      const double v = s.joints_rad[k];
+      const double g = b[jo + k];
+      if ((v <= J.min_rad + 1e-9 && g > 0) || (v >= J.max_rad - 1e-9 && g < 0)) fixed[jo + k] = true;
+    }
+    // DOFs the image does not see (no pixels of theirs) stay put.
+    for (int k = 0; k < n; ++k)
+      if (H(k, k) <= 1e-12) fixed[k] = true;
+    for (int k = 0; k < n; ++k)
+      if (fixed[k]) {
+        H.row(k).setZero();
+        H.col(k).setZero();
+        H(k, k) = 1;
+        b[k] = 0;
+      }
+    const Eigen::VectorXd diag = H.diagonal().cwiseMax(1e-9);
+    auto scaledNorm = [&](const Eigen::VectorXd& d) { return (d.array() * diag.array().sqrt()).matrix().norm() / std::sqrt(std::max(1.0, diag.sum())); };
+    HandState next = s;
+    bool stop = false;
+    if (cfg_.optimizer == Optimizer::GradientDescent) {
+      // The report's Eq. 12, one step size for every DOF after scaling each by
+      // its own curvature (mm and radians differ by orders of magnitude).
+      Eigen::VectorXd d = -cfg_.gd_step * (b.array() / diag.array()).matrix();
+      next = applyUpdate(model_, s, d);
+      stop = scaledNorm(d) < cfg_.convergence;
+    } else if (cfg_.optimizer == Optimizer::GaussNewton) {
+      Eigen::MatrixXd A = H;
+      A.diagonal() += 1e-6 * diag;
+      Eigen::VectorXd d = -A.ldlt().solve(b);
+      if (!d.allFinite()) break;
+      next = applyUpdate(model_, s, d);
+      stop = scaledNorm(d) < cfg_.convergence;
+    } else {
+      bool accepted = false;
+      for (int tries = 0; tries < 5 && !accepted; ++tries) {
+        Eigen::MatrixXd A = H;
+        A.diagonal() += lambda * diag;
+        Eigen::VectorXd d = -A.ldlt().solve(b);
+        if (!d.allFinite()) {
+          lambda *= 10;
+          continue;
+        }
+        HandState trial = applyUpdate(model_, s, d);
+        auto t2 = Clock::now();
+        auto tw = computeWarps(model_, level_cams_[level], trial, cfg_.deformation, cfg_.pass_config.ramp_px);
+        PassOutput pt = runPass(passInput(tw, level, order, trial), false);
+        out.passes++;
+        out.timings.pass_ms += msSince(t2);
+        if (pt.ne.E < po.ne.E) {
+          next = trial;
+          accepted = true;
+          lambda = std::max(lambda / 3, 1e-6);
+          stop = scaledNorm(d) < cfg_.convergence;
+        } else {
+          lambda *= 5;
+        }
+      }
+      if (!accepted) stop = true;
+    }
+    out.timings.solve_ms += msSince(t1);
+    if (!next.allFinite()) break;
+    s = next;
+    if (stop) break;
+  }
+  return s;
+}
+
+TrackOutput Tracker::track(const cv::Mat& image) {
+  auto t_start = Clock::now();
+  TrackOutput out;
+  if (!initialised()) throw InputError("tracker: no templates (initialise first)");
+  const int n = model_.numDofs();
+  // Constant-velocity prediction from the last two good states.
+  Eigen::VectorXd velocity = Eigen::VectorXd::Zero(n);
+  HandState start = lost_ ? last_good_ : state_;
+  if (cfg_.predict && have_prev_ && !lost_) {
+    velocity = stateDifference(model_, prev_state_, state_);
+    start = applyUpdate(model_, state_, cfg_.predict_damping * velocity);
+  }
+  auto t0 = Clock::now();
+  filterFrame(image, start);
+  out.timings.filter_ms = msSince(t0);
+  t0 = Clock::now();
+  out.order = orderFor(start, velocity);
+  out.timings.order_ms = msSince(t0);
+  if (!prev_order_.empty() && out.order != prev_order_) {
+    std::string e = "visibility order changed:";
+    for (int j : out.order) e += " " + model_.links[j].name;
+    out.events.push_back(e);
+  }
+  prev_order_ = out.order;
+
+  HandState s = start;
+  const int levels = static_cast<int>(log_.size());
+  for (int l = levels - 1; l >= 0; --l)
+    s = solveLevel(l, s, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, out.order, out);
+
+  // Final evaluation at level 0: residual, segmentation, confidence.
+  t0 = Clock::now();
+  auto warps = computeWarps(model_, level_cams_[0], s, cfg_.deformation, cfg_.pass_config.ramp_px);
+  PassOutput fin = runPass(passInput(warps, 0, out.order, s), false);
+  out.passes++;
+  out.timings.pass_ms += msSince(t0);
+  out.seg = fin.seg;
+  out.residual = fin.ne.pixels ? std::sqrt(2 * fin.ne.E / double(fin.ne.pixels)) : 0;
+  out.confidence = fin.seg.confidence();
+  double area = 0, vis = 0;
+  for (size_t j = 0; j < fin.seg.area.size(); ++j) area += fin.seg.area[j], vis += fin.seg.visible[j];
+  const double vis_frac = area > 0 ? vis / area : 0;
+  const bool bad = !s.allFinite() || area < 20 || vis_frac < cfg_.lost_visible_fraction ||
+                   out.confidence < (lost_ ? cfg_.regain_confidence : cfg_.lost_confidence);
+  if (bad) {
+    // Lost: hold the last good state; the next frames start from it (re-acquisition).
+    if (!lost_) out.events.push_back("lost");
+    lost_ = true;
+    out.lost = true;
+    state_ = last_good_;
+    have_prev_ = false;
+  } else {
+    if (lost_) out.events.push_back("regained");
+    lost_ = false;
+    prev_state_ = state_;
+    have_prev_ = true;
+    state_ = s;
+    last_good_ = s;
+  }
+  out.state = state_;
+  // Keypoint visibility: occluded when a link other than its own (or a
+  // neighbour along its chain) is on top at its pixel.
+  const Pose pose = forwardKinematics(model_, out.state);
+  auto wfin = out.lost ? computeWarps(model_, level_cams_[0], out.state, cfg_.deformation, cfg_.pass_config.ramp_px) : warps;
+  for (const auto& name : model_.keypointNames()) {
+    auto [link, p] = model_.keypoint(name);
+    Eigen::Vector3d pc = pose.camera_T_link[link] * p;
+    bool visible = false;
+    if (pc.z() > 1) {
+      Eigen::Vector2d w = pinhole_.project(pc);
+      int top = topLinkAt(wfin, out.order, w, cfg_.pass_config.ramp_px);
+      visible = top < 0 || top == link || model_.links[top].parent == link || model_.links[link].parent == top;
+    }
+    out.keypoint_visible.push_back(visible);
+  }
+  out.timings.total_ms = msSince(t_start);
+  return out;
+}
+
+FrameRecord Tracker::record(const TrackOutput& out, int64_t frame, double t_s) const {
+  FrameRecord r;
+  r.frame = frame;
+  r.t = t_s;
+  r.state = stateToNamed(model_, out.state);
+  const Pose pose = forwardKinematics(model_, out.state);
+  auto names = model_.keypointNames();
+  auto kp = keypoints3d(model_, pose);
+  for (size_t k = 0; k < names.size(); ++k) {
+    r.keypoints3d.emplace_back(names[k], kp[k]);
+    Eigen::Vector2d px = kp[k].z() > 1 ? camera_.project(kp[k]) : Eigen::Vector2d(-1, -1);
+    if (!px.allFinite()) px = Eigen::Vector2d(-1, -1);
+    r.keypoints2d.emplace_back(names[k], px);
+    r.keypoints_visible.emplace_back(names[k], k < out.keypoint_visible.size() && out.keypoint_visible[k]);
+  }
+  r.residual = std::isfinite(out.residual) ? out.residual : 0;
+  for (int j : out.order) r.visibility_order.push_back(model_.links[j].name);
+  r.iterations = out.iterations;
+  r.ms = out.timings.total_ms;
+  r.lost = out.lost;
+  for (size_t j = 0; j < model_.links.size(); ++j) {
+    LinkVisibility lv;
+    const double a = j < out.seg.area.size() ? out.seg.area[j] : 0;
+    lv.visible = a > 0 ? std::clamp(out.seg.visible[j] / a, 0.0, 1.0) : 0.0;
+    if (a > 0)
+      for (const auto& [k, hidden] : out.seg.occluders[j])
+        if (hidden > 0.01 * a) lv.occluded_by.push_back(model_.links[k].name);
+    r.links.emplace_back(model_.links[j].name, lv);
+  }
+  r.extra["confidence"] = out.confidence;
+  r.extra["filter_ms"] = out.timings.filter_ms;
+  r.extra["pass_ms"] = out.timings.pass_ms;
+  r.extra["solve_ms"] = out.timings.solve_ms;
+  r.events = out.events;
+  return r;
+}
+
+}  // namespace digiteyes

@@ -1,0 +1,146 @@
+// The layered-template tracker (method.md §2-§5, report Sec. 5): per frame,
+// LoG-filter the region the hand can reach, order the templates by
+// visibility, and minimise the SSD between the filtered image and the
+// composited templates over the state with gradient descent (the report's
+// Eq. 12), Gauss-Newton or Levenberg-Marquardt, coarse to fine, with joint
+// limits, constant-velocity prediction and loss detection.
+//
+// Thread: a Tracker is thread-bound; the pipeline's tracker thread owns it.
+// Commands from the ui (initialise, capture, reset) are applied by that thread
+// between frames.
+#pragma once
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/camera.hpp"
+#include "core/capture_templates.hpp"
+#include "core/log_filter.hpp"
+#include "core/model.hpp"
+#include "core/onepass.hpp"
+#include "core/pass.hpp"
+#include "core/record.hpp"
+#include "core/state.hpp"
+#include "core/templates.hpp"
+#include "core/warp.hpp"
+
+namespace digiteyes {
+
+enum class Optimizer { GradientDescent, GaussNewton, LevenbergMarquardt };
+enum class PassKind { Reference, OnePass };
+
+struct TrackerConfig {
+  Optimizer optimizer = Optimizer::LevenbergMarquardt;
+  int iterations = 5;            // at the finest level, per frame
+  int coarse_iterations = 2;     // per coarser pyramid level
+  int pyramid_levels = 1;        // 1 = no pyramid
+  double gd_step = 0.5;          // gradient descent step (per DOF, scaled by diag(J^T J))
+  double lm_lambda = 1e-2;       // initial Levenberg-Marquardt damping
+  double convergence = 1e-4;     // stop when the scaled step is below this
+  Deformation deformation = Deformation::Perspective;
+  PassKind pass = PassKind::OnePass;
+  int threads = 1;               // one-pass row bands in parallel (results do not depend on it)
+  PassConfig pass_config;
+  FilterConfig filter;
+  CaptureConfig capture;
+  bool predict = true;           // constant-velocity prediction
+  double predict_damping = 0.8;
+  int roi_margin_px = 24;        // around the predicted hand, level 0
+  bool background_template = false;  // capture I_b from the initial frame
+  // Loss detection: normalised correlation of image and composite, and the
+  // visible fraction of the template area.
+  double lost_confidence = 0.25;
+  double lost_visible_fraction = 0.15;
+  double regain_confidence = 0.35;
+  // Per-frame visibility order; default: the simple depth order of link
+  // template centres. (Set by the visibility module.)
+  std::function<std::vector<int>(const HandModel&, const Camera&, const HandState&,
+                                 const Eigen::VectorXd& velocity)>
+      order_fn;
+};
+
+struct TrackTimings {
+  double filter_ms = 0, order_ms = 0, pass_ms = 0, solve_ms = 0, total_ms = 0;
+};
+
+struct TrackOutput {
+  HandState state;
+  bool lost = false;
+  double residual = 0;     // RMS of R over the roi, LoG units
+  double confidence = 0;
+  int iterations = 0;
+  int passes = 0;
+  std::vector<int> order;  // most visible first
+  Segmentation seg;        // at the final state, level 0
+  std::vector<bool> keypoint_visible;  // keypointNames order
+  TrackTimings timings;
+  std::vector<std::string> events;
+};
+
+class Tracker {
+ public:
+  Tracker(HandModel model, Camera camera, TrackerConfig cfg);
+
+  // Sets the state and captures templates from `image` at it.
+  void initialise(const cv::Mat& image, const HandState& state);
+  // Sets templates captured before (the state must be set too).
+  void setTemplates(TemplateSet t) { templates_ = std::move(t); }
+  void setState(const HandState& s);
+  const TemplateSet& templates() const { return templates_; }
+  const HandState& state() const { return state_; }
+  const HandModel& model() const { return model_; }
+  const Camera& camera() const { return camera_; }
+  const TrackerConfig& config() const { return cfg_; }
+  bool initialised() const { return !templates_.empty(); }
+
+  // Tracks one frame (8-bit BGR or gray, the camera's size; InputError otherwise).
+  TrackOutput track(const cv::Mat& image);
+
+  // The JSON line for a result.
+  FrameRecord record(const TrackOutput& out, int64_t frame, double t_s) const;
+
+  // Error and normal equations at `state` on the current filtered frame
+  // (after track() or prepare()); for tests and benchmarks.
+  void prepare(const cv::Mat& image, const HandState& around);
+  PassOutput evaluate(const HandState& state, int level, bool jacobian,
+                      const std::vector<int>* order = nullptr) const;
+  std::vector<int> orderFor(const HandState& s, const Eigen::VectorXd& velocity) const;
+  const cv::Mat& filtered(int level) const { return log_[level]; }
+  cv::Rect roi(int level) const { return roi_[level]; }
+
+ private:
+  void filterFrame(const cv::Mat& image, const HandState& around);
+  PassInput passInput(const std::vector<LinkWarp>& warps, int level, const std::vector<int>& order,
+                      const HandState& s) const;
+  PassOutput runPass(const PassInput& in, bool jacobian) const;
+  HandState solveLevel(int level, HandState s, int iterations, const std::vector<int>& order,
+                       TrackOutput& out);
+
+  HandModel model_;
+  Camera camera_;        // as calibrated (with distortion)
+  Camera pinhole_;       // the tracker's undistorted camera
+  TrackerConfig cfg_;
+  TemplateSet templates_;
+  HandState state_, prev_state_, last_good_;
+  bool have_prev_ = false;
+  bool lost_ = false;
+  std::vector<int> prev_order_;
+  cv::Mat undistort_x_, undistort_y_;
+  cv::Mat gray_;
+  std::vector<cv::Mat> pyr_, log_;
+  std::vector<cv::Rect> roi_;
+  std::vector<Camera> level_cams_;
+  mutable std::unique_ptr<OnePassKernel> onepass_;
+};
+
+// The simple visibility order of the core tracker: links by the depth of
+// their template centres, nearest first.
+std::vector<int> depthOrder(const HandModel& model, const HandState& s);
+
+const char* optimizerName(Optimizer o);
+Optimizer parseOptimizer(const std::string& s);  // gd|gn|lm; InputError otherwise
+
+}  // namespace digiteyes

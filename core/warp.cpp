@@ -1,0 +1,164 @@
+#include "core/warp.hpp"
+
+#include <cmath>
+
+#include <Eigen/LU>
+
+namespace digiteyes {
+
+Eigen::Vector2d LinkWarp::toImage(const Eigen::Vector2d& s) const {
+  if (mode == Deformation::Affine) return A.leftCols<2>() * s + A.col(2);
+  Eigen::Vector3d h = H * Eigen::Vector3d(s.x(), s.y(), 1);
+  return h.head<2>() / h.z();
+}
+
+Eigen::Vector2d LinkWarp::toTemplate(const Eigen::Vector2d& w) const {
+  if (mode == Deformation::Affine) return A_inv * (w - A.col(2));
+  Eigen::Vector3d h = H_inv * Eigen::Vector3d(w.x(), w.y(), 1);
+  return h.head<2>() / h.z();
+}
+
+Eigen::Matrix2d LinkWarp::dfds(const Eigen::Vector2d& s) const {
+  if (mode == Deformation::Affine) return A.leftCols<2>();
+  Eigen::Vector3d p = P0 + s.x() * Pu + s.y() * Pv;
+  const double iz = 1.0 / p.z();
+  Eigen::Matrix<double, 2, 3> Jp;
+  Jp << fx * iz, 0, -fx * p.x() * iz * iz, 0, fy * iz, -fy * p.y() * iz * iz;
+  Eigen::Matrix<double, 3, 2> E;
+  E.col(0) = Pu;
+  E.col(1) = Pv;
+  return Jp * E;
+}
+
+void LinkWarp::dfdq(const Eigen::Vector2d& s, Matrix2X& out) const {
+  if (mode == Deformation::Affine) {
+    out = D[0] * s.x() + D[1] * s.y() + D[2];
+    return;
+  }
+  Eigen::Vector3d p = P0 + s.x() * Pu + s.y() * Pv;
+  const double iz = 1.0 / p.z();
+  Eigen::Matrix<double, 2, 3> Jp;
+  Jp << fx * iz, 0, -fx * p.x() * iz * iz, 0, fy * iz, -fy * p.y() * iz * iz;
+  out = Jp * (B[0] + s.x() * B[1] + s.y() * B[2]);
+}
+
+std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, const HandState& state,
+                                   Deformation mode, double ramp_px) {
+  const Pose pose = forwardKinematics(model, state);
+  const int n = model.numDofs();
+  std::vector<LinkWarp> warps(model.links.size());
+  Camera pin = cam;
+  pin.k1 = pin.k2 = pin.p1 = pin.p2 = pin.k3 = 0;
+  for (size_t j = 0; j < model.links.size(); ++j) {
+    const Link& l = model.links[j];
+    LinkWarp& w = warps[j];
+    w.link = static_cast<int>(j);
+    w.mode = mode;
+    w.fx = pin.fx;
+    w.fy = pin.fy;
+    w.cx = pin.cx;
+    w.cy = pin.cy;
+    const Eigen::Isometry3d& T = pose.camera_T_link[j];
+    w.P0 = T.translation();
+    w.Pu = T.linear().col(0);
+    w.Pv = T.linear().col(1);
+    // Every boundary vertex must be in front of the camera (1 mm margin).
+    bool front = true;
+    for (const auto& b : l.boundary) front = front && (w.P0 + b.x() * w.Pu + b.y() * w.Pv).z() > 1.0;
+    if (!front) continue;
+    Matrix3X J0, Ju, Jv;
+    pointJacobianCamera(model, state, pose, static_cast<int>(j), w.P0, J0);
+    pointJacobianCamera(model, state, pose, static_cast<int>(j), w.P0 + w.Pu, Ju);
+    pointJacobianCamera(model, state, pose, static_cast<int>(j), w.P0 + w.Pv, Jv);
+    w.B[0] = J0;
+    w.B[1] = Ju - J0;
+    w.B[2] = Jv - J0;
+    Eigen::Matrix3d K;
+    K << pin.fx, 0, pin.cx, 0, pin.fy, pin.cy, 0, 0, 1;
+    Eigen::Matrix3d M;
+    M.col(0) = w.Pu;
+    M.col(1) = w.Pv;
+    M.col(2) = w.P0;
+    w.H = K * M;
+    if (std::abs(w.H.determinant()) < 1e-12) continue;  // plane seen edge-on
+    w.H_inv = w.H.inverse();
+    if (mode == Deformation::Affine) {
+      // Support points: the boundary's bounding-box centre and half extents.
+      Eigen::Vector2d lo = l.boundary[0], hi = l.boundary[0];
+      for (const auto& b : l.boundary) lo = lo.cwiseMin(b), hi = hi.cwiseMax(b);
+      AffineSupport sup{(lo + hi) / 2, std::max((hi.x() - lo.x()) / 2, 1.0),
+                        std::max((hi.y() - lo.y()) / 2, 1.0)};
+      Eigen::Matrix<double, 6, Eigen::Dynamic> dA;
+      AffineMap am = linkAffine(model, state, pose, pin, static_cast<int>(j), sup, &dA);
+      w.A = am.A;
+      if (std::abs(w.A.leftCols<2>().determinant()) < 1e-9) continue;
+      w.A_inv = w.A.leftCols<2>().inverse();
+      for (int k = 0; k < 3; ++k) w.D[k] = dA.middleRows<2>(2 * k);
+    }
+    (void)n;
+    w.poly.resize(l.boundary.size());
+    w.poly_uv = l.boundary;
+    w.poly_vel.resize(l.boundary.size());
+    double x0 = 1e18, y0 = 1e18, x1 = -1e18, y1 = -1e18;
+    for (size_t k = 0; k < l.boundary.size(); ++k) {
+      w.poly[k] = w.toImage(l.boundary[k]);
+      w.dfdq(l.boundary[k], w.poly_vel[k]);
+      x0 = std::min(x0, w.poly[k].x());
+      y0 = std::min(y0, w.poly[k].y());
+      x1 = std::max(x1, w.poly[k].x());
+      y1 = std::max(y1, w.poly[k].y());
+    }
+    if (!std::isfinite(x0 + y0 + x1 + y1) || x1 - x0 > 1e5 || y1 - y0 > 1e5) continue;
+    const double m = ramp_px + 1;
+    w.bbox = cv::Rect(cv::Point(int(std::floor(x0 - m)), int(std::floor(y0 - m))),
+                      cv::Point(int(std::ceil(x1 + m)) + 1, int(std::ceil(y1 + m)) + 1));
+    w.valid = true;
+  }
+  return warps;
+}
+
+BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w) {
+  BoundaryDistance best;
+  double best_d2 = std::numeric_limits<double>::infinity();
+  bool inside = false;
+  Eigen::Vector2d closest(0, 0);
+  const size_t n = poly.size();
+  for (size_t i = 0, k = n - 1; i < n; k = i++) {
+    const Eigen::Vector2d& a = poly[k];
+    const Eigen::Vector2d& b = poly[i];
+    // Even-odd crossing test for inside.
+    if (((a.y() > w.y()) != (b.y() > w.y())) &&
+        (w.x() < (b.x() - a.x()) * (w.y() - a.y()) / (b.y() - a.y()) + a.x()))
+      inside = !inside;
+    Eigen::Vector2d e = b - a;
+    double len2 = e.squaredNorm();
+    double t = len2 > 0 ? std::clamp((w - a).dot(e) / len2, 0.0, 1.0) : 0.0;
+    Eigen::Vector2d c = a + t * e;
+    double d2 = (w - c).squaredNorm();
+    if (d2 < best_d2) {
+      best_d2 = d2;
+      best.edge = static_cast<int>(k);
+      best.t = t;
+      closest = c;
+    }
+  }
+  const double dist = std::sqrt(best_d2);
+  best.d = inside ? dist : -dist;
+  const Eigen::Vector2d& a = poly[best.edge];
+  const Eigen::Vector2d& b = poly[(best.edge + 1) % n];
+  if (dist > 1e-9 && (best.t <= 0.0 || best.t >= 1.0)) {
+    // Nearest point is a vertex: the normal points from the pixel to it
+    // (inside) or away from it (outside).
+    best.normal = (closest - w) / dist * (inside ? 1.0 : -1.0);
+  } else {
+    Eigen::Vector2d e = (b - a).normalized();
+    // Outward normal from the polygon's orientation (shoelace sign).
+    double area2 = 0;
+    for (size_t i = 0, k = n - 1; i < n; k = i++) area2 += poly[k].x() * poly[i].y() - poly[i].x() * poly[k].y();
+    Eigen::Vector2d nrm = area2 > 0 ? Eigen::Vector2d(e.y(), -e.x()) : Eigen::Vector2d(-e.y(), e.x());
+    best.normal = nrm;
+  }
+  return best;
+}
+
+}  // namespace digiteyes

@@ -1,0 +1,115 @@
+// The one-pass scan-line kernel equals the list-priority reference: H, b, E
+// and the segmentation, on many random poses of both models and both
+// deformations, including poses where templates overlap and boundary terms
+// fire; and the result does not depend on the thread count.
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "core/onepass.hpp"
+#include "core/tracker.hpp"
+#include "tests/test_util.hpp"
+
+using namespace digiteyes;
+
+namespace {
+
+cv::Mat texture(int w, int h, int seed) {
+  cv::Mat noise(h, w, CV_32F);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
+  cv::GaussianBlur(noise, noise, cv::Size(0, 0), 2.5);
+  cv::normalize(noise, noise, 0, 255, cv::NORM_MINMAX);
+  cv::Mat out;
+  noise.convertTo(out, CV_8U);
+  return out;
+}
+
+double relErr(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
+  return (a - b).norm() / std::max(b.norm(), 1e-12);
+}
+
+struct Counts {
+  int poses = 0, with_overlap = 0;
+};
+
+void compareAt(const std::string& model_file, Deformation mode, bool windows, bool boundary, Counts& counts) {
+  HandModel m = loadModel(test::data("models/" + model_file));
+  Camera cam = Camera::fromFov(60, 640, 480);
+  TrackerConfig cfg;
+  cfg.deformation = mode;
+  cfg.pass = PassKind::Reference;
+  cfg.pass_config.windows = windows;
+  cfg.pass_config.boundary_term = boundary;
+  std::mt19937 rng(7);
+  for (int trial = 0; trial < 12; ++trial) {
+    HandState s = test::randomState(m, rng);
+    Tracker tr(m, cam, cfg);
+    tr.initialise(texture(640, 480, trial), s);
+    HandState e = test::randomState(m, rng);
+    // Near the capture pose, so templates and image interact.
+    Eigen::VectorXd d = stateDifference(m, s, e) * 0.05;
+    HandState q = applyUpdate(m, s, d);
+    tr.prepare(texture(640, 480, 100 + trial), q);
+    std::vector<int> order = depthOrder(m, q);
+    PassOutput ref = tr.evaluate(q, 0, true, &order);
+    // Same inputs through the one-pass kernel.
+    auto warps = computeWarps(m, cam, q, mode, cfg.pass_config.ramp_px);
+    PassInput in;
+    in.image = &tr.filtered(0);
+    in.roi = tr.roi(0);
+    in.warps = &warps;
+    in.order = order;
+    in.num_dofs = m.numDofs();
+    in.tpl.assign(m.links.size(), nullptr);
+    for (size_t j = 0; j < m.links.size(); ++j) in.tpl[j] = &tr.templates().levels[0].views[j][0];
+    for (int threads : {1, 2}) {
+      OnePassKernel k(threads);
+      PassOutput one = k.run(in, cfg.pass_config, true);
+      EXPECT_LT(relErr(one.ne.fullH(), ref.ne.fullH()), 1e-4) << model_file << " trial " << trial << " windows " << windows << " boundary " << boundary << " H00 " << one.ne.fullH()(0,0) << " vs " << ref.ne.fullH()(0,0);
+      EXPECT_LT(relErr(one.ne.b, ref.ne.b), 1e-4) << model_file << " trial " << trial;
+      EXPECT_NEAR(one.ne.E, ref.ne.E, 1e-6 * ref.ne.E);
+      EXPECT_EQ(one.ne.pixels, ref.ne.pixels);
+      double overlap = 0;
+      for (size_t j = 0; j < m.links.size(); ++j) {
+        EXPECT_NEAR(one.seg.area[j], ref.seg.area[j], 1e-6 * (1 + ref.seg.area[j]));
+        EXPECT_NEAR(one.seg.visible[j], ref.seg.visible[j], 1e-6 * (1 + ref.seg.area[j]));
+        for (const auto& [k2, v] : ref.seg.occluders[j]) {
+          overlap += v;
+          EXPECT_NEAR(one.seg.occluders[j][static_cast<int>(k2)], v, 1e-6 * (1 + v));
+        }
+      }
+      PassOutput e_only = k.run(in, cfg.pass_config, false);
+      EXPECT_NEAR(e_only.ne.E, ref.ne.E, 1e-6 * ref.ne.E);
+      if (threads == 1) {
+        counts.poses++;
+        if (overlap > 50) counts.with_overlap++;
+      }
+    }
+    OnePassKernel k1(1), k2(2);
+    PassOutput a = k1.run(in, cfg.pass_config, true), b = k2.run(in, cfg.pass_config, true);
+    EXPECT_EQ(a.ne.E, b.ne.E);  // bitwise: bands merged in a fixed order
+    EXPECT_TRUE(a.ne.H == b.ne.H);
+  }
+}
+
+}  // namespace
+
+TEST(OnePass, EqualsReferenceFullHandPerspective) {
+  Counts c;
+  compareAt("full-hand.yaml", Deformation::Perspective, true, true, c);
+  EXPECT_GE(c.with_overlap, c.poses / 2) << "too few poses with overlapping templates";
+}
+TEST(OnePass, EqualsReferenceFullHandAffine) {
+  Counts c;
+  compareAt("full-hand.yaml", Deformation::Affine, true, true, c);
+}
+TEST(OnePass, EqualsReferenceTwoFinger) {
+  Counts c;
+  compareAt("two-finger.yaml", Deformation::Perspective, true, true, c);
+  compareAt("two-finger.yaml", Deformation::Affine, true, true, c);
+}
+TEST(OnePass, EqualsReferenceAblations) {
+  Counts c;
+  compareAt("full-hand.yaml", Deformation::Perspective, true, false, c);
+  compareAt("full-hand.yaml", Deformation::Perspective, false, false, c);
+}
