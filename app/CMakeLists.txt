@@ -5,14 +5,26 @@ add_executable(digiteyes
   cmd_pose.cpp
   cmd_devices.cpp
   pipeline.cpp
+  source_schemes.cpp
   cmd_track.cpp
   tracking_options.cpp
   calibration.cpp
   cmd_calibrate.cpp
+  cmd_synth.cpp
+  cmd_eval.cpp
+  cmd_metagraph.cpp
 )
 target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_capture CLI11::CLI11)
+# synth writes sequence.json.
+target_link_libraries(digiteyes PRIVATE nlohmann_json::nlohmann_json)
 # Calibration (calibration.cpp) is the one user of calib3d; core may not link it.
 target_link_libraries(digiteyes PRIVATE opencv_calib3d opencv_videoio)
 target_compile_definitions(digiteyes PRIVATE DIGITEYES_VERSION="${PROJECT_VERSION}"
   DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
 digiteyes_warnings(digiteyes)
+# The live view (ui/ and its GLFW window) when the ui is built.
+if(DIGITEYES_BUILD_UI)
+  target_sources(digiteyes PRIVATE cmd_live.cpp live_session.cpp live_view.cpp)
+  target_link_libraries(digiteyes PRIVATE digiteyes_ui glfw)
+  target_compile_definitions(digiteyes PRIVATE DIGITEYES_HAVE_UI)
+endif()

@@ -6,6 +6,11 @@
 //
 // Threads: no shared state. A ViewSelector belongs to the one thread that feeds it
 // frames (the calibrate command's loop headless; the live view's thread later).
+// detectChessboard takes 5-150 ms on a 640x480 frame, so a live view runs it off
+// its drawing thread: per frame, detect, offer() the detection, then draw
+// d.corners coloured by the verdict with views().size() and coverage(); when
+// enough views are in, calibrateViews() and writeCalibrationYaml() as the
+// command does.
 #pragma once
 
 #include <array>
@@ -41,14 +46,17 @@ struct DetectionConfig {
 struct BoardDetection {
   bool found = false;
   std::vector<cv::Point2f> corners;  // full-resolution pixels, row by row
-  // Mean 10%-90% width of the black-white edges (cv::estimateChessboardSharpness);
-  // about 1.5 px for a sharp image, grows with defocus and motion blur. NaN if unknown.
+  // Median 10%-90% rise width of the black-white edges between the corners: about
+  // 1.5 px for a sharp image, grows with defocus and motion blur. NaN if unknown.
   double edge_width_px = 0;
+  // Not found because the board has more inner corners than asked: its size.
+  cv::Size larger_board;
 };
 
-// Finds the inner corners (findChessboardCorners, then cornerSubPix with a window
-// sized to the corner spacing). `image` is BGR or gray, 8-bit.
-BoardDetection detectChessboard(const cv::Mat& image, cv::Size pattern, const DetectionConfig& cfg = {});
+// Finds the inner corners (findChessboardCorners, else findChessboardCornersSB; then
+// cornerSubPix with a window sized to the corner spacing). `image` is BGR or gray, 8-bit.
+BoardDetection detectChessboard(const cv::Mat& image, cv::Size pattern,
+                                const DetectionConfig& cfg = {});
 
 enum class ViewVerdict { Accepted, NoBoard, Blurred, Moving, TooSimilar, Full };
 const char* verdictText(ViewVerdict v);  // "accepted", "no board", "blurred", ...
@@ -61,15 +69,17 @@ struct ViewSelectionConfig {
   // A view is too similar to an earlier one when it differs from it in none of:
   double min_centre_shift = 0.10;   // board centre moved, fraction of the image diagonal
   double min_scale_change = 0.15;   // board size in the image changed, relative
-  double min_tilt_change_deg = 10;  // board normal turned (rough pose from a nominal camera)
+  double min_tilt_change_deg = 10;  // board tilted differently (from foreshortening)
   int max_views = 40;               // Full after this many
 };
 
 // What tells two views apart: where the board is, how big, and how it is tilted.
 struct ViewDescriptor {
   Eigen::Vector2d centre_px;
-  double size_px = 0;          // sqrt of the area of the outer corners' quadrilateral
-  Eigen::Vector3d normal;      // board normal in a nominal camera (f = larger image side)
+  double size_px = 0;  // sqrt of the area of the outer corners' quadrilateral
+  // About sin(tilt) times the image direction toward the board's nearer side, from
+  // the foreshortening of the outer quadrilateral (a nominal focal length).
+  Eigen::Vector2d tilt = Eigen::Vector2d::Zero();
 };
 
 struct CalibrationView {
@@ -83,7 +93,7 @@ struct CalibrationView {
 struct Coverage {
   std::array<int, 9> corners_per_cell{};  // row-major, top-left first
   int coveredCells() const;
-  std::string emptyCellNames() const;     // "top-left, bottom-right" (empty if all covered)
+  std::string emptyCellNames() const;  // "top-left, bottom-right" (empty if all covered)
 };
 
 // Decides, frame by frame, which detections become calibration views. Offer every
@@ -115,34 +125,37 @@ struct CalibrationConfig {
   // A view whose RMS error exceeds max(outlier_factor x median, outlier_min_px) is
   // dropped and the calibration rerun (at most outlier_rounds times).
   double outlier_factor = 3.0;
-  double outlier_min_px = 1.0;
+  double outlier_min_px = 0.5;
   int outlier_rounds = 3;
 };
 
 struct CalibrationResult {
   Camera camera;
-  double rms_px = 0;                     // over all corners of the kept views
-  std::vector<CalibrationView> views;    // kept
-  std::vector<double> view_rms_px;       // per kept view
+  double rms_px = 0;                      // over all corners of the kept views
+  std::vector<CalibrationView> views;     // kept
+  std::vector<double> view_rms_px;        // per kept view
   std::vector<CalibrationView> outliers;  // dropped, with their error in the last fit
   std::vector<double> outlier_rms_px;
 };
 
 // Runs cv::calibrateCamera (k1 k2 p1 p2 k3) on the views, drops outlier views.
 // Throws InputError when fewer than min_views views remain or the fit fails.
-CalibrationResult calibrateViews(const std::vector<CalibrationView>& views, const BoardGeometry& board,
-                                 cv::Size image_size, const CalibrationConfig& cfg = {});
+CalibrationResult calibrateViews(const std::vector<CalibrationView>& views,
+                                 const BoardGeometry& board, cv::Size image_size,
+                                 const CalibrationConfig& cfg = {});
 
 // RMS reprojection error (px) of detected corners under `cam`, with the board pose
 // fitted by solvePnP: how well a calibration explains a view it was not fitted to.
-double reprojectionRmsPx(const Camera& cam, const BoardGeometry& board, const std::vector<cv::Point2f>& corners);
+double reprojectionRmsPx(const Camera& cam, const BoardGeometry& board,
+                         const std::vector<cv::Point2f>& corners);
 
 // Writes OpenCV's calibration YAML (core's saveCamera) plus the keys OpenCV's
 // calibration sample adds (nr_of_frames, avg_reprojection_error,
 // per_view_reprojection_errors, board_width, board_height, square_size,
 // calibration_time) to a temporary file beside `path`, reads it back, then renames
 // it over `path`: a failed run never leaves a file that looks complete.
-void writeCalibrationYaml(const std::string& path, const CalibrationResult& r, const BoardGeometry& board);
+void writeCalibrationYaml(const std::string& path, const CalibrationResult& r,
+                          const BoardGeometry& board);
 
 // Throws InputError unless `path` ends in .yaml or .yml and its folder exists.
 void checkCalibrationOutPath(const std::string& path, const std::string& option);

@@ -1,6 +1,9 @@
 // digiteyes track: the tracker headless on any source, one JSON line per frame.
+#include <atomic>
+#include <csignal>
 #include <filesystem>
 #include <iostream>
+#include <random>
 #include <unistd.h>
 
 #include <opencv2/imgcodecs.hpp>
@@ -27,7 +30,30 @@ struct TrackOpts {
   int max_frames = 0;
   bool fit_shape = false;
   bool quiet = false;
+  bool loop = false;
   TrackingOptions tracking;
+};
+
+// SIGINT/SIGTERM end the run after the current frame's line, so the output
+// holds complete lines only and the summary is printed; SA_RESETHAND lets a
+// second signal kill the default way.
+std::atomic<int> g_stop_signal{0};
+void onStopSignal(int sig) { g_stop_signal.store(sig, std::memory_order_relaxed); }
+struct StopOnSignals {
+  struct sigaction old_int {}, old_term {};
+  StopOnSignals() {
+    g_stop_signal.store(0);
+    struct sigaction sa {};
+    sa.sa_handler = onStopSignal;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESTART | SA_RESETHAND;
+    sigaction(SIGINT, &sa, &old_int);
+    sigaction(SIGTERM, &sa, &old_term);
+  }
+  ~StopOnSignals() {
+    sigaction(SIGINT, &old_int, nullptr);
+    sigaction(SIGTERM, &old_term, nullptr);
+  }
 };
 
 // Folder sequences made by `digiteyes synth` carry camera.yaml and truth.jsonl.
@@ -48,15 +74,26 @@ void progress(int done, int total, double fps) {
 
 int runTrack(const TrackOpts& o) {
   TrackerConfig cfg = o.tracking.config();
+  StopOnSignals stop_on_signals;
   SourceOptions so;
   auto source = openSource(o.source, so);
   source->start();
   Frame frame;
-  auto status = source->read(frame, std::chrono::milliseconds(5000));
+  // In 100 ms slices, so a signal is noticed promptly while a live source
+  // waits; a source that gives nothing for 5 s has stalled.
+  auto readNext = [&]() {
+    for (int waited_ms = 100;; waited_ms += 100) {
+      const ReadStatus st = source->read(frame, std::chrono::milliseconds(100));
+      if (st != ReadStatus::kTimeout || g_stop_signal.load() != 0 || waited_ms >= 5000) return st;
+    }
+  };
+  auto status = readNext();
   if (status == ReadStatus::kEnd) throw InputError(o.source + ": the source has no frames");
   if (status == ReadStatus::kError) throw InputError(source->error());
   if (status == ReadStatus::kTimeout) throw InputError(o.source + ": no frame within 5 s");
-  if (frame.image.empty()) throw InputError(o.source + ": first frame is unreadable (" + frame.note + ")");
+  // A skipped frame's image holds no pixels of its own: never initialise on it.
+  if (frame.skipped || frame.image.empty())
+    throw InputError(o.source + ": first frame is unreadable (" + frame.note + ")");
 
   std::string cam_path = o.camera.empty() ? siblingFile(o.source, "camera.yaml") : o.camera;
   if (cam_path.empty() && !(o.fov > 0))
@@ -87,10 +124,14 @@ int runTrack(const TrackOpts& o) {
                 << init_path << ", rms " << r.rms << (loadInit(init_path).keypoints3d.empty() ? " px" : " mm") << "\n";
   }
 
+  o.tracking.applyOrder(cfg, model);
   Tracker tracker(model, cam, cfg);
   if (!o.templates_in.empty()) {
     tracker.setState(init_state);
-    tracker.setTemplates(loadTemplates(o.templates_in));
+    TemplateSet loaded = loadTemplates(o.templates_in);
+    checkTemplatesFit(loaded, static_cast<int>(model.links.size()), cam.width, cam.height,
+                      std::clamp(cfg.pyramid_levels, 1, 5), o.templates_in);
+    tracker.setTemplates(std::move(loaded));
   } else {
     tracker.initialise(frame.image, init_state);
   }
@@ -102,7 +143,24 @@ int runTrack(const TrackOpts& o) {
   const int total = o.max_frames;
   int count = 0, lost = 0, skipped = 0;
   double ms_sum = 0;
+  // Tracker times for the median: a uniform sample of fixed size (exact up to
+  // kTimeSample frames), so memory stays flat on endless runs.
+  constexpr size_t kTimeSample = 1 << 16;
   std::vector<double> ms_all;
+  int64_t timed = 0;
+  std::mt19937_64 sample_rng(1);
+  auto addTime = [&](double ms) {
+    ms_sum += ms;
+    ++timed;
+    if (ms_all.size() < kTimeSample) {
+      ms_all.push_back(ms);
+    } else {
+      const auto k = std::uniform_int_distribution<int64_t>(0, timed - 1)(sample_rng);
+      if (k < static_cast<int64_t>(kTimeSample)) ms_all[static_cast<size_t>(k)] = ms;
+    }
+  };
+  // --loop: frame numbers and times continue across passes over the source.
+  int64_t frame_offset = 0, t_offset_ns = 0, last_index = -1, last_t_ns = 0;
   auto t0 = std::chrono::steady_clock::now();
   HandState held = init_state;
   int64_t index = 0;
@@ -113,7 +171,7 @@ int runTrack(const TrackOpts& o) {
       std::cerr << "\ndigiteyes: warning: frame " << frame.index << " skipped: " << frame.note << "\n";
       TrackOutput held_out;
       held_out.state = tracker.state();
-      rec = tracker.record(held_out, frame.index, frame.t_ns * 1e-9);
+      rec = tracker.record(held_out, frame.index + frame_offset, (frame.t_ns + t_offset_ns) * 1e-9);
       rec.skipped = true;
       rec.links.clear();
       rec.keypoints_visible.clear();
@@ -121,9 +179,8 @@ int runTrack(const TrackOpts& o) {
     } else {
       try {
         TrackOutput out = tracker.track(frame.image);
-        rec = tracker.record(out, frame.index, frame.t_ns * 1e-9);
-        ms_sum += out.timings.total_ms;
-        ms_all.push_back(out.timings.total_ms);
+        rec = tracker.record(out, frame.index + frame_offset, (frame.t_ns + t_offset_ns) * 1e-9);
+        addTime(out.timings.total_ms);
         if (out.lost) ++lost;
         if (!o.overlay_dir.empty()) {
           cv::Mat ov = frame.image.channels() == 3 ? frame.image.clone() : cv::Mat();
@@ -144,10 +201,23 @@ int runTrack(const TrackOpts& o) {
     if (writer) writer->write(rec);
     ++count;
     ++index;
+    last_index = frame.index;
+    last_t_ns = frame.t_ns;
     double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (!o.quiet) progress(count, total, count / std::max(el, 1e-9));
+    if (g_stop_signal.load() != 0) break;
     if (o.max_frames > 0 && count >= o.max_frames) break;
-    status = source->read(frame, std::chrono::milliseconds(5000));
+    status = readNext();
+    if (status == ReadStatus::kEnd && o.loop && !source->isLive()) {
+      source->stop();
+      source = openSource(o.source, so);
+      source->start();
+      const int64_t period_ns = last_index > 0 ? last_t_ns / last_index : 33'333'333;
+      frame_offset += last_index + 1;
+      t_offset_ns += last_t_ns + period_ns;
+      status = readNext();
+    }
+    if (g_stop_signal.load() != 0 && status != ReadStatus::kFrame) break;
     if (status == ReadStatus::kEnd) break;
     if (status == ReadStatus::kError) throw InputError(source->error());
     if (status == ReadStatus::kTimeout) throw InputError(o.source + ": no frame for 5 s (stalled source)");
@@ -159,8 +229,14 @@ int runTrack(const TrackOpts& o) {
   if (!o.quiet) {
     if (isatty(STDERR_FILENO)) std::fprintf(stderr, "\n");
     std::fprintf(stderr, "digiteyes: %d frames, %d lost, %d skipped; tracker %.2f ms/frame mean, %.2f median; %.1f frames/s\n",
-                 count, lost, skipped, count ? ms_sum / std::max<size_t>(ms_all.size(), 1) : 0,
+                 count, lost, skipped, timed ? ms_sum / static_cast<double>(timed) : 0,
                  ms_all.empty() ? 0 : ms_all[ms_all.size() / 2], count / std::max(el, 1e-9));
+  }
+  if (const int sig = g_stop_signal.load()) {
+    // Said even with --quiet: the run did not reach the end of the source.
+    std::fprintf(stderr, "digiteyes: interrupted by %s after %d frames; every frame up to there is in the output\n",
+                 sig == SIGINT ? "SIGINT" : sig == SIGTERM ? "SIGTERM" : "a signal", count);
+    return 128 + sig;
   }
   return 0;
 }
@@ -183,6 +259,7 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_option("--templates-in", o->templates_in, "Load templates instead of capturing them from the first frame");
   c->add_option("--templates-out", o->templates_out, "Save the captured templates");
   c->add_flag("--quiet", o->quiet, "No progress or summary on stderr");
+  c->add_flag("--loop", o->loop, "Files and folders: start again at the end (until --max-frames or a signal)");
   o->tracking.add(*c);
   c->callback([o, &run] { run = [o]() { return runTrack(*o); }; });
 }

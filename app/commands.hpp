@@ -14,5 +14,11 @@ void addPoseCommand(CLI::App& app, Run& run);
 void addDevicesCommand(CLI::App& app, Run& run);
 void addTrackCommand(CLI::App& app, Run& run);
 void addCalibrateCommand(CLI::App& app, Run& run);
+void addSynthCommand(CLI::App& app, Run& run);  // ground-truth sequences (core/scenarios)
+void addEvalCommand(CLI::App& app, Run& run);   // tracking output vs truth (core/eval)
+void addMetagraphCommand(CLI::App& app, Run& run);  // occlusion meta-graph picture (core/visibility)
+#ifdef DIGITEYES_HAVE_UI
+void addLiveCommand(CLI::App& app, Run& run);  // the GLFW view (ui/)
+#endif
 
 }  // namespace digiteyes::app

@@ -23,6 +23,12 @@ int main(int argc, char** argv) {
   digiteyes::app::addDevicesCommand(app, run);
   digiteyes::app::addTrackCommand(app, run);
   digiteyes::app::addCalibrateCommand(app, run);
+  digiteyes::app::addSynthCommand(app, run);
+  digiteyes::app::addEvalCommand(app, run);
+  digiteyes::app::addMetagraphCommand(app, run);
+#ifdef DIGITEYES_HAVE_UI
+  digiteyes::app::addLiveCommand(app, run);
+#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,6 +1,7 @@
 #include "app/tracking_options.hpp"
 
 #include "core/error.hpp"
+#include "core/visibility.hpp"
 
 namespace digiteyes::app {
 
@@ -17,6 +18,8 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--log-sigma", log_sigma, "LoG sigma, px")->capture_default_str();
   c.add_option("--gd-step", gd_step, "Gradient-descent step")->capture_default_str();
   c.add_flag("--background", background, "Capture a background template from the first frame");
+  c.add_flag("--no-views", no_views, "One template view per link (no views captured while tracking)");
+  c.add_option("--prior", prior, "Temporal prior weight (fraction of the image curvature; 0 = off)")->capture_default_str();
   c.add_option("--order", order, "Visibility order: kinematic or depth")->capture_default_str();
 }
 
@@ -44,8 +47,17 @@ TrackerConfig TrackingOptions::config() const {
   if (!(gd_step > 0 && gd_step <= 2)) throw InputError("--gd-step: expected (0, 2]");
   cfg.gd_step = gd_step;
   cfg.background_template = background;
+  cfg.template_views = !no_views;
+  if (prior < 0 || prior > 10) throw InputError("--prior: expected 0..10");
+  cfg.temporal_prior = prior;
   if (order != "kinematic" && order != "depth") throw InputError("--order: expected kinematic or depth");
   return cfg;
+}
+
+void TrackingOptions::applyOrder(TrackerConfig& cfg, const HandModel& model) const {
+  // kinematic: the visibility order derived from the kinematics (core/visibility);
+  // depth: link template centres sorted by depth (the simple order).
+  if (order == "kinematic") cfg.order_fn = makeVisibilityOrderFn(model);
 }
 
 }  // namespace digiteyes::app

@@ -24,9 +24,13 @@ struct TrackingOptions {
   double gd_step = 0.5;
   bool background = false;
   std::string order = "kinematic";
+  bool no_views = false;
+  double prior = 0.02;
 
   void add(CLI::App& c);
   TrackerConfig config() const;  // throws InputError on bad values
+  // Sets the per-frame visibility order function for `model` (--order).
+  void applyOrder(TrackerConfig& cfg, const HandModel& model) const;
 };
 
 }  // namespace digiteyes::app

@@ -87,8 +87,18 @@ class VideoFileSource final : public FrameSource {
 
   void open() override {
     if (!exists(path_)) throw InputError(path_ + ": no such file or folder");
-    if (!cap_.open(path_, cv::CAP_ANY) || !cap_.isOpened())
-      throw InputError(path_ + ": cannot open as a video (not a video file, or no decoder for it)");
+    // FFmpeg, then OpenCV's own MJPEG reader; not CAP_ANY, whose other backends
+    // (GStreamer, image sequences) log errors for every file they refuse.
+    bool opened = false;
+    for (int api : {cv::CAP_FFMPEG, cv::CAP_OPENCV_MJPEG}) {
+      try {
+        opened = cap_.open(path_, api) && cap_.isOpened();
+      } catch (const cv::Exception&) {
+        opened = false;
+      }
+      if (opened) break;
+    }
+    if (!opened) throw InputError(path_ + ": cannot open as a video (not a video file, or no decoder for it)");
     fps_ = cap_.get(cv::CAP_PROP_FPS);
     if (!(fps_ > 0 && fps_ < 1000)) fps_ = options_.fps > 0 ? options_.fps : 30;
     width_ = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH));
@@ -171,8 +181,7 @@ class ImageFolderSource final : public FrameSource {
     out.sequence = next_;
     out.t_ns = static_cast<int64_t>(std::llround(1e9 * static_cast<double>(next_) / fps_));
     ++next_;
-    // Read the bytes into a reused buffer and decode into the frame's reused
-    // image: no allocation per frame once sizes settle.
+    // Read the bytes into a reused buffer; the frame's image buffer is reused.
     std::ifstream in(file, std::ios::binary);
     bytes_.clear();
     if (in) {
@@ -188,8 +197,13 @@ class ImageFolderSource final : public FrameSource {
     bool ok = false;
     if (!bytes_.empty()) {
       try {
-        cv::imdecode(bytes_, cv::IMREAD_COLOR, &out.image);
-        ok = !out.image.empty();
+        // Not imdecode(..., &out.image): when the header is bad it leaves the
+        // previous pixels in place and returns them, so failure is invisible.
+        // Decode into a fresh Mat (the decoder allocates anyway), then copy
+        // into the frame's reused buffer.
+        cv::Mat decoded = cv::imdecode(bytes_, cv::IMREAD_COLOR);
+        ok = !decoded.empty();
+        if (ok) decoded.copyTo(out.image);
       } catch (const cv::Exception&) {
         ok = false;
       }
@@ -238,8 +252,12 @@ std::vector<std::string> listImageFolder(const std::string& folder) {
   return names;
 }
 
-FunctionSource::FunctionSource(std::string description, Produce produce, double rate_hz)
-    : description_(std::move(description)), produce_(std::move(produce)), rate_hz_(rate_hz) {}
+FunctionSource::FunctionSource(std::string description, Produce produce, double rate_hz, int width, int height)
+    : description_(std::move(description)),
+      produce_(std::move(produce)),
+      rate_hz_(rate_hz),
+      width_(width),
+      height_(height) {}
 
 void FunctionSource::start() { next_ = std::chrono::steady_clock::now(); }
 

@@ -140,6 +140,7 @@ class LibcameraSource final : public FrameSource {
       case lc::CameraConfiguration::Adjusted:
         if (options_.width > 0 && sc.size != asked)
           fail("unsupported size " + asked.toString() + " (camera adjusted it to " + sc.size.toString() + ")");
+        if (sc.size != asked) log(uri() + ": " + asked.toString() + " adjusted by the camera to " + sc.size.toString());
         break;
       case lc::CameraConfiguration::Valid:
         break;
@@ -301,8 +302,10 @@ class LibcameraSource final : public FrameSource {
       cv::cvtColor(cv::Mat(height_, width_, CV_8UC1, d0, step), out.image, cv::COLOR_GRAY2BGR);
     } else if (format_ == lc::formats::MJPEG) {
       const unsigned used = buffer.metadata().planes()[0].bytesused;
-      cv::imdecode(cv::Mat(1, static_cast<int>(used), CV_8UC1, d0), cv::IMREAD_COLOR, &out.image);
-      if (out.image.empty()) {
+      cv::Mat decoded = cv::imdecode(cv::Mat(1, static_cast<int>(used), CV_8UC1, d0), cv::IMREAD_COLOR);
+      if (!decoded.empty() && decoded.cols == width_ && decoded.rows == height_) {
+        decoded.copyTo(out.image);
+      } else {
         out.image.create(height_, width_, CV_8UC3);
         out.skipped = true;
         out.note = "MJPEG frame could not be decoded";

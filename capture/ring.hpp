@@ -35,8 +35,8 @@
 // Memory order: slot contents are written before the release store of write_
 // (or of the free list's tail) and read after the matching acquire; cells_ are
 // atomics because a losing CAS may read a cell the producer is rewriting. The
-// sleeping side uses an event count (fence + waiter counter) so the fast path
-// takes no lock and no system call.
+// sleeping side uses an event count (a waiter counter) so the fast path takes
+// no lock and no system call.
 //
 // Layout follows rigtorp/SPSCQueue: each side's index and its cached copy of the
 // other side's index sit on their own cache line.
@@ -79,13 +79,15 @@ inline void cpuRelax() {
 #endif
 }
 
-// Lets one side sleep until the other side changes something. notify() costs a
-// fence and a relaxed load when nobody sleeps. Correctness: the waiter bumps
-// waiters_ and fences before re-checking its predicate; the notifier publishes,
-// fences and then reads waiters_. With both fences in the single total order at
-// least one side sees the other: either the waiter sees the new state or the
-// notifier sees the waiter and takes the mutex (which the waiter holds from its
-// check until it sleeps), so no wake-up is lost.
+// Lets one side sleep until the other side changes something. notify() costs
+// one uncontended read-modify-write when nobody sleeps. Correctness: the waiter
+// increments waiters_ (RMW) before re-checking its predicate; the notifier
+// publishes its change and then does an RMW on waiters_. RMWs on one atomic are
+// totally ordered: if the notifier's comes first, the waiter's RMW reads from it
+// (acq_rel), so the waiter's check sees the change; if the waiter's comes first,
+// the notifier reads a non-zero count and takes the mutex, which the waiter holds
+// from its check until it sleeps, so the wake-up cannot be lost. (RMWs rather
+// than fences: the thread sanitizer understands them.)
 class EventCount {
  public:
   template <class Pred>
@@ -100,15 +102,13 @@ class EventCount {
       std::this_thread::yield();
     }
     std::unique_lock<std::mutex> lock(mutex_);
-    waiters_.fetch_add(1, std::memory_order_seq_cst);
-    std::atomic_thread_fence(std::memory_order_seq_cst);
+    waiters_.fetch_add(1, std::memory_order_acq_rel);
     bool ok = cv_.wait_until(lock, deadline, ready);
     waiters_.fetch_sub(1, std::memory_order_relaxed);
     return ok;
   }
   void notify() {
-    std::atomic_thread_fence(std::memory_order_seq_cst);
-    if (waiters_.load(std::memory_order_relaxed) == 0) return;
+    if (waiters_.fetch_add(0, std::memory_order_acq_rel) == 0) return;
     { std::lock_guard<std::mutex> lock(mutex_); }
     cv_.notify_all();
   }

@@ -92,18 +92,23 @@ std::unique_ptr<FrameSource> makeImageFolderSource(const std::string& path, cons
 class FunctionSource : public FrameSource {
  public:
   using Produce = std::function<bool(Frame& out, int64_t index)>;
-  FunctionSource(std::string description, Produce produce, double rate_hz);
+  // width/height: the frames' size when known in advance (lets the ring
+  // preallocate), else 0.
+  FunctionSource(std::string description, Produce produce, double rate_hz, int width = 0, int height = 0);
   void open() override {}
   void start() override;
   ReadStatus read(Frame& out, std::chrono::milliseconds timeout) override;
   bool isLive() const override { return rate_hz_ > 0; }
   bool monotonicTimestamps() const override { return rate_hz_ > 0; }
   std::string description() const override { return description_; }
+  int width() const override { return width_; }
+  int height() const override { return height_; }
 
  private:
   std::string description_;
   Produce produce_;
   double rate_hz_;
+  int width_ = 0, height_ = 0;
   int64_t index_ = 0;
   bool ended_ = false;
   std::chrono::steady_clock::time_point next_;

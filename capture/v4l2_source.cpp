@@ -416,16 +416,30 @@ class V4l2Source final : public FrameSource {
       }
     }
     if (!chosen) {
-      std::string have;
+      // Formats we convert, grouped by their size lists (drivers often offer
+      // the same sizes for every format); the others are only counted.
+      std::vector<std::pair<std::string, std::string>> groups;  // sizes -> fourccs
+      std::string others;
       for (const auto& f : offered) {
         bool known = false;
         for (const auto& k : kKnownFormats) known = known || f.fourcc == fourccText(k.fourcc);
-        have += (have.empty() ? "" : "; ") + f.fourcc + (known ? "" : " (unsupported)") + ": " + sizesText(f.sizes);
+        if (!known) {
+          others += (others.empty() ? "" : " ") + f.fourcc;
+          continue;
+        }
+        const std::string sz = sizesText(f.sizes);
+        auto g = std::find_if(groups.begin(), groups.end(), [&](const auto& p) { return p.first == sz; });
+        if (g == groups.end())
+          groups.emplace_back(sz, f.fourcc);
+        else
+          g->second += " " + f.fourcc;
       }
-      if (w > 0)
-        fail("unsupported size " + std::to_string(w) + "x" + std::to_string(h) + " (offered: " +
-             (have.empty() ? "no formats" : have) + ")");
-      fail("no supported pixel format (offered: " + (have.empty() ? "none" : have) + ")");
+      std::string have;
+      for (const auto& [sz, names] : groups) have += (have.empty() ? "" : "; ") + names + ": " + sz;
+      if (have.empty()) have = "no format we can convert";
+      if (!others.empty()) have += "; formats we cannot convert: " + others;
+      if (w > 0) fail("unsupported size " + std::to_string(w) + "x" + std::to_string(h) + " (offered: " + have + ")");
+      fail("no supported pixel format (offered: " + have + ")");
     }
     if (wanted && chosen != wanted) {
       log("v4l2:" + path_ + ": " + fourccText(wanted) + (sizesOf(wanted) ? " not offered at that size" : " not offered") +
@@ -554,8 +568,12 @@ class V4l2Source final : public FrameSource {
         break;
       case V4L2_PIX_FMT_MJPEG: {
         cv::Mat encoded(1, static_cast<int>(used), CV_8UC1, data);
-        cv::imdecode(encoded, cv::IMREAD_COLOR, &out.image);
-        if (out.image.empty() || out.image.cols != width_ || out.image.rows != height_) {
+        // Decoded into a fresh Mat: imdecode(..., &dst) hides a bad header by
+        // leaving the previous pixels in dst.
+        cv::Mat decoded = cv::imdecode(encoded, cv::IMREAD_COLOR);
+        if (!decoded.empty() && decoded.cols == width_ && decoded.rows == height_) {
+          decoded.copyTo(out.image);
+        } else {
           out.image.create(height_, width_, CV_8UC3);
           out.skipped = true;
           out.note = "MJPEG frame could not be decoded";

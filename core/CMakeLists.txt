@@ -5,17 +5,22 @@ add_library(digiteyes_core STATIC
   camera.cpp
   capture_templates.cpp
   draw.cpp
+  eval.cpp
   ik.cpp
   init.cpp
   kinematics.cpp
   log_filter.cpp
   model.cpp
   onepass.cpp
+  plot.cpp
   record.cpp
   reference_pass.cpp
+  render.cpp
+  scenarios.cpp
   state.cpp
   templates.cpp
   tracker.cpp
+  visibility.cpp
   warp.cpp
   yaml_util.cpp
 )

@@ -10,7 +10,8 @@ std::vector<Eigen::Vector3d> chessboardCorners(const ChessboardSpec& board) {
   std::vector<Eigen::Vector3d> p;
   p.reserve(static_cast<size_t>(board.inner_cols * board.inner_rows));
   for (int r = 0; r < board.inner_rows; ++r)
-    for (int c = 0; c < board.inner_cols; ++c) p.emplace_back(c * board.square_mm, r * board.square_mm, 0);
+    for (int c = 0; c < board.inner_cols; ++c)
+      p.emplace_back(c * board.square_mm, r * board.square_mm, 0);
   return p;
 }
 
@@ -19,7 +20,8 @@ namespace {
 // Undistorted ray (x, y) of a pixel and its Jacobian d ray / d pixel. Camera::unproject's
 // fixed-point iteration is polished by Newton steps on project(): the renderer is the
 // ground truth, so it must invert the projection to far below a pixel.
-void rayOfPixel(const Camera& cam, const Eigen::Vector2d& px, Eigen::Vector2d& ray, Eigen::Matrix2d& dray_dpx) {
+void rayOfPixel(const Camera& cam, const Eigen::Vector2d& px, Eigen::Vector2d& ray,
+                Eigen::Matrix2d& dray_dpx) {
   Eigen::Vector3d r = cam.unproject(px);
   ray = r.head<2>();
   Eigen::Matrix<double, 2, 3> J;

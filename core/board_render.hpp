@@ -29,7 +29,7 @@ struct ChessboardSpec {
 std::vector<Eigen::Vector3d> chessboardCorners(const ChessboardSpec& board);
 
 struct BoardRenderOptions {
-  int supersample = 4;      // n x n sub-samples per pixel
+  int supersample = 4;  // n x n sub-samples per pixel
   uint8_t black = 25, white = 225;
   // Background (rays that miss the paper): a smooth, low-contrast pattern around
   // `background` grey so it is not a flat field a detector could treat specially.
@@ -39,6 +39,7 @@ struct BoardRenderOptions {
 // 8-bit gray image of cam.width x cam.height. Pixel (i, j) covers
 // [j - 0.5, j + 0.5] x [i - 0.5, i + 0.5] (OpenCV's pixel-centre convention).
 cv::Mat renderChessboard(const Camera& cam, const ChessboardSpec& board,
-                         const Eigen::Isometry3d& camera_T_board, const BoardRenderOptions& opt = {});
+                         const Eigen::Isometry3d& camera_T_board,
+                         const BoardRenderOptions& opt = {});
 
 }  // namespace digiteyes

@@ -74,13 +74,8 @@ Camera loadCamera(const std::string& path) {
   Camera c;
   cv::FileNode km = fs["camera_matrix"];
   if (km.empty()) throw InputError(o + "camera_matrix: missing");
-  cv::Mat K;
-  try {
-    km >> K;
-  } catch (const cv::Exception&) {
-    throw InputError(o + "camera_matrix: not an OpenCV matrix (expected !!opencv-matrix 3x3)");
-  }
-  if (K.rows != 3 || K.cols != 3) throw InputError(o + "camera_matrix: expected 3x3");
+  cv::Mat K = readMatrix(km, o + "camera_matrix");
+  if (K.rows != 3 || K.cols != 3 || K.channels() != 1) throw InputError(o + "camera_matrix: expected 3x3");
   K.convertTo(K, CV_64F);
   c.fx = K.at<double>(0, 0);
   c.fy = K.at<double>(1, 1);
@@ -90,22 +85,26 @@ Camera loadCamera(const std::string& path) {
     throw InputError(o + "camera_matrix: focal lengths must be positive and finite");
   cv::FileNode dn = fs["distortion_coefficients"];
   if (!dn.empty()) {
-    cv::Mat D;
-    try {
-      dn >> D;
-    } catch (const cv::Exception&) {
-      throw InputError(o + "distortion_coefficients: not an OpenCV matrix");
-    }
+    cv::Mat D = readMatrix(dn, o + "distortion_coefficients");
+    if (D.channels() != 1 || D.total() > 14)
+      throw InputError(o + "distortion_coefficients: expected at most 14 numbers (OpenCV's model)");
     D.convertTo(D, CV_64F);
     D = D.reshape(1, 1);
+    if (!cv::checkRange(D)) throw InputError(o + "distortion_coefficients: not finite numbers");
     double* d[5] = {&c.k1, &c.k2, &c.p1, &c.p2, &c.k3};
     if (D.cols > 5 && cv::norm(D.colRange(5, D.cols)) > 0)
       throw InputError(o + "distortion_coefficients: only k1 k2 p1 p2 k3 are supported");
     for (int i = 0; i < std::min(5, D.cols); ++i) *d[i] = D.at<double>(0, i);
   }
-  c.width = static_cast<int>(readNumber(fs["image_width"], o + "image_width"));
-  c.height = static_cast<int>(readNumber(fs["image_height"], o + "image_height"));
-  if (c.width <= 0 || c.height <= 0) throw InputError(o + "image_width/image_height: must be positive");
+  // Checked before the conversion to int (out of range it is undefined).
+  auto size = [&](const char* key) {
+    const double v = readNumber(fs[key], o + key);
+    if (!(v >= 1 && v <= 65536) || v != std::floor(v))
+      throw InputError(o + key + ": expected a whole number of pixels from 1 to 65536");
+    return static_cast<int>(v);
+  };
+  c.width = size("image_width");
+  c.height = size("image_height");
   return c;
 }
 

@@ -63,14 +63,16 @@ void fillUnknown(cv::Mat& value, const cv::Mat& valid) {
 
 void captureLevel(const HandModel& model, const Camera& cam, const HandState& state, Deformation mode,
                   const cv::Mat& log_image, const std::vector<int>& order, double ramp_px,
-                  const CaptureConfig& cfg, TemplateLevel& level) {
-  const std::vector<LinkWarp> warps = computeWarps(model, cam, state, mode, ramp_px);
+                  const CaptureConfig& cfg, TemplateLevel& level, const std::vector<bool>* only_links,
+                  const std::vector<double>* plane_z_mm) {
+  const std::vector<LinkWarp> warps = computeWarps(model, cam, state, mode, ramp_px, plane_z_mm);
   const Pose pose = forwardKinematics(model, state);
   if (level.views.size() != model.links.size()) level.views.resize(model.links.size());
   std::vector<int> rank(model.links.size(), static_cast<int>(order.size()));
   for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = static_cast<int>(i);
   for (size_t jj = 0; jj < model.links.size(); ++jj) {
     const int j = static_cast<int>(jj);
+    if (only_links && !(*only_links)[jj]) continue;
     const Link& l = model.links[j];
     LinkTemplate t;
     t.link = j;

@@ -25,7 +25,9 @@ struct CaptureConfig {
 // Captures one level's views (appended as a new view when `views` already has some).
 void captureLevel(const HandModel& model, const Camera& pinhole_level, const HandState& state,
                   Deformation mode, const cv::Mat& log_image, const std::vector<int>& order,
-                  double ramp_px, const CaptureConfig& cfg, TemplateLevel& level);
+                  double ramp_px, const CaptureConfig& cfg, TemplateLevel& level,
+                  const std::vector<bool>* only_links = nullptr,
+                  const std::vector<double>* plane_z_mm = nullptr);
 
 // The link at pixel w: the first link in `order` whose window covers it more
 // than half, or -1.

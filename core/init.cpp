@@ -15,7 +15,7 @@ InitSpec parseInit(const std::string& text, const std::string& origin) {
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // parse_error, and out_of_range for 1e400 (found by tests/fuzz)
     throw InputError(origin + ": not valid JSON (" + std::string(e.what()) + ")");
   }
   const std::string o = origin + ": ";

@@ -143,6 +143,8 @@ HandModel parseModel(const std::string& text, const std::string& origin) {
     else throw InputError(o + "hand: expected 'right' or 'left', got '" + h + "'");
   }
   cv::FileNode palm = fs["palm"];
+  // cv::FileNode::operator[] asserts on a non-mapping (found by tests/fuzz): check first.
+  if (!palm.empty() && !palm.isMap()) throw InputError(o + "palm: expected a mapping");
   if (!palm.empty()) {
     auto freeFlag = [&](const char* key) {
       if (palm[key].empty()) return true;
@@ -221,6 +223,7 @@ HandModel parseModel(const std::string& text, const std::string& origin) {
       if (l.parent < 0) throw InputError(w + ".joints: the root link has no joints (use palm:)");
       for (int k = 0; k < static_cast<int>(js.size()); ++k) {
         std::string wj = w + ".joints[" + std::to_string(k) + "]";
+        if (!js[k].isMap()) throw InputError(wj + ": expected a mapping {name, axis, min_deg, max_deg}");
         Joint j;
         j.name = readString(js[k]["name"], wj + ".name");
         wj = w + ": joint '" + j.name + "'";
@@ -247,6 +250,7 @@ HandModel parseModel(const std::string& text, const std::string& origin) {
       if (!ks.isSeq()) throw InputError(w + ".keypoints: expected a list");
       for (int k = 0; k < static_cast<int>(ks.size()); ++k) {
         std::string wk = w + ".keypoints[" + std::to_string(k) + "]";
+        if (!ks[k].isMap()) throw InputError(wk + ": expected a mapping {name, at}");
         Keypoint kp;
         kp.name = readString(ks[k]["name"], wk + ".name");
         const auto& conv = keypointConvention();

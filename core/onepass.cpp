@@ -22,6 +22,7 @@ struct LinkSetup {
   Eigen::MatrixXd Phi;              // P x dofs.size()
   std::vector<Eigen::Matrix<double, 2, 3>> vert_jpi;  // perspective: Jpi at vertices
   cv::Rect box;                     // bbox & roi
+  double orientation = 1;           // sign of the polygon's area
 };
 
 struct Span {
@@ -30,18 +31,21 @@ struct Span {
   int i0, i1;  // inner: M == 1 (inclusive; empty if i0 > i1)
 };
 
+template <int P>
 struct BandAcc {
-  std::vector<Eigen::MatrixXd> C;  // per link, P x P
-  std::vector<Eigen::VectorXd> beta;
+  using Mat = Eigen::Matrix<double, P, P>;
+  using Vec = Eigen::Matrix<double, P, 1>;
+  std::vector<Mat> C;  // per link, P x P (upper triangle accumulated)
+  std::vector<Vec> beta;
   std::vector<int> cross_index;     // L x L (a < b) -> index into cross, -1 none
-  std::vector<Eigen::MatrixXd> cross;
+  std::vector<Mat> cross;
   std::vector<std::pair<int, int>> cross_pairs;
   double E = 0;
   long pixels = 0;
   Segmentation seg;
-  void init(int L, int P) {
-    C.assign(L, Eigen::MatrixXd::Zero(P, P));
-    beta.assign(L, Eigen::VectorXd::Zero(P));
+  void init(int L) {
+    C.assign(L, Mat::Zero());
+    beta.assign(L, Vec::Zero());
     cross_index.assign(L * L, -1);
     cross.clear();
     cross_pairs.clear();
@@ -52,11 +56,11 @@ struct BandAcc {
     seg.visible.assign(L, 0);
     seg.occluders.assign(L, {});
   }
-  Eigen::MatrixXd& crossBlock(int a, int b, int L, int P) {
+  Mat& crossBlock(int a, int b, int L) {
     int& idx = cross_index[a * L + b];
     if (idx < 0) {
       idx = static_cast<int>(cross.size());
-      cross.push_back(Eigen::MatrixXd::Zero(P, P));
+      cross.push_back(Mat::Zero());
       cross_pairs.emplace_back(a, b);
     }
     return cross[idx];
@@ -104,7 +108,15 @@ void rowSpan(const LinkSetup& L, double y, double delta, double& lo, double& hi)
 
 struct OnePassKernel::Impl {
   int threads = 1;
-  std::vector<BandAcc> bands;
+  std::vector<BandAcc<6>> bands6;
+  std::vector<BandAcc<9>> bands9;
+  template <int P>
+  std::vector<BandAcc<P>>& bands() {
+    if constexpr (P == 6) return bands6;
+    else return bands9;
+  }
+  template <int P>
+  PassOutput run(const PassInput& in, const PassConfig& cfg, bool want_jacobian);
 };
 
 OnePassKernel::OnePassKernel(int threads) : impl_(std::make_unique<Impl>()) {
@@ -114,12 +126,19 @@ OnePassKernel::~OnePassKernel() = default;
 int OnePassKernel::threads() const { return impl_->threads; }
 
 PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool want_jacobian) {
+  const bool affine = !in.warps->empty() && (*in.warps)[0].mode == Deformation::Affine;
+  return affine ? impl_->run<6>(in, cfg, want_jacobian) : impl_->run<9>(in, cfg, want_jacobian);
+}
+
+template <int P>
+PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg, bool want_jacobian) {
+  using Vec = Eigen::Matrix<double, P, 1>;
+  using Mat = Eigen::Matrix<double, P, P>;
   const auto& warps = *in.warps;
   const int L = static_cast<int>(warps.size());
   const int n = in.num_dofs;
   const cv::Rect roi = in.roi & cv::Rect(0, 0, in.image->cols, in.image->rows);
-  const bool affine = !warps.empty() && warps[0].mode == Deformation::Affine;
-  const int P = affine ? 6 : 9;
+  constexpr bool affine = P == 6;
   const double ramp = cfg.ramp_px;
 
   // Per-link setup: half-planes, chain DOFs, Phi.
@@ -165,16 +184,18 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
     S.Phi.resize(P, S.dofs.size());
     for (size_t c = 0; c < S.dofs.size(); ++c) S.Phi.col(c) = full.col(S.dofs[c]);
     S.box = W.bbox & roi;
+    S.orientation = polygonOrientation(W.poly);
   }
 
   const cv::Mat& I = *in.image;
   const cv::Mat* Bimg = in.background && !in.background->empty() ? in.background : nullptr;
   const int nbands = (roi.height + kBandRows - 1) / kBandRows;
-  impl_->bands.resize(nbands);
+  auto& band_acc = bands<P>();
+  band_acc.resize(nbands);
 
   // psi of the region term for layer j at pixel w; returns false off the grid.
   auto regionPsi = [&](const LinkSetup& S, const Eigen::Vector2d& w, bool deriv, float& T,
-                       Eigen::Matrix<double, 9, 1>& psi) {
+                       Vec& psi) {
     const LinkWarp& W = *S.W;
     Eigen::Vector2d s = W.toTemplate(w);
     Eigen::Vector2d gs;
@@ -182,7 +203,7 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
     if (!deriv) return true;
     if (affine) {
       Eigen::Vector2d gw = W.A_inv.transpose() * gs;
-      psi << gw.x() * s.x(), gw.y() * s.x(), gw.x() * s.y(), gw.y() * s.y(), gw.x(), gw.y(), 0, 0, 0;
+      if constexpr (P == 6) psi << gw.x() * s.x(), gw.y() * s.x(), gw.x() * s.y(), gw.y() * s.y(), gw.x(), gw.y();
     } else {
       Eigen::Vector3d p = W.P0 + s.x() * W.Pu + s.y() * W.Pv;
       const double iz = 1.0 / p.z();
@@ -194,12 +215,12 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
       Eigen::Matrix2d dfds = Jp * E;
       Eigen::Vector2d gw = dfds.transpose().inverse() * gs;
       Eigen::Vector3d h = Jp.transpose() * gw;
-      psi << h, s.x() * h, s.y() * h;
+      if constexpr (P == 9) psi << h, s.x() * h, s.y() * h;
     }
     return true;
   };
   // psi of dM/dq * ramp at pixel w (on the soft edge).
-  auto boundaryPsi = [&](const LinkSetup& S, const BoundaryDistance& bd, Eigen::Matrix<double, 9, 1>& psi) {
+  auto boundaryPsi = [&](const LinkSetup& S, const BoundaryDistance& bd, Vec& psi) {
     const LinkWarp& W = *S.W;
     const int a = bd.edge, b = (bd.edge + 1) % static_cast<int>(W.poly.size());
     const Eigen::Vector2d& sa = W.poly_uv[a];
@@ -207,19 +228,134 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
     const Eigen::Vector2d& nn = bd.normal;
     if (affine) {
       Eigen::Vector2d s = (1 - bd.t) * sa + bd.t * sb;
-      psi << nn.x() * s.x(), nn.y() * s.x(), nn.x() * s.y(), nn.y() * s.y(), nn.x(), nn.y(), 0, 0, 0;
+      if constexpr (P == 6) psi << nn.x() * s.x(), nn.y() * s.x(), nn.x() * s.y(), nn.y() * s.y(), nn.x(), nn.y();
     } else {
       Eigen::Vector3d ha = S.vert_jpi[a].transpose() * nn, hb = S.vert_jpi[b].transpose() * nn;
-      Eigen::Matrix<double, 9, 1> pa, pb;
-      pa << ha, sa.x() * ha, sa.y() * ha;
-      pb << hb, sb.x() * hb, sb.y() * hb;
-      psi = (1 - bd.t) * pa + bd.t * pb;
+      if constexpr (P == 9) {
+        Vec pa, pb;
+        pa << ha, sa.x() * ha, sa.y() * ha;
+        pb << hb, sb.x() * hb, sb.y() * hb;
+        psi = (1 - bd.t) * pa + bd.t * pb;
+      }
+    }
+  };
+
+  // The region term over a run of pixels [x0, x1) of row y that see link S
+  // alone. Returns false (nothing added) if a pixel falls off the template
+  // grid, so the caller takes the general path.
+  auto fastSegment = [&](const LinkSetup& S, const float* Irow, int y, int x0, int x1, bool deriv,
+                         BandAcc<P>& acc) {
+    const LinkWarp& W = *S.W;
+    const LinkTemplate& T = *S.T;
+    const double inv_texel = 1.0 / T.texel_mm;
+    const float* val = T.value.ptr<float>(0);
+    const size_t stride = T.value.step1();
+    // Template coordinates along the row: affine s(x) = s0 + x ds; perspective
+    // via homogeneous coordinates.
+    Eigen::Vector3d h0 = W.H_inv * Eigen::Vector3d(x0, y, 1), dh = W.H_inv.col(0);
+    Eigen::Vector2d s0 = W.A_inv * (Eigen::Vector2d(x0, y) - W.A.col(2)), ds = W.A_inv.col(0);
+    // Check the run's ends first (the template grid is convex: a box).
+    auto onGrid = [&](const Eigen::Vector2d& s) {
+      const double fx = (s.x() - T.origin_uv.x()) * inv_texel, fy = (s.y() - T.origin_uv.y()) * inv_texel;
+      return fx >= 0 && fy >= 0 && fx < T.value.cols - 1 && fy < T.value.rows - 1;
+    };
+    auto sAt = [&](int x) -> Eigen::Vector2d {
+      if constexpr (affine) return s0 + double(x - x0) * ds;
+      Eigen::Vector3d h = h0 + double(x - x0) * dh;
+      return h.head<2>() / h.z();
+    };
+    if (!onGrid(sAt(x0)) || !onGrid(sAt(x1 - 1))) return false;
+    Mat& C = acc.C[S.W->link];
+    Vec& beta = acc.beta[S.W->link];
+    const Eigen::Matrix2d AinvT = W.A_inv.transpose();
+    Vec psi;
+    double E = 0, sii = 0, scc = 0, sic = 0;
+    for (int x = x0; x < x1; ++x) {
+      const Eigen::Vector2d s = sAt(x);
+      const double fx = (s.x() - T.origin_uv.x()) * inv_texel, fy = (s.y() - T.origin_uv.y()) * inv_texel;
+      const int ix = static_cast<int>(fx), iy = static_cast<int>(fy);
+      const float* r0 = val + iy * stride + ix;
+      const float* r1 = r0 + stride;
+      const double ax = fx - ix, ay = fy - iy;
+      const double top = r0[0] + ax * (r0[1] - r0[0]);
+      const double bot = r1[0] + ax * (r1[1] - r1[0]);
+      const float Tv = static_cast<float>(top + ay * (bot - top));
+      const double Iv = Irow[x];
+      const double r = Iv - Tv;
+      const double wt = huberWeight(r, cfg.huber_k);
+      E += 0.5 * wt * r * r;
+      sii += Iv * Iv;
+      scc += double(Tv) * Tv;
+      sic += Iv * Tv;
+      if (!deriv) continue;
+      const Eigen::Vector2d gs(((r0[1] - r0[0]) * (1 - ay) + (r1[1] - r1[0]) * ay) * inv_texel,
+                               (bot - top) * inv_texel);
+      if constexpr (affine) {
+        const Eigen::Vector2d gw = AinvT * gs;
+        psi << gw.x() * s.x(), gw.y() * s.x(), gw.x() * s.y(), gw.y() * s.y(), gw.x(), gw.y();
+      } else {
+        const Eigen::Vector3d p = W.P0 + s.x() * W.Pu + s.y() * W.Pv;
+        const double iz = 1.0 / p.z();
+        Eigen::Matrix<double, 2, 3> Jp;
+        Jp << W.fx * iz, 0, -W.fx * p.x() * iz * iz, 0, W.fy * iz, -W.fy * p.y() * iz * iz;
+        Eigen::Matrix<double, 3, 2> Em;
+        Em.col(0) = W.Pu;
+        Em.col(1) = W.Pv;
+        const Eigen::Matrix2d dfds = Jp * Em;
+        const Eigen::Vector2d gw = dfds.transpose().inverse() * gs;
+        const Eigen::Vector3d h = Jp.transpose() * gw;
+        psi << h, s.x() * h, s.y() * h;
+      }
+      C.template selfadjointView<Eigen::Upper>().rankUpdate(psi, wt);
+      beta.noalias() += (wt * r) * psi;
+    }
+    const int len = x1 - x0;
+    acc.E += E;
+    acc.pixels += len;
+    acc.seg.sum_ii += sii;
+    acc.seg.sum_cc += scc;
+    acc.seg.sum_ic += sic;
+    acc.seg.modelled_pixels += len;
+    acc.seg.visible[S.W->link] += len;
+    return true;
+  };
+  // Window areas and occluders of every covering link over a fast-path run.
+  auto segmentStats = [&](const std::vector<int>& cover, const std::vector<Span>& spans, int y, int x0,
+                          int x1, BandAcc<P>& acc) {
+    bool all_inner = true;
+    for (int k : cover) all_inner = all_inner && spans[k].i0 <= x0 && x1 - 1 <= spans[k].i1;
+    if (all_inner) {
+      const double len = x1 - x0;
+      for (size_t k = 0; k < cover.size(); ++k) {
+        acc.seg.area[spans[cover[k]].link] += len;
+        if (k + 1 < cover.size()) acc.seg.occluders[spans[cover[k + 1]].link][spans[cover[k]].link] += len;
+      }
+      return;
+    }
+    double Ms[16];
+    int ids[16];
+    for (int x = x0; x < x1; ++x) {
+      int m = 0;
+      for (int k : cover) {
+        if (m == 16) break;
+        const Span& sp = spans[k];
+        double M = 1;
+        if (!(sp.i0 <= x && x <= sp.i1))
+          M = std::clamp(0.5 + signedDistance(links[sp.link].W->poly, Eigen::Vector2d(x, y), links[sp.link].orientation).d / ramp, 0.0, 1.0);
+        if (M <= 0) continue;
+        Ms[m] = M;
+        ids[m++] = sp.link;
+      }
+      for (int k = 0; k < m; ++k) {
+        acc.seg.area[ids[k]] += Ms[k];
+        if (k + 1 < m) acc.seg.occluders[ids[k + 1]][ids[k]] += Ms[k + 1] * Ms[k];
+      }
     }
   };
 
   auto processBand = [&](int band) {
-    BandAcc& acc = impl_->bands[band];
-    acc.init(L, P);
+    BandAcc<P>& acc = band_acc[band];
+    acc.init(L);
     const int y0 = roi.y + band * kBandRows, y1 = std::min(roi.y + roi.height, y0 + kBandRows);
     std::vector<Span> spans;
     std::vector<int> cuts;
@@ -231,7 +367,7 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
       BoundaryDistance bd;
     };
     std::vector<Lay> stack;
-    Eigen::Matrix<double, 9, 1> psi[8], psib;
+    Vec psi[8], psib;
     float Tv[8];
     double below[8], tau[8];
     int vis_links[8];
@@ -278,6 +414,16 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
         }
         std::sort(cover.begin(), cover.end(),
                   [&](int a, int b) { return links[spans[a].link].rank < links[spans[b].link].rank; });
+        // Fast path: the most visible covering link is fully inside here, so
+        // every pixel sees it alone (M = 1): region term only.
+        const Span& top = spans[cover[0]];
+        if (cfg.windows && top.i0 <= x0 && x1 - 1 <= top.i1) {
+          const LinkSetup& S = links[top.link];
+          if (fastSegment(S, Irow, y, x0, x1, want_jacobian, acc)) {
+            segmentStats(cover, spans, y, x0, x1, acc);
+            continue;
+          }
+        }
         for (int x = x0; x < x1; ++x) {
           const Eigen::Vector2d w(x, y);
           const double Iv = Irow[x];
@@ -288,7 +434,7 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
             const Span& sp = spans[k];
             Lay ly{sp.link, 1.0, false, {}};
             if (!(sp.i0 <= x && x <= sp.i1)) {
-              ly.bd = signedDistance(links[sp.link].W->poly, w);
+              ly.bd = signedDistance(links[sp.link].W->poly, w, links[sp.link].orientation);
               ly.M = std::clamp(0.5 + ly.bd.d / ramp, 0.0, 1.0);
               ly.edge = ly.M > 0 && ly.M < 1;
               if (ly.M <= 0) continue;
@@ -316,9 +462,9 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
               acc.pixels++;
               acc.seg.visible[ly.link] += ly.M;
               if (want_jacobian) {
-                Eigen::Matrix<double, 9, 1> q = ly.M * psi[0];
-                acc.C[ly.link].noalias() += wt * q.head(P) * q.head(P).transpose();
-                acc.beta[ly.link].noalias() += wt * r * q.head(P);
+                Vec q = ly.M * psi[0];
+                acc.C[ly.link].template selfadjointView<Eigen::Upper>().rankUpdate(q, wt);
+                acc.beta[ly.link].noalias() += wt * r * q;
               }
             }
             continue;
@@ -366,12 +512,12 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
           }
           for (int i = 0; i < m; ++i) {
             const int a = stack[vis_links[i]].link;
-            acc.C[a].noalias() += wt * psi[i].head(P) * psi[i].head(P).transpose();
-            acc.beta[a].noalias() += (wt * r) * psi[i].head(P);
+            acc.C[a].template selfadjointView<Eigen::Upper>().rankUpdate(psi[i], wt);
+            acc.beta[a].noalias() += (wt * r) * psi[i];
             for (int k = i + 1; k < m; ++k) {
               const int b = stack[vis_links[k]].link;
-              if (a < b) acc.crossBlock(a, b, L, P).noalias() += wt * psi[i].head(P) * psi[k].head(P).transpose();
-              else acc.crossBlock(b, a, L, P).noalias() += wt * psi[k].head(P) * psi[i].head(P).transpose();
+              if (a < b) acc.crossBlock(a, b, L).noalias() += wt * psi[i] * psi[k].transpose();
+              else acc.crossBlock(b, a, L).noalias() += wt * psi[k] * psi[i].transpose();
             }
           }
         }
@@ -379,7 +525,7 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
     }
   };
 
-  if (impl_->threads <= 1 || nbands < 2) {
+  if (threads <= 1 || nbands < 2) {
     for (int b = 0; b < nbands; ++b) processBand(b);
   } else {
     std::atomic<int> next{0};
@@ -387,7 +533,7 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
       for (int b = next++; b < nbands; b = next++) processBand(b);
     };
     std::vector<std::thread> pool;
-    for (int t = 1; t < impl_->threads; ++t) pool.emplace_back(worker);
+    for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
     worker();
     for (auto& t : pool) t.join();
   }
@@ -398,11 +544,11 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
   out.seg.area.assign(L, 0);
   out.seg.visible.assign(L, 0);
   out.seg.occluders.assign(L, {});
-  std::vector<Eigen::MatrixXd> C(L, Eigen::MatrixXd::Zero(P, P));
-  std::vector<Eigen::VectorXd> beta(L, Eigen::VectorXd::Zero(P));
-  std::map<std::pair<int, int>, Eigen::MatrixXd> cross;
+  std::vector<Mat> C(L, Mat::Zero());
+  std::vector<Vec> beta(L, Vec::Zero());
+  std::map<std::pair<int, int>, Mat> cross;
   for (int b = 0; b < nbands; ++b) {
-    const BandAcc& acc = impl_->bands[b];
+    const BandAcc<P>& acc = band_acc[b];
     out.ne.E += acc.E;
     out.ne.pixels += acc.pixels;
     for (int j = 0; j < L; ++j) {
@@ -430,7 +576,8 @@ PassOutput OnePassKernel::run(const PassInput& in, const PassConfig& cfg, bool w
     for (int j = 0; j < L; ++j) {
       const LinkSetup& S = links[j];
       if (!S.usable || S.dofs.empty()) continue;
-      Eigen::MatrixXd h = S.Phi.transpose() * C[j] * S.Phi;
+      const Mat Cj = C[j].template selfadjointView<Eigen::Upper>();
+      Eigen::MatrixXd h = S.Phi.transpose() * Cj * S.Phi;
       Eigen::VectorXd g = S.Phi.transpose() * beta[j];
       for (size_t a = 0; a < S.dofs.size(); ++a) {
         out.ne.b[S.dofs[a]] += g[a];

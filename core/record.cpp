@@ -5,6 +5,9 @@
 #include <cstring>
 #include <fstream>
 
+#include <stdio_ext.h>
+#include <unistd.h>
+
 #include <nlohmann/json.hpp>
 
 #include "core/error.hpp"
@@ -77,14 +80,17 @@ FrameRecord parseJsonLine(const std::string& line, const std::string& origin) {
   json j;
   try {
     j = json::parse(line);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400 (found by tests/fuzz)
     throw InputError(origin + ": not valid JSON (" + std::string(e.what()) + ")");
   }
   if (!j.is_object()) throw InputError(origin + ": expected a JSON object");
   FrameRecord r;
   const std::string o = origin + ": ";
   if (!j.contains("frame")) throw InputError(o + "frame: missing");
-  r.frame = static_cast<int64_t>(getNum(j["frame"], o + "frame"));
+  // Range-checked before the conversions: out of range they are undefined.
+  const double frame = getNum(j["frame"], o + "frame");
+  if (!(std::abs(frame) < 1e15) || frame != std::floor(frame)) throw InputError(o + "frame: expected a whole number");
+  r.frame = static_cast<int64_t>(frame);
   if (j.contains("t")) r.t = getNum(j["t"], o + "t");
   if (j.contains("state")) {
     if (!j["state"].is_object()) throw InputError(o + "state: expected an object");
@@ -111,7 +117,11 @@ FrameRecord parseJsonLine(const std::string& line, const std::string& origin) {
   if (j.contains("visibility_order") && j["visibility_order"].is_array())
     for (auto& v : j["visibility_order"])
       if (v.is_string()) r.visibility_order.push_back(v.get<std::string>());
-  if (j.contains("iterations") && j["iterations"].is_number()) r.iterations = j["iterations"].get<int>();
+  if (j.contains("iterations") && j["iterations"].is_number()) {
+    const double it = j["iterations"].get<double>();
+    if (!(it >= 0 && it <= 1e9)) throw InputError(o + "iterations: expected a count");
+    r.iterations = static_cast<int>(it);
+  }
   if (j.contains("ms") && j["ms"].is_number()) r.ms = j["ms"].get<double>();
   if (j.contains("lost")) {
     if (!j["lost"].is_boolean()) throw InputError(o + "lost: expected true or false");
@@ -169,10 +179,23 @@ void JsonLinesWriter::write(const FrameRecord& r) { writeRaw(toJsonLine(r)); }
 void JsonLinesWriter::writeRaw(const std::string& s) {
   if (!f_) throw InputError(path_ + ": writer is closed");
   std::string line = s + "\n";
-  // One fwrite + fflush per line: a failure leaves at most this line incomplete,
-  // and that is reported, never silently continued.
-  if (std::fwrite(line.data(), 1, line.size(), f_) != line.size() || std::fflush(f_) != 0)
-    throw InputError(path_ + ": write failed: " + std::strerror(errno));
+  // One fwrite + fflush per line; on a failure (disk full) the file is cut
+  // back to the end of the last complete line, so every line in it parses,
+  // and the failure is reported, never silently continued.
+  const long before = std::ftell(f_);
+  if (std::fwrite(line.data(), 1, line.size(), f_) != line.size() || std::fflush(f_) != 0) {
+    const int err = errno;
+    // Drop what stdio still buffers (fclose would write it after the cut),
+    // then cut; best effort: pipes and character devices cannot be cut.
+    std::FILE* f = f_;
+    f_ = nullptr;
+    __fpurge(f);
+    if (before >= 0 && ::ftruncate(::fileno(f), before) != 0) {
+      // Nothing more to do: the reader reports the incomplete last line.
+    }
+    std::fclose(f);
+    throw InputError(path_ + ": write failed: " + std::strerror(err));
+  }
 }
 
 void JsonLinesWriter::close() {

@@ -17,6 +17,7 @@ using V2 = Eigen::Vector2f;
 using M3 = Eigen::Matrix3f;
 
 constexpr int kForearm = -2;  // label of the forearm stub: a solid, but not a link
+constexpr int kNoLabelFilter = -1000;
 constexpr float kInf = std::numeric_limits<float>::infinity();
 
 // ---------------------------------------------------------------------------
@@ -138,7 +139,7 @@ V3 skinAlbedo(const LinkLook& lk, const V3& pl, const V3& base, float fp_mm) {
   const float m1 = 0.65f * vnoise(pl * (1 / 7.0f), s) + 0.35f * vnoise(pl * (1 / 3.3f), s + 5) - 0.5f;
   const float m2 = keep(1.9f) * (vnoise(pl * (1 / 1.9f), s + 11) - 0.5f);
   const float red = vnoise(pl * (1 / 12.0f), s + 23);
-  V3 c = base * (1.0f + 0.2f * m1 + 0.12f * m2);
+  V3 c = base * (1.0f + 0.2f * m1 + 0.16f * m2);
   c.x() *= 1.0f - 0.09f * red;  // redder patches: less blue and green
   c.y() *= 1.0f - 0.06f * red;
   const float kf = keep(1.3f);
@@ -210,9 +211,9 @@ V3 skinAlbedo(const LinkLook& lk, const V3& pl, const V3& base, float fp_mm) {
   }
   c = c.cwiseProduct(V3(1 - 0.55f * crease, 1 - 0.5f * crease, 1 - 0.38f * crease));
   if (nail > 0) {
-    V3 nail_bgr(0.70f, 0.72f, 0.90f);
+    V3 nail_bgr(0.62f, 0.64f, 0.86f);
     nail_bgr *= 1.0f + 0.06f * m2;
-    nail_bgr = nail_bgr * (1 - lunula) + V3(0.86f, 0.87f, 0.95f) * lunula;
+    nail_bgr = nail_bgr * (1 - 0.6f * lunula) + V3(0.80f, 0.82f, 0.92f) * (0.6f * lunula);
     c = c * (1 - nail) + nail_bgr * nail;
   }
   return c;
@@ -429,12 +430,21 @@ bool intersectPiece(const Piece& pc, const V3& dir, Hit& hit) {
   float s_in = 0, s_out = kInf;
   V3 n_loc(0, 0, 0), p_loc(0, 0, 0);
   const bool need_exit = pc.num_planes > 0;
+  // Quadrics are solved from a ray origin moved next to the solid (the point of
+  // the ray nearest pa): from the camera centre the terms of the quadratic are
+  // ~distance^2 and cancel badly in float at a few metres.
+  const float s0 = (pc.pa - ro).dot(rd);
+  const V3 ro_near = ro + s0 * rd;
   switch (pc.shape) {
     case Shape::RoundCone:
-      if (!roundConeRay(ro, rd, pc.pa, pc.pb, pc.ra, pc.rb, need_exit, s_in, n_loc, s_out)) return false;
+      if (!roundConeRay(ro_near, rd, pc.pa, pc.pb, pc.ra, pc.rb, need_exit, s_in, n_loc, s_out)) return false;
+      s_in += s0;
+      s_out += s0;
       break;
     case Shape::Sphere:
-      if (!sphereRay(ro, rd, pc.pa, pc.ra, s_in, n_loc, s_out)) return false;
+      if (!sphereRay(ro_near, rd, pc.pa, pc.ra, s_in, n_loc, s_out)) return false;
+      s_in += s0;
+      s_out += s0;
       break;
     case Shape::Slab:
       if (!slabRay(*pc.slab, ro, rd, s_in, p_loc)) return false;
@@ -553,15 +563,17 @@ cv::Mat makeBackground(const Camera& cam, const RenderSettings& st, const std::v
     Eigen::Vector3d cc = bg.clutter_centre_camera;
     cc -= nrm * (nrm.dot(cc) - bg.offset_mm);  // onto the plane
     const V2 c0(static_cast<float>((cc - origin).dot(e1)), static_cast<float>((cc - origin).dot(e2)));
-    for (uint32_t i = 0; i < 10; ++i) {
+    // Sizes as seen on a plane ~0.85 m away: blobs 8-20 cm, finger-like strips
+    // 10-18 cm long and 2.5-3.5 cm wide (at that distance they look finger-sized).
+    for (uint32_t i = 0; i < 12; ++i) {
       Blob b;
       const float ang = rnd(100 + i) * 6.2832f;
       b.cs = std::cos(ang);
       b.sn = std::sin(ang);
-      b.capsule = i % 3 == 0;
-      b.c = c0 + V2((rnd(200 + i) - 0.5f) * 460, (rnd(300 + i) - 0.5f) * 340);
-      b.ax = b.capsule ? 30 + 20 * rnd(400 + i) : 18 + 30 * rnd(400 + i);
-      b.ay = b.capsule ? 8 + 3 * rnd(500 + i) : 12 + 22 * rnd(500 + i);
+      b.capsule = i % 2 == 0;
+      b.c = c0 + V2((rnd(200 + i) - 0.5f) * 700, (rnd(300 + i) - 0.5f) * 520);
+      b.ax = b.capsule ? 50 + 40 * rnd(400 + i) : 40 + 60 * rnd(400 + i);
+      b.ay = b.capsule ? 13 + 5 * rnd(500 + i) : 30 + 40 * rnd(500 + i);
       b.tone = 0.85f + 0.25f * rnd(600 + i);
       blobs.push_back(b);
     }
@@ -798,8 +810,8 @@ struct Ctx {
   Scene buildScene(const HandState& state) const;
   V3 shade(const Scene& sc, const Hit& h, const V3& dir, const Lighting& light, const V3& to_light) const;
   void pixelPass(const Scene& sc, const Lighting& light, const cv::Mat& bg_lit, cv::Mat& colour,
-                 TruthCounts* truth) const;
-  Hit castInScene(const Scene& sc, const Eigen::Vector2d& px) const;
+                 TruthCounts* truth, bool want_colour = true) const;
+  Hit castInScene(const Scene& sc, const Eigen::Vector2d& px, int only_label = kNoLabelFilter) const;
 };
 
 Eigen::Affine3d scaledFrame(const Eigen::Isometry3d& camera_T_link, double sz) {
@@ -881,7 +893,9 @@ Scene Ctx::buildScene(const HandState& state) const {
         addCapsuleBound(k, TL);
         sc.pieces.push_back(k);
       }
-      if (st.forearm_length_mm > 0) {
+      // The forearm is not a link: only in full renders (a masked render shows
+      // links alone).
+      if (st.forearm_length_mm > 0 && st.link_mask.empty()) {
         Piece f;
         f.shape = Shape::RoundCone;
         f.label = kForearm;
@@ -975,8 +989,8 @@ V3 Ctx::shade(const Scene& sc, const Hit& h, const V3& dir, const Lighting& ligh
 // other pixels (silhouettes, occlusion edges, creases between pieces) are
 // supersampled with N x N sub-sample rays.
 void Ctx::pixelPass(const Scene& sc, const Lighting& light, const cv::Mat& bg_lit, cv::Mat& colour,
-                    TruthCounts* truth) const {
-  bg_lit.copyTo(colour);
+                    TruthCounts* truth, bool want_colour) const {
+  if (want_colour) bg_lit.copyTo(colour);
   if (sc.x1 < sc.x0) return;
   const int N = std::max(1, st.supersample);
   const float inv = 1.0f / static_cast<float>(N * N);
@@ -1025,6 +1039,7 @@ void Ctx::pixelPass(const Scene& sc, const Lighting& light, const cv::Mat& bg_li
       }
     }
   }
+  if (!want_colour) return;
   auto at = [&](int x, int y) -> const Hit* {
     if (x < sc.x0 || x > sc.x1 || y < sc.y0 || y > sc.y1) return nullptr;
     return &centre[static_cast<size_t>(y - sc.y0) * RW + (x - sc.x0)];
@@ -1068,11 +1083,15 @@ void Ctx::pixelPass(const Scene& sc, const Lighting& light, const cv::Mat& bg_li
   }
 }
 
-Hit Ctx::castInScene(const Scene& sc, const Eigen::Vector2d& px) const {
+Hit Ctx::castInScene(const Scene& sc, const Eigen::Vector2d& px, int only_label) const {
   const int x = static_cast<int>(std::lround(px.x())), y = static_cast<int>(std::lround(px.y()));
   std::vector<int> row, cand(sc.pieces.size() + 1);
   rowPieces(sc, y, row);
-  const int nc = candidates(sc, row, x, y, cand.data());
+  int nc = candidates(sc, row, x, y, cand.data());
+  if (only_label != kNoLabelFilter)
+    nc = static_cast<int>(std::remove_if(cand.begin(), cand.begin() + nc,
+                                         [&](int i) { return sc.pieces[i].label != only_label; }) -
+                          cand.begin());
   return nearestHit(sc, cand.data(), nc, dirAt(px));
 }
 
@@ -1141,7 +1160,7 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
   // over the sub-frame poses and the truth that of `state`.
   TruthCounts tc(H, W, n);
   cv::Mat colour;
-  c.pixelPass(sc, light, bg_lit, colour, &tc);
+  c.pixelPass(sc, light, bg_lit, colour, &tc, blur_states.empty());
   if (!blur_states.empty()) {
     colour = cv::Mat::zeros(H, W, CV_32FC3);
     cv::Mat one;
@@ -1202,11 +1221,14 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
       out.visibility_order.push_back(model_.links[best].name);
     }
   }
-  // Keypoints: visible when what is nearest at the keypoint's pixel is its own
-  // link (or the neighbour sharing the joint), no further in front than the
-  // link's radius; or when nothing lies meaningfully in front of it.
+  // Keypoints: visible when, at the keypoint's pixel, the nearest surface lies
+  // behind the keypoint (nothing in front), or belongs to the link carrying it
+  // or to the neighbour sharing that joint (the forearm counts for the palm's),
+  // or lies within the tolerance of the carrying link's own surface there (a
+  // touching neighbour).
   {
     const Pose pose = forwardKinematics(model_, state);
+    const double tol = settings_.keypoint_depth_tolerance_mm;
     for (const auto& name : model_.keypointNames()) {
       const auto [link, p_link] = model_.keypoint(name);
       const Eigen::Vector3d p = pose.camera_T_link[link] * p_link;
@@ -1215,19 +1237,22 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
         const Eigen::Vector2d px = camera_.project(p);
         if (px.x() >= -0.5 && px.y() >= -0.5 && px.x() < W - 0.5 && px.y() < H - 0.5) {
           const Hit h = c.castInScene(sc, px);
-          const double tol = settings_.keypoint_depth_tolerance_mm;
           if (h.piece < 0 || h.t >= p.z() - tol) {
             vis = true;
           } else {
             const int hl = sc.pieces[h.piece].label;
             const Link& lk = model_.links[link];
-            bool allowed = hl == link;
-            if (hl >= 0 && !allowed) {
-              if (hl == lk.parent && p_link.norm() < 1e-6) allowed = true;
-              if (model_.links[hl].parent == link && (model_.links[hl].anchor_mm - p_link).norm() < 1e-6) allowed = true;
+            bool neighbour = hl == link || (hl == kForearm && lk.parent < 0);
+            if (hl >= 0 && hl != link) {
+              if (hl == lk.parent && p_link.norm() < 1e-6) neighbour = true;
+              if (model_.links[hl].parent == link && (model_.links[hl].anchor_mm - p_link).norm() < 1e-6)
+                neighbour = true;
             }
-            const double radius = lk.parent < 0 ? lk.thickness_mm / 2 : std::max(lk.width_base_mm, lk.width_tip_mm) / 2;
-            vis = allowed && h.t >= p.z() - radius - tol;
+            if (!neighbour) {
+              const Hit own = c.castInScene(sc, px, link);
+              neighbour = own.piece >= 0 && own.t <= h.t + tol;
+            }
+            vis = neighbour;
           }
         }
       }

@@ -60,7 +60,8 @@ struct RenderSettings {
   double forearm_length_mm = 0;  // a forearm stub from the wrist (not a link); 0 = none
   // Tests: a flat albedo (BGR, 0..1) per link instead of skin; empty = skin.
   std::vector<cv::Vec3f> flat_link_bgr;
-  // Render only the links marked true (empty = all): "the link rendered alone".
+  // Render only the links marked true (empty = all, with the forearm): "the link
+  // rendered alone" (the forearm is left out of masked renders).
   std::vector<bool> link_mask;
   // A keypoint is visible when the nearest surface at its pixel belongs to its
   // link (or the neighbour sharing the joint) and lies no further in front of

@@ -3,12 +3,15 @@
 #include <cmath>
 
 #include "core/error.hpp"
+#include "core/yaml_util.hpp"
 
 namespace digiteyes {
 
 bool LinkTemplate::sample(const Eigen::Vector2d& s, float& v, Eigen::Vector2d* grad) const {
   const double fx = (s.x() - origin_uv.x()) / texel_mm;
   const double fy = (s.y() - origin_uv.y()) / texel_mm;
+  // In doubles first: far outside (or NaN) the int conversion below is undefined.
+  if (!(fx >= 0 && fy >= 0 && fx < value.cols && fy < value.rows)) return false;
   const int x0 = static_cast<int>(std::floor(fx)), y0 = static_cast<int>(std::floor(fy));
   if (x0 < 0 || y0 < 0 || x0 + 1 >= value.cols || y0 + 1 >= value.rows) return false;
   const float* r0 = value.ptr<float>(y0) + x0;
@@ -62,7 +65,19 @@ void saveTemplates(const TemplateSet& t, const std::string& path) {
 TemplateSet loadTemplates(const std::string& path) {
   TemplateSet t;
   try {
-    cv::FileStorage fs(path, cv::FileStorage::READ);
+    // Uncompressed files are checked before OpenCV parses them (checkYamlShape)
+    // and parsed as YAML only: OpenCV would otherwise pick its XML or JSON
+    // parser from the content.
+    cv::FileStorage fs;
+    if (path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0) {
+      fs.open(path, cv::FileStorage::READ);
+    } else {
+      const std::string text = readTextFile(path);
+      if (text.rfind("%YAML", 0) != 0)
+        throw InputError(path + ": not a digiteyes template file (expected the YAML that --templates-out writes)");
+      checkYamlShape(text, path);
+      fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
+    }
     if (!fs.isOpened()) throw InputError(path + ": cannot open template file");
     if (fs["digiteyes_templates"].empty()) throw InputError(path + ": not a digiteyes template file");
     fs["model"] >> t.model_name;
@@ -72,7 +87,10 @@ TemplateSet loadTemplates(const std::string& path) {
     if (!levels.isSeq() || levels.size() == 0) throw InputError(path + ": levels: missing or empty");
     for (size_t l = 0; l < levels.size(); ++l) {
       TemplateLevel lv;
-      levels[static_cast<int>(l)]["background"] >> lv.background;
+      lv.background = readMatrix(levels[static_cast<int>(l)]["background"],
+                                 path + ": levels[" + std::to_string(l) + "].background");
+      if (!lv.background.empty() && lv.background.type() != CV_32F)
+        throw InputError(path + ": levels[" + std::to_string(l) + "].background: expected a CV_32F image");
       cv::FileNode links = levels[static_cast<int>(l)]["links"];
       if (!links.isSeq()) throw InputError(path + ": levels[" + std::to_string(l) + "].links: missing");
       for (size_t j = 0; j < links.size(); ++j) {
@@ -87,9 +105,12 @@ TemplateSet loadTemplates(const std::string& path) {
           std::vector<double> d;
           n["view"] >> d;
           if (d.size() == 3) v.view_dir_link = {d[0], d[1], d[2]};
-          n["value"] >> v.value;
-          n["valid"] >> v.valid;
+          if (!v.origin_uv.allFinite() || !v.view_dir_link.allFinite() || v.view_dir_link.norm() < 1e-9)
+            throw InputError(path + ": levels[" + std::to_string(l) + "].links[" + std::to_string(j) +
+                             "]: origin_u, origin_v and view must be finite (view not zero)");
           const std::string where = path + ": levels[" + std::to_string(l) + "].links[" + std::to_string(j) + "]";
+          v.value = readMatrix(n["value"], where + ".value");
+          v.valid = readMatrix(n["valid"], where + ".valid");
           if (v.value.type() != CV_32F || v.valid.type() != CV_8U || v.value.size() != v.valid.size() ||
               v.value.rows < 2 || v.value.cols < 2)
             throw InputError(where + ": value/valid must be matching CV_32F/CV_8U images of at least 2x2");
@@ -105,8 +126,37 @@ TemplateSet loadTemplates(const std::string& path) {
     }
   } catch (const cv::Exception& e) {
     throw InputError(path + ": unreadable template file (" + e.err + ")");
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::exception& e) {  // OpenCV's parser also throws std::length_error, bad_alloc
+    throw InputError(path + ": unreadable template file (" + e.what() + ")");
   }
   return t;
+}
+
+void checkTemplatesFit(const TemplateSet& t, int num_links, int width, int height, int levels,
+                       const std::string& origin) {
+  const std::string o = origin + ": ";
+  if (t.image_width != width || t.image_height != height)
+    throw InputError(o + "templates were captured at " + std::to_string(t.image_width) + "x" +
+                     std::to_string(t.image_height) + ", the camera is " + std::to_string(width) + "x" +
+                     std::to_string(height));
+  if (static_cast<int>(t.levels.size()) < levels)
+    throw InputError(o + "templates have " + std::to_string(t.levels.size()) + " pyramid level(s), the tracker uses " +
+                     std::to_string(levels) + " (--pyramid)");
+  int w = width, h = height;  // cv::pyrDown's sizes, level by level
+  for (int l = 0; l < levels; ++l) {
+    const TemplateLevel& lv = t.levels[l];
+    if (static_cast<int>(lv.views.size()) != num_links)
+      throw InputError(o + "templates for " + std::to_string(lv.views.size()) + " links, the model has " +
+                       std::to_string(num_links) + " (another model?)");
+    if (!lv.background.empty() && (lv.background.cols != w || lv.background.rows != h))
+      throw InputError(o + "levels[" + std::to_string(l) + "].background: " + std::to_string(lv.background.cols) +
+                       "x" + std::to_string(lv.background.rows) + ", expected " + std::to_string(w) + "x" +
+                       std::to_string(h));
+    w = (w + 1) / 2;
+    h = (h + 1) / 2;
+  }
 }
 
 }  // namespace digiteyes

@@ -45,5 +45,10 @@ struct TemplateSet {
 // errors throw InputError naming the file and what is wrong.
 void saveTemplates(const TemplateSet& t, const std::string& path);
 TemplateSet loadTemplates(const std::string& path);
+// What loadTemplates cannot know: that the set fits the tracker it is given
+// to (a link count, the camera's image size, at least `levels` pyramid levels,
+// backgrounds of each level's size). Throws InputError naming `origin`.
+void checkTemplatesFit(const TemplateSet& t, int num_links, int width, int height, int levels,
+                       const std::string& origin);
 
 }  // namespace digiteyes

@@ -101,7 +101,7 @@ void Tracker::filterFrame(const cv::Mat& image, const HandState& around) {
   log_.resize(pyr_.size());
   roi_.resize(pyr_.size());
   // The region the hand can reach: its templates' boxes at `around`, plus a margin.
-  auto warps = computeWarps(model_, pinhole_, around, cfg_.deformation, cfg_.pass_config.ramp_px);
+  auto warps = computeWarps(model_, pinhole_, around, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
   cv::Rect box;
   for (const auto& w : warps)
     if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
@@ -121,6 +121,16 @@ void Tracker::filterFrame(const cv::Mat& image, const HandState& around) {
 
 void Tracker::initialise(const cv::Mat& image, const HandState& state) {
   setState(state);
+  {
+    const Pose pose = forwardKinematics(model_, state);
+    plane_z_.assign(model_.links.size(), 0.0);
+    for (size_t j = 0; j < model_.links.size(); ++j) {
+      const Eigen::Vector3d z = pose.camera_T_link[j].linear().col(2);
+      const Eigen::Vector3d to_camera = -pose.camera_T_link[j].translation();
+      const double side = z.dot(to_camera) >= 0 ? 1.0 : -1.0;
+      plane_z_[j] = side * cfg_.surface_offset * 0.5 * model_.links[j].thickness_mm;
+    }
+  }
   // Capture over the whole image so that every texel sees real filtered pixels.
   const int saved_margin = cfg_.roi_margin_px;
   cfg_.roi_margin_px = std::max(saved_margin, 64);
@@ -134,7 +144,7 @@ void Tracker::initialise(const cv::Mat& image, const HandState& state) {
   const std::vector<int> order = orderFor(state, Eigen::VectorXd::Zero(model_.numDofs()));
   for (size_t l = 0; l < pyr_.size(); ++l) {
     captureLevel(model_, level_cams_[l], state, cfg_.deformation, log_[l], order, cfg_.pass_config.ramp_px,
-                 cfg_.capture, templates_.levels[l]);
+                 cfg_.capture, templates_.levels[l], nullptr, &plane_z_);
     if (cfg_.background_template) templates_.levels[l].background = log_[l].clone();
   }
   prev_order_ = order;
@@ -172,7 +182,7 @@ void Tracker::prepare(const cv::Mat& image, const HandState& around) { filterFra
 
 PassOutput Tracker::evaluate(const HandState& s, int level, bool jacobian,
                              const std::vector<int>* given_order) const {
-  auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px);
+  auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
   std::vector<int> order = given_order ? *given_order : orderFor(s, Eigen::VectorXd::Zero(model_.numDofs()));
   return runPass(passInput(warps, level, order, s), jacobian);
 }
@@ -182,9 +192,14 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
   const int n = model_.numDofs();
   const int jo = model_.jointOffset();
   double lambda = cfg_.lm_lambda;
+  Eigen::VectorXd prior_w;  // fixed per level so energies stay comparable
+  auto priorEnergy = [&](const HandState& st) {
+    Eigen::VectorXd d = stateDifference(model_, prior_state_, st);
+    return 0.5 * (prior_w.array() * d.array().square()).sum();
+  };
   for (int it = 0; it < iterations; ++it) {
     auto t0 = Clock::now();
-    auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px);
+    auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
     PassOutput po = runPass(passInput(warps, level, order, s), true);
     out.passes++;
     out.timings.pass_ms += msSince(t0);
@@ -193,6 +208,26 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
     Eigen::MatrixXd H = po.ne.fullH();
     Eigen::VectorXd b = po.ne.b;
     if (po.ne.pixels == 0 || !H.allFinite() || !b.allFinite()) break;
+    if (prior_w.size() == 0) {
+      prior_w = Eigen::VectorXd::Zero(n);
+      auto classMean = [&](int from, int count) {
+        double sum = 0;
+        int c = 0;
+        for (int k = from; k < from + count; ++k)
+          if (H(k, k) > 0) sum += H(k, k), ++c;
+        return c ? sum / c : 0.0;
+      };
+      if (model_.palm_rotation_free) prior_w.segment<3>(model_.rotationOffset()).setConstant(cfg_.temporal_prior * classMean(model_.rotationOffset(), 3));
+      if (model_.palm_translation_free) prior_w.segment<3>(model_.translationOffset()).setConstant(cfg_.temporal_prior * classMean(model_.translationOffset(), 3));
+      const int nj = static_cast<int>(model_.joints.size());
+      prior_w.segment(jo, nj).setConstant(cfg_.temporal_prior * classMean(jo, nj));
+    }
+    const double E_now = po.ne.E + priorEnergy(s);
+    {
+      Eigen::VectorXd d = stateDifference(model_, prior_state_, s);
+      H.diagonal() += prior_w;
+      b += (prior_w.array() * d.array()).matrix();
+    }
     // Joint limits: a joint at a limit that the gradient pushes further out is
     // held (active set); the step of the others is then clamped by applyUpdate.
     std::vector<bool> fixed(n, false);
@@ -241,11 +276,11 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
         }
         HandState trial = applyUpdate(model_, s, d);
         auto t2 = Clock::now();
-        auto tw = computeWarps(model_, level_cams_[level], trial, cfg_.deformation, cfg_.pass_config.ramp_px);
+        auto tw = computeWarps(model_, level_cams_[level], trial, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
         PassOutput pt = runPass(passInput(tw, level, order, trial), false);
         out.passes++;
         out.timings.pass_ms += msSince(t2);
-        if (pt.ne.E < po.ne.E) {
+        if (pt.ne.E + priorEnergy(trial) < E_now) {
           next = trial;
           accepted = true;
           lambda = std::max(lambda / 3, 1e-6);
@@ -289,6 +324,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   }
   prev_order_ = out.order;
 
+  prior_state_ = start;
   HandState s = start;
   const int levels = static_cast<int>(log_.size());
   for (int l = levels - 1; l >= 0; --l)
@@ -296,7 +332,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
 
   // Final evaluation at level 0: residual, segmentation, confidence.
   t0 = Clock::now();
-  auto warps = computeWarps(model_, level_cams_[0], s, cfg_.deformation, cfg_.pass_config.ramp_px);
+  auto warps = computeWarps(model_, level_cams_[0], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
   PassOutput fin = runPass(passInput(warps, 0, out.order, s), false);
   out.passes++;
   out.timings.pass_ms += msSince(t0);
@@ -317,6 +353,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     have_prev_ = false;
   } else {
     if (lost_) out.events.push_back("regained");
+    if (cfg_.template_views) maybeAddViews(s, out);
     lost_ = false;
     prev_state_ = state_;
     have_prev_ = true;
@@ -327,7 +364,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   // Keypoint visibility: occluded when a link other than its own (or a
   // neighbour along its chain) is on top at its pixel.
   const Pose pose = forwardKinematics(model_, out.state);
-  auto wfin = out.lost ? computeWarps(model_, level_cams_[0], out.state, cfg_.deformation, cfg_.pass_config.ramp_px) : warps;
+  auto wfin = out.lost ? computeWarps(model_, level_cams_[0], out.state, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_) : warps;
   for (const auto& name : model_.keypointNames()) {
     auto [link, p] = model_.keypoint(name);
     Eigen::Vector3d pc = pose.camera_T_link[link] * p;
@@ -341,6 +378,29 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   }
   out.timings.total_ms = msSince(t_start);
   return out;
+}
+
+void Tracker::maybeAddViews(const HandState& s, const TrackOutput& out) {
+  if (out.confidence < cfg_.view_min_confidence) return;
+  const Pose pose = forwardKinematics(model_, s);
+  std::vector<bool> add(model_.links.size(), false);
+  bool any = false;
+  const double cos_step = std::cos(cfg_.view_step_deg * M_PI / 180.0);
+  for (size_t j = 0; j < model_.links.size(); ++j) {
+    const auto& views = templates_.levels[0].views[j];
+    if (views.empty() || static_cast<int>(views.size()) >= cfg_.max_views) continue;
+    const double area = out.seg.area[j];
+    if (area < 30 || out.seg.visible[j] < cfg_.view_min_visible * area) continue;
+    Eigen::Vector3d dir = pose.camera_T_link[j].linear().transpose() * pose.camera_T_link[j].translation().normalized();
+    double best = -2;
+    for (const auto& v : views) best = std::max(best, v.view_dir_link.normalized().dot(dir));
+    if (best < cos_step) add[j] = any = true;
+  }
+  if (!any) return;
+  // The filtered frame is still the current one; its roi covers the hand.
+  for (size_t l = 0; l < log_.size(); ++l)
+    captureLevel(model_, level_cams_[l], s, cfg_.deformation, log_[l], out.order, cfg_.pass_config.ramp_px,
+                 cfg_.capture, templates_.levels[l], &add, &plane_z_);
 }
 
 FrameRecord Tracker::record(const TrackOutput& out, int64_t frame, double t_s) const {

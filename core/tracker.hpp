@@ -40,6 +40,15 @@ struct TrackerConfig {
   double gd_step = 0.5;          // gradient descent step (per DOF, scaled by diag(J^T J))
   double lm_lambda = 1e-2;       // initial Levenberg-Marquardt damping
   double convergence = 1e-4;     // stop when the scaled step is below this
+  // Temporal prior toward the predicted state: per DOF class (palm rotation,
+  // palm translation, joints), this fraction of the class's mean image
+  // curvature. Keeps DOFs the image barely sees (hidden links) where the
+  // motion model puts them instead of letting them wander.
+  double temporal_prior = 0.02;
+  // Template planes on the skin the camera sees: each link's plane is moved
+  // along its z axis by this fraction of half its thickness, toward the camera
+  // at initialisation (0 = planes through the bone axes, as in the report).
+  double surface_offset = 1.0;
   Deformation deformation = Deformation::Perspective;
   PassKind pass = PassKind::OnePass;
   int threads = 1;               // one-pass row bands in parallel (results do not depend on it)
@@ -50,6 +59,14 @@ struct TrackerConfig {
   double predict_damping = 0.8;
   int roi_margin_px = 24;        // around the predicted hand, level 0
   bool background_template = false;  // capture I_b from the initial frame
+  // Several views per link (method.md §2): when a well-tracked, mostly visible
+  // link is seen from a direction more than view_step_deg from all its views,
+  // a new view is captured from the current frame at the tracked state.
+  bool template_views = true;
+  double view_step_deg = 20;
+  int max_views = 8;
+  double view_min_visible = 0.7;
+  double view_min_confidence = 0.6;
   // Loss detection: normalised correlation of image and composite, and the
   // visible fraction of the template area.
   double lost_confidence = 0.25;
@@ -95,6 +112,8 @@ class Tracker {
   const Camera& camera() const { return camera_; }
   const TrackerConfig& config() const { return cfg_; }
   bool initialised() const { return !templates_.empty(); }
+  // Per-link template plane offsets along z (mm), fixed at initialise().
+  const std::vector<double>& planeOffsets() const { return plane_z_; }
 
   // Tracks one frame (8-bit BGR or gray, the camera's size; InputError otherwise).
   TrackOutput track(const cv::Mat& image);
@@ -113,6 +132,7 @@ class Tracker {
 
  private:
   void filterFrame(const cv::Mat& image, const HandState& around);
+  void maybeAddViews(const HandState& s, const TrackOutput& out);
   PassInput passInput(const std::vector<LinkWarp>& warps, int level, const std::vector<int>& order,
                       const HandState& s) const;
   PassOutput runPass(const PassInput& in, bool jacobian) const;
@@ -125,9 +145,11 @@ class Tracker {
   TrackerConfig cfg_;
   TemplateSet templates_;
   HandState state_, prev_state_, last_good_;
+  HandState prior_state_;  // the frame's predicted state (temporal prior)
   bool have_prev_ = false;
   bool lost_ = false;
   std::vector<int> prev_order_;
+  std::vector<double> plane_z_;
   cv::Mat undistort_x_, undistort_y_;
   cv::Mat gray_;
   std::vector<cv::Mat> pyr_, log_;

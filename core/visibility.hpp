@@ -43,13 +43,13 @@ const char* relationName(Relation r);  // "disjoint", "A>>B", "B>>A", "ambiguous
 
 // Which test decided a link pair (for logs, events and docs/visibility.md).
 enum class VisibilityRule : uint8_t {
-  Extent,        // App. A Overlap-Extent: the motion images' image extents do not meet
-  Revolute,      // Eq. 5: the two links share a revolute joint
-  WithinChain,   // Eq. 6: two links of one planar convex chain, from the joints between them
-  ChainPlanes,   // Fig. 7 (a)/(b): the chains' planes (slabs) separate them
-  PalmVolume,    // Sec. 3.3: the chain lies wholly in front of / behind the palm plane
+  Extent,          // App. A Overlap-Extent: the motion images' image extents do not meet
+  Revolute,        // Eq. 5: the two links share a revolute joint
+  WithinChain,     // Eq. 6: two links of one planar convex chain, from the joints between them
+  ChainPlanes,     // Fig. 7 (a)/(b): the chains' planes (slabs) separate them
+  PalmVolume,      // Sec. 3.3: the chain lies wholly in front of / behind the palm plane
   TemplatePlanes,  // App. A Will-Occlude for two planar templates (Fig. 7 (c)/(d) at link level)
-  Culled,        // a link outside the image or behind the camera
+  Culled,          // a link outside the image or behind the camera
 };
 const char* ruleName(VisibilityRule r);
 
@@ -88,9 +88,14 @@ RevoluteView revoluteView(const Eigen::Vector3d& joint_axis, const Eigen::Vector
                           const Eigen::Vector3d& a_direction, const Eigen::Vector3d& b_direction,
                           const Eigen::Vector3d& camera_centre = Eigen::Vector3d::Zero());
 // Eq. 5. I_j = [theta_j_lo, theta_j_hi] (may run past +-pi; taken modulo 2 pi),
-// I_v = theta_v0 +- d_v, I_n = theta_n0 +- d_n. A is the fixed link.
+// I_v = theta_v0 +- d_v, I_n = theta_n0 +- d_n. A is the fixed link. The report
+// assumes each template lies on its own side of the joint line; a_crosses /
+// b_crosses say that part of A's / B's template lies past it (the palm past a
+// knuckle, a spun thumb phalanx): those parts lie in the half-planes -A / -B,
+// which are ordered in the quadrants Eq. 5 calls disjoint (docs/visibility.md).
 Relation revoluteRelation(double theta_j_lo, double theta_j_hi, double theta_v0, double d_v,
-                          double theta_n0, double d_n, double phi_n);
+                          double theta_n0, double d_n, double phi_n, bool a_crosses = false,
+                          bool b_crosses = false);
 
 // --- Eq. 6: links 1 and 3 of a planar convex chain ---------------------------
 // From the two joint relations r12 (1 vs 2) and r23 (2 vs 3), the relation of 1
@@ -133,7 +138,8 @@ ChainPairResult chainPlanesRelation(const PlaneTestInput& plane1, const PlaneTes
 // through chain 1 (the convex hull of its points in the plane), chain 1 comes
 // first (returns AOccludesB), else chain 2 (BOccludesA). Disjoint if chain 2
 // does not pierce the plane. Diagnostic; the graph uses the template test.
-Relation fig7dRule(const Eigen::Vector3d& plane_normal, const std::vector<Eigen::Vector3d>& chain1_points,
+Relation fig7dRule(const Eigen::Vector3d& plane_normal,
+                   const std::vector<Eigen::Vector3d>& chain1_points,
                    const std::vector<Eigen::Vector3d>& chain2_polyline,
                    const Eigen::Vector3d& camera_centre = Eigen::Vector3d::Zero());
 
@@ -145,14 +151,17 @@ struct OcclusionEdge {
 struct OcclusionAmbiguity {
   int a = -1, b = -1;  // a < b
   VisibilityRule rule = VisibilityRule::Extent;
+  // Image area (pixels) where the two template outlines overlap at the current
+  // state: 0 means the choice cannot change this frame's composite.
+  double overlap_px = 0;
 };
 // Chain-level diagnostics for one frame (Fig. 7 and the palm volume).
 struct ChainPairInfo {
-  std::string chain_a, chain_b;  // chain_a == root link's chain for the palm test
-  bool palm = false;             // palm vs chain_b
-  ChainCase kase = ChainCase::BothCross;  // Fig. 7 case (chain pairs)
+  std::string chain_a, chain_b;             // chain_a == root link's chain for the palm test
+  bool palm = false;                        // palm vs chain_b
+  ChainCase kase = ChainCase::BothCross;    // Fig. 7 case (chain pairs)
   Relation relation = Relation::Ambiguous;  // at chain level, before template tests
-  bool tip_in_swept_volume = false;  // palm test: the chain tip lies in the palm's swept volume
+  bool tip_in_swept_volume = false;     // palm test: the chain tip lies in the palm's swept volume
   Relation fig7d = Relation::Disjoint;  // chain pairs in case (c): the report's line test
 };
 
@@ -161,10 +170,16 @@ struct VisibilityOrder {
   std::vector<int> order;  // link indices, most visible first
   std::vector<OcclusionEdge> edges;
   std::vector<OcclusionAmbiguity> ambiguities;
-  std::vector<std::vector<int>> cycles;  // strongly connected sets of links (no order exists)
+  // Occlusion cycles (Fig. 11): strongly connected sets of links. `cycles` are
+  // those of the graph over the motion interval (no order holds for all of it);
+  // `current_cycles` those left among pairs whose outlines overlap now (no order
+  // holds even for this state). With cycles, `order` sorts only the edges of
+  // overlapping pairs (and is the DFS order if those are acyclic).
+  std::vector<std::vector<int>> cycles;
+  std::vector<std::vector<int>> current_cycles;
   std::vector<ChainPairInfo> chains;
-  std::vector<uint8_t> relation;          // num_links^2: relation(a, b) bits
-  std::vector<uint8_t> rule;              // num_links^2: VisibilityRule per pair
+  std::vector<uint8_t> relation;  // num_links^2: relation(a, b) bits
+  std::vector<uint8_t> rule;      // num_links^2: VisibilityRule per pair
 
   Relation relationOf(int a, int b) const {
     return static_cast<Relation>(relation[static_cast<size_t>(a) * num_links + b]);
@@ -191,8 +206,9 @@ class VisibilityAnalyzer {
   // pairs the graph leaves free keep their previous relative order (so the order
   // changes only when an occlusion event forces it). Throws InputError on a
   // velocity of the wrong size or non-finite input.
-  VisibilityOrder compute(const Camera& camera, const HandState& state, const Eigen::VectorXd& velocity,
-                          const Pose* pose = nullptr, const VisibilityOrder* previous = nullptr);
+  VisibilityOrder compute(const Camera& camera, const HandState& state,
+                          const Eigen::VectorXd& velocity, const Pose* pose = nullptr,
+                          const VisibilityOrder* previous = nullptr);
 
   const HandModel& model() const;
   const VisibilityConfig& config() const;
@@ -207,12 +223,49 @@ class VisibilityAnalyzer {
 
 // One-shot convenience (rebuilds the per-model data each call; the tracker
 // should keep a VisibilityAnalyzer or use makeVisibilityOrderFn).
-VisibilityOrder computeVisibility(const HandModel& model, const Camera& camera, const HandState& state,
-                                  const Eigen::VectorXd& velocity, const VisibilityConfig& config = {});
+VisibilityOrder computeVisibility(const HandModel& model, const Camera& camera,
+                                  const HandState& state, const Eigen::VectorXd& velocity,
+                                  const VisibilityConfig& config = {});
 
-// For TrackerConfig::order_fn: a callable owning one analyzer and last frame's
-// result (stable tie-breaks). Call it from one thread only.
-std::function<std::vector<int>(const HandModel&, const Camera&, const HandState&, const Eigen::VectorXd&)>
+// --- Occlusion events ----------------------------------------------------------
+struct OcclusionEvent {
+  bool order_changed = false;
+  bool graph_changed = false;
+  std::vector<std::pair<int, int>>
+      swapped;  // (now first, now second), pairs with an edge or ambiguity
+  std::vector<OcclusionEdge> edges_added, edges_removed;
+  std::vector<std::pair<int, int>> ambiguities_added, ambiguities_removed;
+  std::string description;  // one line for the log and the JSON "events"; empty if nothing changed
+  bool happened() const { return order_changed || graph_changed; }
+};
+OcclusionEvent occlusionEvent(const HandModel& model, const VisibilityOrder& previous,
+                              const VisibilityOrder& current);
+
+// The per-frame use: keeps last frame's result as the tie-break for the next
+// and the event between them. One instance per thread (the tracker thread).
+class VisibilitySequence {
+ public:
+  explicit VisibilitySequence(const HandModel& model, const VisibilityConfig& config = {});
+  const VisibilityOrder& update(const Camera& camera, const HandState& state,
+                                const Eigen::VectorXd& velocity, const Pose* pose = nullptr);
+  const VisibilityOrder& current() const { return current_; }
+  // Between the last two update() calls; empty after the first.
+  const OcclusionEvent& lastEvent() const { return event_; }
+  void reset();  // forget the previous frame (after a loss / re-initialisation)
+  const HandModel& model() const { return analyzer_.model(); }
+  VisibilityAnalyzer& analyzer() { return analyzer_; }
+
+ private:
+  VisibilityAnalyzer analyzer_;
+  VisibilityOrder current_;
+  OcclusionEvent event_;
+  bool have_ = false;
+};
+
+// For TrackerConfig::order_fn: a callable owning one VisibilitySequence (stable
+// tie-breaks across frames). Call it from one thread only.
+std::function<std::vector<int>(const HandModel&, const Camera&, const HandState&,
+                               const Eigen::VectorXd&)>
 makeVisibilityOrderFn(const HandModel& model, const VisibilityConfig& config = {});
 
 // Depth-first topological sort of App. A over n vertices, visiting roots and
@@ -230,19 +283,6 @@ std::vector<std::vector<int>> occlusionCycles(int n, const std::vector<Occlusion
 std::optional<std::vector<int>> alternativeOrder(const VisibilityOrder& v, int a, int b);
 // One alternative per ambiguity (those that exist), in v.ambiguities order.
 std::vector<std::vector<int>> alternativeOrders(const VisibilityOrder& v);
-
-// --- Occlusion events ----------------------------------------------------------
-struct OcclusionEvent {
-  bool order_changed = false;
-  bool graph_changed = false;
-  std::vector<std::pair<int, int>> swapped;  // (now first, now second), pairs with an edge or ambiguity
-  std::vector<OcclusionEdge> edges_added, edges_removed;
-  std::vector<std::pair<int, int>> ambiguities_added, ambiguities_removed;
-  std::string description;  // one line for the log and the JSON "events"; empty if nothing changed
-  bool happened() const { return order_changed || graph_changed; }
-};
-OcclusionEvent occlusionEvent(const HandModel& model, const VisibilityOrder& previous,
-                              const VisibilityOrder& current);
 
 std::vector<std::string> orderNames(const HandModel& model, const std::vector<int>& order);
 

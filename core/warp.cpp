@@ -43,7 +43,7 @@ void LinkWarp::dfdq(const Eigen::Vector2d& s, Matrix2X& out) const {
 }
 
 std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, const HandState& state,
-                                   Deformation mode, double ramp_px) {
+                                   Deformation mode, double ramp_px, const std::vector<double>* plane_z_mm) {
   const Pose pose = forwardKinematics(model, state);
   const int n = model.numDofs();
   std::vector<LinkWarp> warps(model.links.size());
@@ -58,7 +58,8 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
     w.fy = pin.fy;
     w.cx = pin.cx;
     w.cy = pin.cy;
-    const Eigen::Isometry3d& T = pose.camera_T_link[j];
+    Eigen::Isometry3d T = pose.camera_T_link[j];
+    if (plane_z_mm && j < plane_z_mm->size()) T.translation() += T.linear().col(2) * (*plane_z_mm)[j];
     w.P0 = T.translation();
     w.Pu = T.linear().col(0);
     w.Pv = T.linear().col(1);
@@ -89,7 +90,9 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
       AffineSupport sup{(lo + hi) / 2, std::max((hi.x() - lo.x()) / 2, 1.0),
                         std::max((hi.y() - lo.y()) / 2, 1.0)};
       Eigen::Matrix<double, 6, Eigen::Dynamic> dA;
-      AffineMap am = linkAffine(model, state, pose, pin, static_cast<int>(j), sup, &dA);
+      Pose shifted = pose;
+      shifted.camera_T_link[j] = T;
+      AffineMap am = linkAffine(model, state, shifted, pin, static_cast<int>(j), sup, &dA);
       w.A = am.A;
       if (std::abs(w.A.leftCols<2>().determinant()) < 1e-9) continue;
       w.A_inv = w.A.leftCols<2>().inverse();
@@ -117,7 +120,15 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
   return warps;
 }
 
-BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w) {
+double polygonOrientation(const std::vector<Eigen::Vector2d>& poly) {
+  double area2 = 0;
+  const size_t n = poly.size();
+  for (size_t i = 0, k = n - 1; i < n; k = i++) area2 += poly[k].x() * poly[i].y() - poly[i].x() * poly[k].y();
+  return area2 > 0 ? 1.0 : -1.0;
+}
+
+BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w,
+                                double orientation) {
   BoundaryDistance best;
   double best_d2 = std::numeric_limits<double>::infinity();
   bool inside = false;
@@ -153,9 +164,8 @@ BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const 
   } else {
     Eigen::Vector2d e = (b - a).normalized();
     // Outward normal from the polygon's orientation (shoelace sign).
-    double area2 = 0;
-    for (size_t i = 0, k = n - 1; i < n; k = i++) area2 += poly[k].x() * poly[i].y() - poly[i].x() * poly[k].y();
-    Eigen::Vector2d nrm = area2 > 0 ? Eigen::Vector2d(e.y(), -e.x()) : Eigen::Vector2d(-e.y(), e.x());
+    if (orientation == 0) orientation = polygonOrientation(poly);
+    Eigen::Vector2d nrm = orientation > 0 ? Eigen::Vector2d(e.y(), -e.x()) : Eigen::Vector2d(-e.y(), e.x());
     best.normal = nrm;
   }
   return best;

@@ -50,8 +50,11 @@ struct LinkWarp {
 
 // Warps of every link at `state` for a pinhole camera (distortion ignored).
 // `ramp_px` widens each bbox by the window's soft edge.
+// `plane_z_mm` (optional, per link) moves each template plane along the link's
+// z axis, e.g. onto the skin surface the camera sees instead of the bone axis.
 std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& pinhole,
-                                   const HandState& state, Deformation mode, double ramp_px);
+                                   const HandState& state, Deformation mode, double ramp_px,
+                                   const std::vector<double>* plane_z_mm = nullptr);
 
 // Signed distance (px, positive inside) from pixel w to the warp's polygon,
 // the closest boundary point's effective outward normal, and the velocity
@@ -62,6 +65,9 @@ struct BoundaryDistance {
   int edge = 0;      // edge index (vertex i to i+1)
   double t = 0;      // position along the edge
 };
-BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w);
+// `orientation`: the sign of the polygon's signed area, or 0 to compute it.
+BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w,
+                                double orientation = 0);
+double polygonOrientation(const std::vector<Eigen::Vector2d>& poly);
 
 }  // namespace digiteyes

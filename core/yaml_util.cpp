@@ -1,8 +1,11 @@
 #include "core/yaml_util.hpp"
 
+#include <cctype>
+#include <cstdlib>
 #include <fstream>
 #include <regex>
 #include <sstream>
+#include <string_view>
 
 #include "core/error.hpp"
 
@@ -17,7 +20,57 @@ std::string readTextFile(const std::string& path) {
   return ss.str();
 }
 
+void checkYamlShape(const std::string& text, const std::string& origin) {
+  // Found by tests/fuzz (inputs kept in tests/fuzz/regressions/model): after
+  // the first document ends, OpenCV's top-level loop spins forever on a line
+  // starting with '-', and each nested '[' or '{' is one recursion.
+  constexpr int kMaxFlowDepth = 64;
+  bool content = false, flow_root_open = false, flow_root_closed = false;
+  int depth = 0, line_no = 0;
+  size_t start = 0;
+  while (start <= text.size()) {
+    size_t end = text.find('\n', start);
+    if (end == std::string::npos) end = text.size();
+    const std::string_view line(text.data() + start, end - start);
+    ++line_no;
+    start = end + 1;
+    const auto at = [&](const std::string& what) {
+      return InputError(origin + ": line " + std::to_string(line_no) + ": " + what);
+    };
+    const size_t first = line.find_first_not_of(" \t\r");
+    if (first == std::string_view::npos || line[first] == '#' || (first == 0 && line[0] == '%')) continue;
+    const bool marker = line.substr(0, 3) == "---" || line.substr(0, 3) == "...";
+    if (marker) {
+      const size_t rest = line.find_first_not_of(" \t\r", 3);
+      if (!content && line[0] == '-' && (rest == std::string_view::npos || line[rest] == '#')) continue;
+      throw at("only one YAML document is supported (unexpected '" + std::string(line.substr(0, 3)) + "')");
+    }
+    if (!content && first != 0) throw at("the top-level mapping must start at column 0");
+    if (flow_root_closed) throw at("text after the top-level collection");
+    if (!content) flow_root_open = line[0] == '{' || line[0] == '[';
+    content = true;
+    char quote = 0;
+    for (size_t i = first; i < line.size(); ++i) {
+      const char c = line[i];
+      if (quote) {
+        if (c == quote) quote = 0;
+      } else if (c == '\'' || c == '"') {
+        quote = c;
+      } else if (c == '#' && (i == 0 || line[i - 1] == ' ' || line[i - 1] == '\t')) {
+        break;
+      } else if (c == '[' || c == '{') {
+        if (++depth > kMaxFlowDepth) throw at("collections nested more than 64 levels deep");
+      } else if ((c == ']' || c == '}') && depth > 0) {
+        if (--depth == 0 && flow_root_open) flow_root_closed = true;
+      } else if (flow_root_closed && c != ' ' && c != '\t' && c != '\r') {
+        throw at("text after the top-level collection");
+      }
+    }
+  }
+}
+
 cv::FileStorage openYamlText(const std::string& text, const std::string& origin) {
+  checkYamlShape(text, origin);
   bool has_header = text.rfind("%YAML", 0) == 0;
   std::string body = has_header ? text : "%YAML:1.0\n" + text;
   int line_shift = has_header ? 0 : 1;
@@ -39,6 +92,12 @@ cv::FileStorage openYamlText(const std::string& text, const std::string& origin)
                        m[2].str());
     }
     throw InputError(origin + ": YAML syntax error: " + e.err);
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::exception& e) {
+    // OpenCV's parser lets std::length_error escape on some malformed keys
+    // (found by tests/fuzz; regression input kept in tests/fuzz/regressions/model).
+    throw InputError(origin + ": YAML syntax error (" + e.what() + ")");
   }
 }
 
@@ -76,6 +135,34 @@ std::vector<double> readNumbers(const cv::FileNode& node, const std::string& whe
 Eigen::Vector3d readVector3(const cv::FileNode& node, const std::string& where) {
   auto v = readNumbers(node, where, 3);
   return {v[0], v[1], v[2]};
+}
+
+cv::Mat readMatrix(const cv::FileNode& node, const std::string& where) {
+  cv::Mat m;
+  if (node.empty() || node.isNone()) return m;
+  if (!node.isMap()) throw InputError(where + ": expected an !!opencv-matrix (rows, cols, dt, data)");
+  const cv::FileNode rows = node["rows"], cols = node["cols"], dt = node["dt"], data = node["data"];
+  if (!rows.isInt() || !cols.isInt() || !dt.isString())
+    throw InputError(where + ": expected an !!opencv-matrix with integer rows, cols and a dt string");
+  const int64_t r = static_cast<int>(rows), c = static_cast<int>(cols);
+  // dt is "<channels><type>", e.g. "f" or "3d".
+  const std::string type = dt.string();
+  const int64_t channels = type.empty() || !std::isdigit(static_cast<unsigned char>(type[0])) ? 1 : std::atoi(type.c_str());
+  if (r < 0 || c < 0 || channels < 1 || channels > 4)
+    throw InputError(where + ": bad matrix header (rows " + std::to_string(r) + ", cols " + std::to_string(c) +
+                     ", dt '" + type + "')");
+  const int64_t n = r * c * channels;
+  const int64_t have = data.empty() || data.isNone() ? 0 : (data.isSeq() ? static_cast<int64_t>(data.size()) : 1);
+  if (n != have)
+    throw InputError(where + ": matrix is " + std::to_string(r) + "x" + std::to_string(c) + "x" +
+                     std::to_string(channels) + " but has " + std::to_string(have) + " numbers");
+  if (n == 0) return m;
+  try {
+    node >> m;
+  } catch (const cv::Exception& e) {
+    throw InputError(where + ": not a readable matrix (" + e.err + ")");
+  }
+  return m;
 }
 
 }  // namespace digiteyes

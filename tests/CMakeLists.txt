@@ -8,18 +8,78 @@ function(digiteyes_test name)
   target_compile_definitions(${name} PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}"
     DIGITEYES_BIN="$<TARGET_FILE:digiteyes>")
   digiteyes_warnings(${name})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+  # The executable's name as a label: `ctest -L '^(test_a|test_b)$'` picks executables (scripts/test-reliability).
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${name})
 endfunction()
 
 digiteyes_test(test_model test_model.cpp)
 digiteyes_test(test_kinematics test_kinematics.cpp)
 digiteyes_test(test_camera test_camera.cpp)
 digiteyes_test(test_cli test_cli.cpp)
+# Ground truth: the independent renderer, scenarios and synth; the evaluator, plots and eval.
+digiteyes_test(test_render test_render.cpp)
+digiteyes_test(test_eval test_eval.cpp)
+target_link_libraries(test_eval PRIVATE nlohmann_json::nlohmann_json)
 # Calibration code lives in app (it links calib3d); the test compiles it in.
 digiteyes_test(test_calibrate test_calibrate.cpp ../app/calibration.cpp)
 target_link_libraries(test_calibrate PRIVATE opencv_calib3d opencv_videoio)
 digiteyes_test(test_pass_jacobian test_pass_jacobian.cpp)
 digiteyes_test(test_onepass test_onepass.cpp)
+digiteyes_test(test_tracking test_tracking.cpp)
+# Reliability (docs/reliability.md): fuzz-found inputs replayed with the fuzz targets' code.
+digiteyes_test(test_regressions test_regressions.cpp fuzz/fuzz_targets.cpp)
+target_compile_definitions(test_regressions PRIVATE DIGITEYES_FUZZ_DIR="${CMAKE_CURRENT_SOURCE_DIR}/fuzz")
+digiteyes_test(test_guards test_guards.cpp)
+digiteyes_test(test_faults test_faults.cpp ../app/pipeline.cpp)
+target_link_libraries(test_faults PRIVATE digiteyes_capture opencv_videoio)
+# Visibility ordering (Eq. 5, 6, Fig. 7, App. A) against a template depth render and the scenarios.
+digiteyes_test(test_visibility test_visibility.cpp)
 # Capture: the SPSC ring (also under the tsan preset), file and folder sources, the pipeline.
-digiteyes_test(test_ring test_ring.cpp)
-target_link_libraries(test_ring PRIVATE digiteyes_capture)
+# test_ring needs only the ring header and core's Frame (opencv_core), not the
+# libraries, so the tsan build of it compiles one file.
+add_executable(test_ring test_ring.cpp)
+target_include_directories(test_ring PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(test_ring PRIVATE opencv_core Threads::Threads GTest::gtest_main)
+digiteyes_warnings(test_ring)
+gtest_discover_tests(test_ring DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+# The same test under the thread sanitizer (the tsan preset's build-tsan).
+add_test(NAME test_ring_tsan COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tsan_ring.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(test_ring_tsan PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)
+digiteyes_test(test_sources test_sources.cpp)
+target_link_libraries(test_sources PRIVATE digiteyes_capture opencv_videoio)
+digiteyes_test(test_pipeline test_pipeline.cpp ../app/pipeline.cpp ../app/source_schemes.cpp)
+target_link_libraries(test_pipeline PRIVATE digiteyes_capture)
+if(DIGITEYES_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_executable(bench_ring bench_ring.cpp)
+  target_link_libraries(bench_ring PRIVATE digiteyes_capture benchmark::benchmark)
+  digiteyes_warnings(bench_ring)
+  # One Google Benchmark executable per subject, on core (run them from a release build).
+  function(digiteyes_bench name)
+    add_executable(${name} ${ARGN})
+    target_link_libraries(${name} PRIVATE digiteyes_core benchmark::benchmark)
+    target_compile_definitions(${name} PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
+    digiteyes_warnings(${name})
+  endfunction()
+  digiteyes_bench(bench_visibility bench_visibility.cpp)
+endif()
+# Real drivers (vivid, vimc) in a QEMU guest: one boot runs every check
+# (tests/vm/run_vm_checks.sh); each check is its own ctest test that reads the
+# boot's result and reports SKIPPED (exit 77) with the reason when no VM could run.
+add_executable(capture_probe vm/capture_probe.cpp ../app/pipeline.cpp)
+target_link_libraries(capture_probe PRIVATE digiteyes_capture digiteyes_core CLI11::CLI11)
+digiteyes_warnings(capture_probe)
+set(DIGITEYES_VM_RESULTS "${CMAKE_BINARY_DIR}/vm-results")
+add_test(NAME vm_boot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vm/run_vm_checks.sh boot
+  $<TARGET_FILE:capture_probe> $<TARGET_FILE:digiteyes> ${DIGITEYES_VM_RESULTS})
+set_tests_properties(vm_boot PROPERTIES FIXTURES_SETUP vm TIMEOUT 900 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+foreach(check v4l2_yuyv_60 v4l2_mjpeg_fallback devices_lists_vivid libcamera_vimc_30 pipeline_vivid_100
+    error_no_device error_not_capture error_unsupported_size device_removed)
+  add_test(NAME vm_${check} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vm/run_vm_checks.sh result ${check}
+    ${DIGITEYES_VM_RESULTS})
+  set_tests_properties(vm_${check} PROPERTIES FIXTURES_REQUIRED vm SKIP_RETURN_CODE 77 TIMEOUT 30)
+endforeach()
+# The live view (tests/ui): editor, renderer under Xvfb, `live` driven by X events.
+if(DIGITEYES_BUILD_UI)
+  add_subdirectory(ui)
+endif()

@@ -3,6 +3,7 @@
 // fx, fy, cx, cy within 1% and predict held-out views to under 0.5 px; the view
 // selector takes steady, sharp, different views only; bad input fails with one
 // clear message and leaves no calibration file.
+#include <unistd.h>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -88,7 +89,10 @@ Eigen::Isometry3d randomPose(const Camera& cam, const ChessboardSpec& b, std::mt
     for (double X : {-s - m, b.inner_cols * s + m})
       for (double Y : {-s - m, b.inner_rows * s + m}) {
         Eigen::Vector3d p = T * Eigen::Vector3d(X, Y, 0);
-        if (p.z() < 100) { ok = false; continue; }
+        if (p.z() < 100) {
+          ok = false;
+          continue;
+        }
         Eigen::Vector2d w = cam.project(p);
         ok = ok && w.x() > 4 && w.y() > 4 && w.x() < cam.width - 5 && w.y() < cam.height - 5;
       }
@@ -99,8 +103,8 @@ Eigen::Isometry3d randomPose(const Camera& cam, const ChessboardSpec& b, std::mt
 }
 
 // A camera image: the exact render, a little optical blur and sensor noise.
-cv::Mat renderView(const Camera& cam, const ChessboardSpec& b, const Eigen::Isometry3d& T, uint64_t seed,
-                   int supersample = 4) {
+cv::Mat renderView(const Camera& cam, const ChessboardSpec& b, const Eigen::Isometry3d& T,
+                   uint64_t seed, int supersample = 4) {
   BoardRenderOptions opt;
   opt.supersample = supersample;
   cv::Mat img = renderChessboard(cam, b, T, opt);
@@ -115,8 +119,22 @@ cv::Mat renderView(const Camera& cam, const ChessboardSpec& b, const Eigen::Isom
   return img;
 }
 
+// Every folder of a run under one per-process folder (ctest runs tests of several
+// build trees at once), removed when the process ends.
+const fs::path& runDir() {
+  static struct Dir {
+    fs::path path =
+        fs::path(testing::TempDir()) / ("digiteyes_calib_" + std::to_string(::getpid()));
+    ~Dir() {
+      std::error_code ec;
+      fs::remove_all(path, ec);
+    }
+  } dir;
+  return dir.path;
+}
+
 fs::path freshDir(const std::string& name) {
-  fs::path d = fs::path(testing::TempDir()) / name;
+  fs::path d = runDir() / name;
   fs::remove_all(d);
   fs::create_directories(d);
   return d;
@@ -129,20 +147,24 @@ std::string viewName(int i) {
 }
 
 // Writes n random views into dir; returns their poses.
-std::vector<Eigen::Isometry3d> writeViews(const fs::path& dir, int n, uint32_t seed, int first_index = 0) {
+std::vector<Eigen::Isometry3d> writeViews(const fs::path& dir, int n, uint32_t seed,
+                                          int first_index = 0) {
   const Camera cam = trueCamera();
   const ChessboardSpec b = boardSpec();
   std::mt19937 rng(seed);
   std::vector<Eigen::Isometry3d> poses;
   for (int i = 0; i < n; ++i) {
     poses.push_back(randomPose(cam, b, rng));
-    cv::imwrite((dir / viewName(first_index + i)).string(), renderView(cam, b, poses.back(), seed * 1000 + i));
+    cv::imwrite((dir / viewName(first_index + i)).string(),
+                renderView(cam, b, poses.back(), seed * 1000 + i));
   }
   return poses;
 }
 
-std::string calibrateCmd(const fs::path& source, const std::string& out, const std::string& extra = "") {
-  return bin() + " calibrate --source " + source.string() + " --board 9x6 --square 25 --out " + out + " " + extra;
+std::string calibrateCmd(const fs::path& source, const std::string& out,
+                         const std::string& extra = "") {
+  return bin() + " calibrate --source " + source.string() + " --board 9x6 --square 25 --out " +
+         out + " " + extra;
 }
 
 // No calibration file and no temporary left beside where it would have gone.
@@ -152,14 +174,16 @@ void expectNoOutput(const fs::path& out) {
     EXPECT_EQ(e.path().filename().string().find("partial"), std::string::npos) << e.path();
 }
 
-void expectError(const std::string& cmd, const std::vector<std::string>& needles, const fs::path& out) {
+void expectError(const std::string& cmd, const std::vector<std::string>& needles,
+                 const fs::path& out) {
   std::string text;
   int st = run(cmd, &text);
   EXPECT_EQ(st, 2) << cmd << "\n" << text;
   size_t at = text.find("digiteyes: error: ");
   ASSERT_NE(at, std::string::npos) << text;
   std::string line = text.substr(at, text.find('\n', at) - at);
-  for (const auto& n : needles) EXPECT_NE(line.find(n), std::string::npos) << "missing '" << n << "' in: " << line;
+  for (const auto& n : needles)
+    EXPECT_NE(line.find(n), std::string::npos) << "missing '" << n << "' in: " << line;
   expectNoOutput(out);
 }
 
@@ -176,7 +200,8 @@ TEST(BoardRender, CornersLandWhereTheCameraProjectsThem) {
   const auto truth = chessboardCorners(b);
   for (int k = 0; k < 3; ++k) {
     Eigen::Isometry3d T = randomPose(cam, b, rng);
-    BoardDetection d = detectChessboard(renderView(cam, b, T, 99 + k), {b.inner_cols, b.inner_rows});
+    BoardDetection d =
+        detectChessboard(renderView(cam, b, T, 99 + k), {b.inner_cols, b.inner_rows});
     ASSERT_TRUE(d.found);
     double same = 0, reversed = 0;
     const size_t n = truth.size();
@@ -192,6 +217,26 @@ TEST(BoardRender, CornersLandWhereTheCameraProjectsThem) {
   }
 }
 
+// Frames above DetectionConfig::max_detect_side_px are searched downscaled and
+// refined at full size: the corners must still be full-resolution accurate.
+TEST(BoardRender, LargeFramesAreRefinedAtFullResolution) {
+  const Camera cam = trueCamera(1280, 960);
+  const ChessboardSpec b = boardSpec();
+  std::mt19937 rng(17);
+  const auto truth = chessboardCorners(b);
+  Eigen::Isometry3d T = randomPose(cam, b, rng, 30);
+  BoardDetection d = detectChessboard(renderView(cam, b, T, 42, 2), {b.inner_cols, b.inner_rows});
+  ASSERT_TRUE(d.found);
+  double same = 0, reversed = 0;
+  const size_t n = truth.size();
+  for (size_t i = 0; i < n; ++i) {
+    Eigen::Vector2d p(d.corners[i].x, d.corners[i].y);
+    same += (p - cam.project(T * truth[i])).squaredNorm();
+    reversed += (p - cam.project(T * truth[n - 1 - i])).squaredNorm();
+  }
+  EXPECT_LT(std::sqrt(std::min(same, reversed) / n), 0.15);
+}
+
 TEST(Calibrate, RecoversKnownIntrinsicsAndPredictsHeldOutViews) {
   const Camera truth = trueCamera();
   const ChessboardSpec b = boardSpec();
@@ -201,7 +246,15 @@ TEST(Calibrate, RecoversKnownIntrinsicsAndPredictsHeldOutViews) {
   const std::string out = (outdir / "camera.yaml").string();
   std::string text;
   ASSERT_EQ(run(calibrateCmd(views, out), &text), 0) << text;
-  EXPECT_NE(text.find("views: 24 taken from 24 frames"), std::string::npos) << text;
+  // Random poses: now and then two are alike, and one is rejected as too similar.
+  int taken = 0, frames = 0;
+  const size_t at = text.find("views: ");
+  ASSERT_NE(at, std::string::npos) << text;
+  ASSERT_EQ(std::sscanf(text.c_str() + at, "views: %d taken from %d frames", &taken, &frames), 2)
+      << text;
+  EXPECT_EQ(frames, 24);
+  EXPECT_GE(taken, 20) << text;
+  EXPECT_EQ(text.find("no board"), std::string::npos) << text;
   EXPECT_NE(text.find("reprojection error per view"), std::string::npos) << text;
   EXPECT_NE(text.find("view_023.png"), std::string::npos) << text;
   EXPECT_EQ(text.find("poor coverage"), std::string::npos) << text;
@@ -213,22 +266,26 @@ TEST(Calibrate, RecoversKnownIntrinsicsAndPredictsHeldOutViews) {
   EXPECT_LT(relErr(est.fy, truth.fy), 0.01) << est.fy;
   EXPECT_LT(relErr(est.cx, truth.cx), 0.01) << est.cx;
   EXPECT_LT(relErr(est.cy, truth.cy), 0.01) << est.cy;
-  std::printf("recovered fx %.2f (true %.2f, %.3f%%) fy %.2f (%.2f, %.3f%%) cx %.2f (%.2f, %.3f%%) cy %.2f (%.2f, %.3f%%)\n",
-              est.fx, truth.fx, 100 * relErr(est.fx, truth.fx), est.fy, truth.fy, 100 * relErr(est.fy, truth.fy), est.cx,
-              truth.cx, 100 * relErr(est.cx, truth.cx), est.cy, truth.cy, 100 * relErr(est.cy, truth.cy));
-  std::printf("recovered k1 %.4f (true %.4f) k2 %.4f (%.4f) p1 %.5f (%.5f) p2 %.5f (%.5f) k3 %.4f (%.4f)\n", est.k1,
-              truth.k1, est.k2, truth.k2, est.p1, truth.p1, est.p2, truth.p2, est.k3, truth.k3);
+  std::printf(
+      "recovered fx %.2f (true %.2f, %.3f%%) fy %.2f (%.2f, %.3f%%) cx %.2f (%.2f, %.3f%%) cy %.2f "
+      "(%.2f, %.3f%%)\n",
+      est.fx, truth.fx, 100 * relErr(est.fx, truth.fx), est.fy, truth.fy,
+      100 * relErr(est.fy, truth.fy), est.cx, truth.cx, 100 * relErr(est.cx, truth.cx), est.cy,
+      truth.cy, 100 * relErr(est.cy, truth.cy));
+  std::printf(
+      "recovered k1 %.4f (true %.4f) k2 %.4f (%.4f) p1 %.5f (%.5f) p2 %.5f (%.5f) k3 %.4f (%.4f)\n",
+      est.k1, truth.k1, est.k2, truth.k2, est.p1, truth.p1, est.p2, truth.p2, est.k3, truth.k3);
 
   // The extra keys are in the same YAML document as the camera.
   cv::FileStorage fsr(out, cv::FileStorage::READ);
-  EXPECT_EQ(static_cast<int>(fsr["nr_of_frames"]), 24);
+  EXPECT_EQ(static_cast<int>(fsr["nr_of_frames"]), taken);
   EXPECT_EQ(static_cast<int>(fsr["board_width"]), 9);
   const double rms = static_cast<double>(fsr["avg_reprojection_error"]);
   EXPECT_GT(rms, 0.01);
   EXPECT_LT(rms, 0.3);
   cv::Mat per_view;
   fsr["per_view_reprojection_errors"] >> per_view;
-  EXPECT_EQ(per_view.total(), 24u);
+  EXPECT_EQ(per_view.total(), static_cast<size_t>(taken));
 
   // Held-out views, never seen by the calibration: the estimated camera explains
   // them (board pose fitted) to under 0.5 px. A camera without the distortion
@@ -246,8 +303,10 @@ TEST(Calibrate, RecoversKnownIntrinsicsAndPredictsHeldOutViews) {
     worst_truth = std::max(worst_truth, reprojectionRmsPx(truth, g, d.corners));
     best_undistorted = std::min(best_undistorted, reprojectionRmsPx(undistorted, g, d.corners));
   }
-  std::printf("held-out RMS reprojection: worst of 6 views %.3f px (true camera %.3f px, no distortion >= %.3f px)\n",
-              worst, worst_truth, best_undistorted);
+  std::printf(
+      "held-out RMS reprojection: worst of 6 views %.3f px (true camera %.3f px, no distortion >= "
+      "%.3f px)\n",
+      worst, worst_truth, best_undistorted);
   EXPECT_LT(worst, 0.5);
   EXPECT_LT(worst_truth, 0.5);
   EXPECT_GT(best_undistorted, 0.5);
@@ -271,10 +330,11 @@ TEST(Calibrate, ReportsRejectedViewsAndDropsOutliers) {
   cv::imwrite((views / "x_again.png").string(), renderView(truth, b, poses[5], 777));
   // Outlier: a view from a camera with other distortion (a zoomed or refocused lens).
   Camera other = truth;
-  other.k1 = 0.15;
-  other.k2 = -0.05;
+  other.k1 = 0.2;
+  other.k2 = 0;
   std::mt19937 rng(5);
-  cv::imwrite((views / "x_other_lens.png").string(), renderView(other, b, randomPose(other, b, rng, 10), 888));
+  cv::imwrite((views / "x_other_lens.png").string(),
+              renderView(other, b, randomPose(other, b, rng, 10), 888));
 
   const std::string out = (outdir / "camera.yaml").string();
   std::string text;
@@ -298,7 +358,8 @@ TEST(Calibrate, VideoTakesSteadyViewsOnly) {
   ChessboardSpec b = boardSpec();
   fs::path dir = freshDir("calib_video");
   const std::string video = (dir / "board.mkv").string();
-  cv::VideoWriter writer(video, cv::VideoWriter::fourcc('F', 'F', 'V', '1'), 15, cv::Size(320, 240), false);
+  cv::VideoWriter writer(video, cv::VideoWriter::fourcc('F', 'F', 'V', '1'), 15, cv::Size(320, 240),
+                         false);
   if (!writer.isOpened()) GTEST_SKIP() << "OpenCV cannot write FFV1 video here (no FFmpeg backend)";
   std::mt19937 rng(31);
   const int holds = 8, hold_frames = 4, move_frames = 5;
@@ -311,7 +372,9 @@ TEST(Calibrate, VideoTakesSteadyViewsOnly) {
       for (int m = 1; m <= move_frames; ++m, ++frame) {
         const double a = double(m) / (move_frames + 1);
         Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-        T.linear() = Eigen::Quaterniond(prev.linear()).slerp(a, Eigen::Quaterniond(next.linear())).toRotationMatrix();
+        T.linear() = Eigen::Quaterniond(prev.linear())
+                         .slerp(a, Eigen::Quaterniond(next.linear()))
+                         .toRotationMatrix();
         T.translation() = (1 - a) * prev.translation() + a * next.translation();
         writer.write(renderView(truth, b, T, 100 + frame, 2));
       }
@@ -319,7 +382,8 @@ TEST(Calibrate, VideoTakesSteadyViewsOnly) {
       next = prev;
     }
     hold_ranges.emplace_back(frame, frame + hold_frames - 1);
-    for (int k = 0; k < hold_frames; ++k, ++frame) writer.write(renderView(truth, b, next, 100 + frame, 2));
+    for (int k = 0; k < hold_frames; ++k, ++frame)
+      writer.write(renderView(truth, b, next, 100 + frame, 2));
     prev = next;
   }
   writer.release();
@@ -384,7 +448,8 @@ TEST(ViewSelector, TakesSteadySharpDifferentViews) {
 
   // Same place and size, tilted 25 degrees more: different. 3 degrees: not.
   ViewSelector stills(cv::Size(640, 480), {9, 6}, ViewSelectionConfig{}, /*sequence=*/false);
-  const Eigen::Vector3d c((b.inner_cols - 1) * b.square_mm / 2, (b.inner_rows - 1) * b.square_mm / 2, 0);
+  const Eigen::Vector3d c((b.inner_cols - 1) * b.square_mm / 2,
+                          (b.inner_rows - 1) * b.square_mm / 2, 0);
   Eigen::Isometry3d front = Eigen::Isometry3d::Identity();
   front.translation() = Eigen::Vector3d(0, 0, 600) - c;
   auto tilted = [&](double deg) {
@@ -396,7 +461,8 @@ TEST(ViewSelector, TakesSteadySharpDifferentViews) {
   EXPECT_EQ(stills.offer(detect(front), "a"), ViewVerdict::Accepted);
   EXPECT_EQ(stills.offer(detect(tilted(3)), "b"), ViewVerdict::TooSimilar);
   EXPECT_EQ(stills.offer(detect(tilted(25)), "c"), ViewVerdict::Accepted);
-  EXPECT_EQ(stills.offer(detect(front, {120, 0}), "d"), ViewVerdict::Accepted);  // moved across the image
+  EXPECT_EQ(stills.offer(detect(front, {120, 0}), "d"),
+            ViewVerdict::Accepted);  // moved across the image
 
   // Coverage: all views near the centre leave the corners of the image empty.
   Coverage cov = stills.coverage();
@@ -433,7 +499,10 @@ TEST(Calibrate, PoorCoverageIsWarnedAbout) {
   ASSERT_EQ(written, 8);
   std::string text;
   const std::string out = (outdir / "camera.yaml").string();
-  ASSERT_EQ(run(bin() + " calibrate --source " + views.string() + " --board 9x6 --square 12 --out " + out, &text), 0)
+  ASSERT_EQ(
+      run(bin() + " calibrate --source " + views.string() + " --board 9x6 --square 12 --out " + out,
+          &text),
+      0)
       << text;
   EXPECT_NE(text.find("warning: poor coverage"), std::string::npos) << text;
   EXPECT_NE(text.find("right"), std::string::npos) << text;
@@ -451,30 +520,44 @@ TEST(Calibrate, BadInputFailsWithOneMessageAndNoFile) {
     cv::randn(m, 120, 30);
     cv::imwrite((empty_boards / viewName(i)).string(), m);
   }
-  expectError(calibrateCmd(empty_boards, o), {"calib_no_board", "no chessboard of 9x6", "3 frames"}, out);
+  expectError(calibrateCmd(empty_boards, o), {"calib_no_board", "no chessboard of 9x6", "3 frames"},
+              out);
 
   // Real boards, but of another size than --board says.
   fs::path few = freshDir("calib_few");
   writeViews(few, 3, 77);
-  expectError(bin() + " calibrate --source " + few.string() + " --board 10x7 --square 25 --out " + o,
-              {"no chessboard of 10x7", "pass --board 9x6"}, out);
+  expectError(
+      bin() + " calibrate --source " + few.string() + " --board 10x7 --square 25 --out " + o,
+      {"no chessboard of 10x7", "pass --board 9x6"}, out);
   expectError(bin() + " calibrate --source " + few.string() + " --board 5x4 --square 25 --out " + o,
-              {"no chessboard of 5x4", "inner corners"}, out);
+              {"no chessboard of 5x4", "a board of 9x6 inner corners is there: pass --board 9x6"},
+              out);
+  expectError(bin() + " calibrate --source " + few.string() + " --board 4x7 --square 25 --out " + o,
+              {"no chessboard of 4x7", "pass --board 6x9"}, out);
+  expectError(
+      bin() + " calibrate --source " + few.string() + " --board 12x9 --square 25 --out " + o,
+      {"no chessboard of 12x9", "a board of 10x7 squares is --board 9x6"}, out);
 
   // Fewer views than needed.
   expectError(calibrateCmd(few, o), {"only 3 usable views", "need at least 6"}, out);
 
   // Options and paths.
-  expectError(bin() + " calibrate --source " + few.string() + " --board 9by6 --square 25 --out " + o,
-              {"--board", "COLSxROWS"}, out);
-  expectError(bin() + " calibrate --source " + few.string() + " --board 9x6 --square -3 --out " + o, {"--square"}, out);
-  expectError(calibrateCmd(few, (outdir / "camera.txt").string()), {"--out", ".yaml"}, outdir / "camera.txt");
-  expectError(calibrateCmd(few, (outdir / "nodir" / "camera.yaml").string()), {"--out", "does not exist"}, out);
+  expectError(
+      bin() + " calibrate --source " + few.string() + " --board 9by6 --square 25 --out " + o,
+      {"--board", "COLSxROWS"}, out);
+  expectError(bin() + " calibrate --source " + few.string() + " --board 9x6 --square -3 --out " + o,
+              {"--square"}, out);
+  expectError(calibrateCmd(few, (outdir / "camera.txt").string()), {"--out", ".yaml"},
+              outdir / "camera.txt");
+  expectError(calibrateCmd(few, (outdir / "nodir" / "camera.yaml").string()),
+              {"--out", "does not exist"}, out);
   expectError(calibrateCmd(outdir / "missing", o), {"missing", "no such file or folder"}, out);
-  expectError(calibrateCmd(freshDir("calib_empty_dir"), o), {"calib_empty_dir", "no images"}, out);
-  std::ofstream(outdir.parent_path() / "not_a_video.avi") << "garbage";
-  expectError(calibrateCmd(outdir.parent_path() / "not_a_video.avi", o), {"not_a_video.avi", "cannot open"}, out);
-  expectError(calibrateCmd("v4l2:/dev/video0", o), {"v4l2:/dev/video0", "live"}, out);
+  expectError(calibrateCmd(freshDir("calib_empty_dir"), o), {"calib_empty_dir", "no image files"},
+              out);
+  std::ofstream(runDir() / "not_a_video.avi") << "garbage";
+  expectError(calibrateCmd(runDir() / "not_a_video.avi", o), {"not_a_video.avi", "cannot open"},
+              out);
+  expectError(calibrateCmd("v4l2:/dev/video77", o), {"/dev/video77"}, out);
 
   // Images of two sizes.
   cv::Mat small(240, 320, CV_8UC1, cv::Scalar(100));

@@ -1,0 +1,168 @@
+// The tracker side of `digiteyes live`: the one object that owns the Tracker.
+// The pipeline's tracker thread calls process() once per frame; the ui talks
+// to it only through the command queue, whose commands are applied at the
+// start of the next frame (or, while a file source is frozen, as soon as they
+// arrive); and it answers with an immutable LiveResult that the pipeline
+// publishes to its latest-value slot for the view.
+//
+// Phases: kInit shows a frozen frame while the user aligns the model (the ui
+// sends the pose it is editing as kSetPose, so --out can follow it); kCapture
+// captures the templates from the frame shown at the pose given, and tracking
+// starts (like `track`, the capture frame is tracked first); kReset goes back
+// to kInit on the newest frame. kFreeze/kUnfreeze pause: a file source then
+// waits (back-pressure keeps every frame), a live source keeps running.
+//
+// Threads: the constructor and flush() run on main (flush after the pipeline's
+// tracker thread has ended); process() and sink() on the tracker thread;
+// commands() is thread-safe.
+//
+// This header does not include core/tracker.hpp: core's CaptureConfig (template
+// capture) and capture's CaptureConfig (the capture thread) share a name, so
+// one translation unit cannot see both the tracker and the pipeline. The
+// session's .cpp holds the tracker; live_view.cpp holds the pipeline.
+#pragma once
+
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/camera.hpp"
+#include "core/frame.hpp"
+#include "core/init.hpp"
+#include "core/model.hpp"
+#include "core/record.hpp"
+#include "core/state.hpp"
+#include "core/templates.hpp"
+#include "core/warp.hpp"
+
+namespace digiteyes {
+class Tracker;
+struct TrackerConfig;
+struct TrackOutput;
+}  // namespace digiteyes
+
+namespace digiteyes::app {
+
+struct LiveCommand {
+  enum class Type { kSetPose, kCapture, kReset, kFreeze, kUnfreeze, kQuit };
+  Type type = Type::kSetPose;
+  HandState state;  // kSetPose, kCapture, kReset: the pose the ui shows
+};
+
+// ui -> tracker thread. push() takes a short lock and never waits for the tracker.
+class CommandQueue {
+ public:
+  void push(LiveCommand c);
+  std::vector<LiveCommand> takeAll();
+  // Waits until a command arrives or `timeout` passes (tracker thread).
+  void waitFor(std::chrono::milliseconds timeout);
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  std::deque<LiveCommand> queue_;  // guarded by mutex_
+};
+
+enum class LivePhase { kInit, kTrack };
+const char* livePhaseName(LivePhase p);
+
+// What the tracker thread publishes for one frame (in a pipeline Snapshot,
+// which carries the frame itself). Immutable once published.
+struct LiveResult {
+  LivePhase phase = LivePhase::kInit;
+  bool frozen = false;
+  cv::Mat shown;              // the frame to show instead of the snapshot's (the frozen one); shared buffer
+  int64_t shown_index = -1;   // its frame index
+  bool tracked = false;       // this frame went through the tracker
+  HandState state;            // tracked, or the pose of the last kSetPose
+  bool lost = false;
+  double residual = 0, confidence = 0;
+  int iterations = 0;
+  std::vector<int> order;
+  std::vector<LinkWarp> warps;
+  std::vector<bool> keypoint_visible;
+  double tracker_ms = 0;      // the tracker's time for this frame
+  std::shared_ptr<const TemplateSet> templates;  // the captured set (nullptr before)
+  std::shared_ptr<const HandModel> model;        // decided at the first frame
+  Camera camera;                                 // decided at the first frame
+  std::shared_ptr<const FrameRecord> record;     // the JSON line of a tracked frame (for the sink)
+  uint64_t commands_applied = 0;  // commands seen so far: the ui knows when its commands landed
+  uint64_t captures = 0;          // template captures so far
+};
+
+struct LiveSessionConfig {
+  std::string model_path, hand, init_path, camera_path;
+  double fov_deg = 60;
+  bool camera_from_folder = false;  // camera_path was found beside the frames, not given
+  bool live_source = false;
+  double settle_s = 0.5;            // live: show frames this long before freezing (auto exposure)
+  std::string out_path;             // --out
+  std::string record_dir;           // --record
+  std::shared_ptr<const TrackerConfig> tracker;  // required
+  // Completes the tracker's settings once the model is known (the visibility
+  // order of --order needs it); runs on the tracker thread at the first frame.
+  std::function<void(TrackerConfig&, const HandModel&)> configure;
+};
+
+class LiveSession {
+ public:
+  explicit LiveSession(LiveSessionConfig cfg);
+  ~LiveSession();
+
+  CommandQueue& commands() { return commands_; }
+  // Tracker thread: one frame. Throws InputError on bad input (camera size, init file).
+  LiveResult process(const Frame& frame);
+  // Tracker thread, after publishing: writes the frame's JSON lines (and, with
+  // --record, the frame). `image` is the frame's pixels.
+  void sink(const LiveResult& result, const cv::Mat& image, double latency_ms, uint64_t drops);
+  // Main thread, after the tracker thread ended: closes the files.
+  void flush();
+  // Notices for the HUD decided at set-up (camera from a default field of view...).
+  // Valid after the first result.
+  std::vector<std::string> notices() const;
+
+ private:
+  void setUp(const Frame& frame);
+  void apply(const LiveCommand& c, const Frame& frame);
+  LiveResult step(const Frame& frame, bool have_frame);
+  void capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s);
+  void writeInitLine(const std::string& event);
+  void recordFrame(const cv::Mat& image, const FrameRecord& rec);
+  LiveResult resultFor(const TrackOutput* out) const;
+
+  LiveSessionConfig cfg_;
+  CommandQueue commands_;
+  // Tracker-thread state.
+  std::shared_ptr<const HandModel> model_;
+  Camera camera_;
+  std::unique_ptr<Tracker> tracker_;
+  LivePhase phase_ = LivePhase::kInit;
+  bool frozen_ = false;
+  bool hold_armed_ = false;      // frozen and the frame shown then is published: hold the next
+  bool settle_pending_ = false;  // live: freeze once the camera has run settle_s
+  bool quit_ = false;
+  cv::Mat frozen_image_;
+  int64_t frozen_index_ = -1;
+  double frozen_t_s_ = 0;
+  HandState pose_;
+  std::shared_ptr<const TemplateSet> templates_;
+  uint64_t commands_applied_ = 0, captures_ = 0;
+  std::optional<std::chrono::steady_clock::time_point> first_frame_time_;
+  std::unique_ptr<JsonLinesWriter> out_, record_out_;
+  int64_t recorded_ = 0;
+  mutable std::mutex notices_mutex_;
+  std::vector<std::string> notices_;  // guarded by notices_mutex_
+};
+
+// {"state": {...}} (the --init format) for a state.
+std::string stateJson(const HandModel& model, const HandState& s);
+
+}  // namespace digiteyes::app

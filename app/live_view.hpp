@@ -1,0 +1,31 @@
+// The live view's run loop (app/live_view.cpp): source, pipeline, LiveSession
+// and the GLFW window, wired together. Called by `digiteyes live` on the main
+// thread; returns the exit status (4 in test mode when GL reported errors).
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace digiteyes {
+struct TrackerConfig;
+class HandModel;
+}  // namespace digiteyes
+
+namespace digiteyes::app {
+
+struct LiveViewOptions {
+  std::string source, camera, model, hand, init, out, record, save_dir = ".";
+  double fov = 60;
+  bool test_mode = false;
+  bool exit_at_end = false;
+  std::vector<int> window_pos;
+};
+
+// `configure` completes the tracker's settings for the model chosen at the
+// first frame (TrackingOptions::applyOrder).
+int runLiveView(const LiveViewOptions& options, std::shared_ptr<const TrackerConfig> tracker,
+                std::function<void(TrackerConfig&, const HandModel&)> configure);
+
+}  // namespace digiteyes::app

@@ -1,0 +1,52 @@
+// synth: as a live FunctionSource; see source_schemes.hpp.
+#include "app/source_schemes.hpp"
+
+#include "core/error.hpp"
+
+namespace digiteyes::app {
+namespace {
+
+constexpr uint64_t kSynthSeed = 1;  // `digiteyes synth`'s default: the same frames as its folders
+
+std::shared_ptr<const SyntheticSequence> makeSequence(const std::string& scenario, const SourceOptions& o,
+                                                      const std::string& data_dir) {
+  if (scenario.empty()) throw InputError("synth: give a scenario, e.g. synth:seed-curl");
+  const cv::Size size(o.width > 0 ? o.width : 640, o.height > 0 ? o.height : 480);
+  return std::make_shared<const SyntheticSequence>(scenario, size, kSynthSeed, data_dir);
+}
+
+}  // namespace
+
+std::shared_ptr<const SyntheticSequence> synthSequenceFor(const std::string& uri, const SourceOptions& options,
+                                                          const std::string& data_dir) {
+  if (uri.rfind("synth:", 0) != 0) return nullptr;
+  return makeSequence(uri.substr(6), options, data_dir);
+}
+
+SourceSchemes appSourceSchemes(const std::string& data_dir) {
+  SourceSchemes s;
+  s["synth"] = [data_dir](const std::string& rest, const SourceOptions& o) -> std::unique_ptr<FrameSource> {
+    auto seq = makeSequence(rest, o, data_dir);
+    const double fps = o.fps > 0 ? o.fps : seq->fps();
+    const int n = seq->numFrames();
+    const cv::Size size(o.width > 0 ? o.width : 640, o.height > 0 ? o.height : 480);
+    std::string desc = "synth:" + rest + " (" + std::to_string(size.width) + "x" + std::to_string(size.height) +
+                       ", " + std::to_string(n) + " frames at " + std::to_string(static_cast<int>(fps + 0.5)) + " fps)";
+    return std::make_unique<FunctionSource>(
+        desc,
+        [seq, n](Frame& out, int64_t i) {
+          if (i >= n) return false;
+          seq->render(static_cast<int>(i)).image.copyTo(out.image);  // into the slot's buffer
+          return true;
+        },
+        fps, size.width, size.height);
+  };
+  return s;
+}
+
+std::unique_ptr<FrameSource> openAppSource(const std::string& uri, const SourceOptions& options,
+                                           const std::string& data_dir) {
+  return openSource(uri, options, appSourceSchemes(data_dir));
+}
+
+}  // namespace digiteyes::app

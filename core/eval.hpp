@@ -1,0 +1,77 @@
+// Evaluation of a tracking output against ground truth (both JSON lines of
+// design.md): per-DOF RMS and max error, 2D and 3D keypoint errors, lost
+// frames and jitter, each keypoint measure split by the truth's
+// keypoints_visible; a readable table, JSON, and PNG plots (plot.hpp).
+// Pure functions; used by `digiteyes eval` and by tests.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "core/record.hpp"
+
+namespace digiteyes {
+
+// Summary of a set of non-negative errors. Median and 95th percentile
+// interpolate linearly between order statistics (numpy's default).
+struct ErrorStats {
+  int count = 0;
+  double mean = 0, median = 0, p95 = 0, max = 0, rms = 0;
+};
+ErrorStats errorStats(std::vector<double> v);
+
+struct DofError {
+  std::string name;  // a joint, palm_tx/ty/tz, or palm_rotation (angle between the quaternions)
+  std::string unit;  // "rad" or "mm"
+  int count = 0;
+  double rms = 0, max = 0;
+};
+
+struct SplitStats {
+  ErrorStats all, visible, occluded;
+};
+
+// Per-frame values for the plots (NaN where a frame is lost or a value absent).
+struct EvalSeries {
+  std::vector<double> frame;
+  std::vector<std::string> dof_names;                 // as in EvalResult::dofs
+  std::vector<std::vector<double>> truth, estimate;   // [dof][frame]; palm_rotation: 0 / the error
+  std::vector<double> kp2d_visible, kp2d_occluded;    // mean 2D error per frame, px
+  std::vector<double> kp3d_all;                       // mean 3D error per frame, mm
+};
+
+struct EvalResult {
+  std::string truth_path, track_path;
+  int frames = 0;            // frames in both files
+  int lost_frames = 0;       // track frames marked lost or skipped
+  int evaluated_frames = 0;  // the others: errors are over these
+  std::vector<DofError> dofs;
+  SplitStats kp2d_px, kp3d_mm;
+  SplitStats jitter_px;        // |k(f+1) - 2 k(f) + k(f-1)| of the track, px/frame^2
+  SplitStats truth_jitter_px;  // the same of the truth (the motion's own acceleration)
+  EvalSeries series;
+};
+
+// Matches the files line by line (the same `frame` numbers in the same order)
+// and evaluates. Throws InputError naming the file and line for malformed
+// lines, a truncated last line, different frame counts or numbers, and DOF or
+// keypoint names that the truth does not have.
+EvalResult evaluateFiles(const std::string& truth_path, const std::string& track_path);
+
+// One record per line with its line number; the reading rules of readJsonLines.
+struct NumberedRecord {
+  int line = 0;
+  FrameRecord record;
+};
+std::vector<NumberedRecord> readNumberedJsonLines(const std::string& path);
+EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string& truth_path,
+                    const std::vector<NumberedRecord>& track, const std::string& track_path);
+
+std::string formatEvalTable(const EvalResult& r);
+std::string evalToJson(const EvalResult& r);  // pretty-printed, newline-terminated
+// Writes joints.png, palm_translation.png, palm_rotation.png (when present),
+// errors.png into `dir` (created); returns the paths written.
+std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& dir,
+                                        const std::string& title_note = "");
+
+}  // namespace digiteyes

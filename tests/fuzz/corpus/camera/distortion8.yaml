@@ -1,0 +1,15 @@
+%YAML:1.0
+---
+image_width: 1280
+image_height: 720
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 910.5, 0., 640.2, 0., 911.0, 359.7, 0., 0., 1. ]
+distortion_coefficients: !!opencv-matrix
+   rows: 8
+   cols: 1
+   dt: d
+   data: [ -0.12, 0.05, 0.001, -0.0005, -0.01, 0., 0., 0. ]
+avg_reprojection_error: 0.21

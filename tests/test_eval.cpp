@@ -1,0 +1,263 @@
+// The evaluator: hand-made truth/track pairs with hand-computed numbers, the
+// errors for malformed and mismatched files (naming file and line), the plots,
+// and `digiteyes eval` end to end on a synthesised sequence.
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/error.hpp"
+#include "core/eval.hpp"
+#include "core/plot.hpp"
+#include "tests/test_util.hpp"
+
+using namespace digiteyes;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string writeFile(const std::string& name, const std::string& text) {
+  const std::string p = (fs::path(testing::TempDir()) / name).string();
+  std::ofstream(p, std::ios::binary) << text;
+  return p;
+}
+
+// Four truth frames: identity palm at z = 500, joint j1 = 0.1 i; the wrist at
+// (100, 100) px, the index tip at (200, 100 + 10 i), hidden in frame 1.
+std::string truthLine(int i) {
+  char b[1024];
+  std::snprintf(b, sizeof b,
+                R"({"frame": %d, "t": %g, "state": {"palm_qw": 1, "palm_qx": 0, "palm_qy": 0, "palm_qz": 0, )"
+                R"("palm_tx": 0, "palm_ty": 0, "palm_tz": 500, "j1": %g}, )"
+                R"("keypoints2d": {"wrist": [100, 100], "index_finger_tip": [200, %d]}, )"
+                R"("keypoints3d": {"wrist": [0, 0, 500], "index_finger_tip": [50, %d, 500]}, )"
+                R"("keypoints_visible": {"wrist": true, "index_finger_tip": %s}, "lost": false})",
+                i, i / 30.0, 0.1 * i, 100 + 10 * i, 10 * i, i == 1 ? "false" : "true");
+  return b;
+}
+
+std::string truthText() {
+  std::string s;
+  for (int i = 0; i < 4; ++i) s += truthLine(i) + "\n";
+  return s;
+}
+
+// The track: errors chosen so that every statistic is easy to compute by hand.
+const char* kTrack[] = {
+    R"({"frame": 0, "state": {"palm_qw": 1, "palm_qx": 0, "palm_qy": 0, "palm_qz": 0, "palm_tx": 3, "palm_ty": 0, "palm_tz": 500, "j1": 0.1},
+        "keypoints2d": {"wrist": [103, 104], "index_finger_tip": [200, 100]},
+        "keypoints3d": {"wrist": [0, 0, 500], "index_finger_tip": [50, 0, 502]}, "lost": false})",
+    R"({"frame": 1, "state": {"palm_qw": 0.99875026039, "palm_qx": 0, "palm_qy": 0, "palm_qz": 0.04997916927, "palm_tx": -4, "palm_ty": 0, "palm_tz": 500, "j1": -0.1},
+        "keypoints2d": {"wrist": [100, 100], "index_finger_tip": [200, 112]},
+        "keypoints3d": {"wrist": [0, 3, 504], "index_finger_tip": [50, 10, 500]}, "lost": false})",
+    R"({"frame": 2, "state": {"palm_qw": 1, "palm_qx": 0, "palm_qy": 0, "palm_qz": 0, "palm_tx": 0, "palm_ty": 0, "palm_tz": 500, "j1": 0.4},
+        "keypoints2d": {"wrist": [101, 100], "index_finger_tip": [206, 120]},
+        "keypoints3d": {"wrist": [0, 0, 500], "index_finger_tip": [50, 20, 500]}, "lost": false})",
+    R"({"frame": 3, "state": {}, "lost": true})",
+};
+
+std::string oneLine(std::string s) {
+  s.erase(std::remove(s.begin(), s.end(), '\n'), s.end());
+  return s;
+}
+
+std::string trackText(int n = 4) {
+  std::string s;
+  for (int i = 0; i < n; ++i) s += oneLine(kTrack[i]) + "\n";
+  return s;
+}
+
+const DofError& dof(const EvalResult& r, const std::string& n) {
+  for (const auto& d : r.dofs)
+    if (d.name == n) return d;
+  throw std::runtime_error("no DOF " + n);
+}
+
+void expectInputError(const std::string& truth, const std::string& track, const std::vector<std::string>& needles) {
+  try {
+    evaluateFiles(truth, track);
+    ADD_FAILURE() << "no error for " << track;
+  } catch (const InputError& e) {
+    const std::string m = e.what();
+    for (const auto& n : needles) EXPECT_NE(m.find(n), std::string::npos) << "missing '" << n << "' in: " << m;
+  }
+}
+
+}  // namespace
+
+TEST(Eval, ErrorStatsInterpolateLikeNumpy) {
+  const ErrorStats s = errorStats({6, 0, 2, 5, 1, 0});
+  EXPECT_EQ(s.count, 6);
+  EXPECT_DOUBLE_EQ(s.median, 1.5);
+  EXPECT_DOUBLE_EQ(s.mean, 14.0 / 6);
+  EXPECT_DOUBLE_EQ(s.p95, 5.75);  // position 0.95 * 5 = 4.75 between 5 and 6
+  EXPECT_DOUBLE_EQ(s.max, 6);
+  EXPECT_DOUBLE_EQ(s.rms, std::sqrt(66.0 / 6));
+  EXPECT_EQ(errorStats({}).count, 0);
+}
+
+TEST(Eval, HandMadePairGivesHandComputedNumbers) {
+  const std::string tp = writeFile("truth.jsonl", truthText()), rp = writeFile("track.jsonl", trackText());
+  const EvalResult r = evaluateFiles(tp, rp);
+  EXPECT_EQ(r.frames, 4);
+  EXPECT_EQ(r.lost_frames, 1);
+  EXPECT_EQ(r.evaluated_frames, 3);
+  // Joint j1: errors 0.1, 0.2, 0.2 rad.
+  EXPECT_EQ(dof(r, "j1").unit, "rad");
+  EXPECT_NEAR(dof(r, "j1").rms, std::sqrt(0.03), 1e-12);
+  EXPECT_NEAR(dof(r, "j1").max, 0.2, 1e-12);
+  // Translation x: 3, 4, 0 mm.
+  EXPECT_EQ(dof(r, "palm_tx").unit, "mm");
+  EXPECT_NEAR(dof(r, "palm_tx").rms, std::sqrt(25.0 / 3), 1e-12);
+  EXPECT_DOUBLE_EQ(dof(r, "palm_tx").max, 4);
+  EXPECT_DOUBLE_EQ(dof(r, "palm_ty").rms, 0);
+  // Rotation: 0.1 rad about z in frame 1 only.
+  EXPECT_NEAR(dof(r, "palm_rotation").rms, 0.1 / std::sqrt(3.0), 1e-9);
+  EXPECT_NEAR(dof(r, "palm_rotation").max, 0.1, 1e-9);
+  EXPECT_EQ(dof(r, "palm_rotation").count, 3);
+  // 2D: errors 5, 0 | 0, 2 (tip hidden) | 1, 6.
+  EXPECT_EQ(r.kp2d_px.all.count, 6);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.all.median, 1.5);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.all.mean, 14.0 / 6);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.all.p95, 5.75);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.visible.median, 1);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.visible.mean, 2.4);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.visible.p95, 5.8);
+  EXPECT_EQ(r.kp2d_px.occluded.count, 1);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.occluded.mean, 2);
+  // 3D: 0, 2 | 5, 0 (hidden) | 0, 0 mm.
+  EXPECT_DOUBLE_EQ(r.kp3d_mm.all.mean, 7.0 / 6);
+  EXPECT_DOUBLE_EQ(r.kp3d_mm.all.max, 5);
+  EXPECT_DOUBLE_EQ(r.kp3d_mm.visible.mean, 7.0 / 5);
+  EXPECT_DOUBLE_EQ(r.kp3d_mm.occluded.mean, 0);
+  // Jitter: only frames 0-1-2 (frame 3 is lost). Wrist (103,104) (100,100)
+  // (101,100): |(4, 4)|; tip (200,100) (200,112) (206,120): |(6, -4)|, hidden at frame 1.
+  EXPECT_EQ(r.jitter_px.all.count, 2);
+  EXPECT_NEAR(r.jitter_px.visible.mean, std::sqrt(32.0), 1e-12);
+  EXPECT_NEAR(r.jitter_px.occluded.mean, std::sqrt(52.0), 1e-12);
+  EXPECT_NEAR(r.jitter_px.all.mean, (std::sqrt(32.0) + std::sqrt(52.0)) / 2, 1e-12);
+  EXPECT_DOUBLE_EQ(r.truth_jitter_px.all.mean, 0);  // the truth moves at constant speed
+  // The JSON carries the same numbers.
+  const auto j = nlohmann::json::parse(evalToJson(r));
+  EXPECT_EQ(j["lost_frames"], 1);
+  EXPECT_NEAR(j["dofs"]["j1"]["rms"].get<double>(), std::sqrt(0.03), 1e-12);
+  EXPECT_EQ(j["dofs"]["palm_tx"]["unit"], "mm");
+  EXPECT_DOUBLE_EQ(j["keypoints2d_px"]["all"]["p95"].get<double>(), 5.75);
+  EXPECT_DOUBLE_EQ(j["keypoints2d_px"]["occluded"]["median"].get<double>(), 2);
+  EXPECT_NEAR(j["jitter_px_per_frame2"]["occluded"]["mean"].get<double>(), std::sqrt(52.0), 1e-12);
+  // The table shows them.
+  const std::string t = formatEvalTable(r);
+  EXPECT_NE(t.find("lost 1"), std::string::npos) << t;
+  EXPECT_NE(t.find("0.1732"), std::string::npos) << t;
+  EXPECT_NE(t.find("5.75"), std::string::npos) << t;
+}
+
+TEST(Eval, TruthAgainstItselfIsExact) {
+  const std::string tp = writeFile("truth_self.jsonl", truthText());
+  const EvalResult r = evaluateFiles(tp, tp);
+  EXPECT_EQ(r.lost_frames, 0);
+  for (const auto& d : r.dofs) EXPECT_EQ(d.max, 0) << d.name;
+  EXPECT_EQ(r.kp2d_px.all.max, 0);
+  EXPECT_EQ(r.kp3d_mm.all.max, 0);
+  EXPECT_DOUBLE_EQ(r.jitter_px.all.mean, r.truth_jitter_px.all.mean);
+}
+
+TEST(Eval, MalformedOrMismatchedFilesNameFileAndLine) {
+  const std::string tp = writeFile("truth_m.jsonl", truthText());
+  // One frame fewer.
+  expectInputError(tp, writeFile("short.jsonl", trackText(3)), {"short.jsonl:3", "ends after 3 frames", "4 frames", "truth_m.jsonl:4"});
+  // One frame more.
+  expectInputError(tp, writeFile("long.jsonl", trackText(4) + oneLine(kTrack[3]).replace(10, 1, "4") + "\n"),
+                   {"long.jsonl:5", "frame 4", "no counterpart"});
+  // A DOF the truth does not have, in the third line.
+  std::string bad = trackText();
+  bad.replace(bad.find("\"j1\": 0.4"), 9, "\"bogus_dof\": 0.4");
+  expectInputError(tp, writeFile("dof.jsonl", bad), {"dof.jsonl:3", "state.bogus_dof", "unknown DOF"});
+  // A DOF missing.
+  std::string missing = trackText();
+  missing.replace(missing.find(", \"j1\": -0.1"), 12, "");
+  expectInputError(tp, writeFile("missing.jsonl", missing), {"missing.jsonl:2", "lacks 'j1'"});
+  // Frame numbers out of step.
+  std::string shifted = trackText();
+  shifted.replace(shifted.find("\"frame\": 1"), 10, "\"frame\": 7");
+  expectInputError(tp, writeFile("shifted.jsonl", shifted), {"shifted.jsonl:2", "frame 7", "truth_m.jsonl:2", "frame 1"});
+  // A truncated last line (a writer killed mid-line).
+  std::string cut = trackText(3) + oneLine(kTrack[3]).substr(0, 20);
+  expectInputError(tp, writeFile("cut.jsonl", cut), {"cut.jsonl:4", "truncated"});
+  // Not JSON.
+  std::string junk = trackText();
+  junk.insert(junk.find('\n') + 1, "{\"frame\": 1, \"state\": {\n");
+  expectInputError(tp, writeFile("junk.jsonl", junk), {"junk.jsonl:2", "not valid JSON"});
+  // An unknown keypoint name.
+  std::string kp = trackText();
+  kp.replace(kp.find("\"wrist\": [100, 100]"), 7, "\"wrist2\"");
+  expectInputError(tp, writeFile("kp.jsonl", kp), {"kp.jsonl:2", "keypoints2d.wrist2", "unknown keypoint"});
+  // Missing files.
+  expectInputError(tp, "/no/such/track.jsonl", {"/no/such/track.jsonl", "cannot open"});
+  expectInputError(writeFile("empty.jsonl", ""), tp, {"empty.jsonl", "no frames"});
+}
+
+TEST(Eval, PlotsAreWrittenWithTruthAndEstimate) {
+  const std::string tp = writeFile("truth_p.jsonl", truthText()), rp = writeFile("track_p.jsonl", trackText());
+  const EvalResult r = evaluateFiles(tp, rp);
+  const std::string dir = (fs::path(testing::TempDir()) / "eval_plots").string();
+  fs::remove_all(dir);
+  const auto files = writeEvalPlots(r, dir, "hand-made");
+  ASSERT_EQ(files.size(), 4u);
+  for (const char* f : {"joints.png", "palm_translation.png", "palm_rotation.png", "errors.png"}) {
+    const cv::Mat img = cv::imread(dir + "/" + f);
+    ASSERT_FALSE(img.empty()) << f;
+    EXPECT_GT(img.cols, 300) << f;
+    // The estimate's colour (BGR 40, 90, 220) is drawn.
+    cv::Mat est;
+    cv::inRange(img, cv::Scalar(30, 80, 200), cv::Scalar(60, 110, 240), est);
+    EXPECT_GT(cv::countNonZero(est), 20) << f;
+  }
+  EXPECT_THROW(writeEvalPlots(r, "/proc/no/such/dir"), InputError);
+}
+
+TEST(Plot, NiceTicksAndLabels) {
+  const auto u = niceTicks(0, 1, 5);
+  ASSERT_EQ(u.size(), 6u);
+  for (int i = 0; i < 6; ++i) EXPECT_NEAR(u[i], 0.2 * i, 1e-12);
+  const auto t = niceTicks(-3.3, 47, 6);  // raw step 8.4: rounds up to 10
+  EXPECT_EQ(t.front(), 0);
+  EXPECT_EQ(t.back(), 40);
+  EXPECT_EQ(t[1] - t[0], 10);
+  EXPECT_EQ(tickLabel(0.25, 0.05), "0.25");
+  EXPECT_EQ(tickLabel(40, 10), "40");
+  EXPECT_EQ(tickLabel(-0.5, 0.5), "-0.5");
+  PlotSpec p;
+  p.series.push_back({"a", {0, 1, 2}, {0, std::nan(""), 2}, {0, 0, 255}, 2, false});
+  const cv::Mat img = renderPlot(p);
+  EXPECT_EQ(img.size(), p.size);
+}
+
+// --- the eval command -------------------------------------------------------
+
+TEST(EvalCli, TruthOfASynthesisedSequenceAgainstItselfAndAgainstAShortTrack) {
+  const fs::path dir = fs::path(testing::TempDir()) / "eval_cli";
+  fs::remove_all(dir);
+  std::string out;
+  ASSERT_EQ(test::run(test::bin() + " synth --scenario seed-curl --frames 4 --size 320x240 --out " + dir.string(), &out), 0) << out;
+  const std::string truth = (dir / "truth.jsonl").string(), json = (dir / "eval.json").string();
+  ASSERT_EQ(test::run(test::bin() + " eval --truth " + truth + " --track " + truth + " --json " + json + " --plots " +
+                          (dir / "plots").string(), &out), 0) << out;
+  EXPECT_NE(out.find("index_mcp"), std::string::npos) << out;
+  std::ifstream f(json);
+  const auto j = nlohmann::json::parse(f);
+  EXPECT_EQ(j["frames"], 4);
+  EXPECT_EQ(j["dofs"]["index_mcp"]["max"], 0.0);
+  EXPECT_EQ(j["keypoints2d_px"]["all"]["max"], 0.0);
+  EXPECT_TRUE(fs::exists(dir / "plots" / "joints.png"));
+  // Three of the four lines: a clear error naming the file and line.
+  std::ifstream in(truth);
+  std::string l, three;
+  for (int i = 0; i < 3 && std::getline(in, l); ++i) three += l + "\n";
+  const std::string short_track = writeFile("short_cli.jsonl", three);
+  EXPECT_EQ(test::run(test::bin() + " eval --truth " + truth + " --track " + short_track, &out), 2);
+  EXPECT_NE(out.find("short_cli.jsonl:3"), std::string::npos) << out;
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << out;
+}

@@ -1,0 +1,275 @@
+// Regressions from fuzzing (tests/fuzz, docs/reliability.md). Every input kept
+// in tests/fuzz/regressions/<target>/ (crashes, hangs and sanitizer reports the
+// fuzzers found, plus hand-made variants) is replayed through the same code as
+// the fuzz targets (tests/fuzz/fuzz_targets.cpp): it must be rejected with an
+// InputError or accepted, never crash, abort or hang. The seed corpus must be
+// accepted. Then the messages of the fixed loaders are checked one by one.
+// Under the asan preset this runs with AddressSanitizer + UBSan as well.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include "core/camera.hpp"
+#include "core/error.hpp"
+#include "core/init.hpp"
+#include "core/model.hpp"
+#include "core/record.hpp"
+#include "core/templates.hpp"
+#include "core/yaml_util.hpp"
+#include "tests/fuzz/fuzz_targets.hpp"
+#include "tests/test_util.hpp"
+
+using namespace digiteyes;
+namespace fs = std::filesystem;
+
+namespace {
+
+const fs::path kFuzzDir = DIGITEYES_FUZZ_DIR;
+
+std::string readAll(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// The hangs were infinite loops inside OpenCV: a regression would block the
+// test forever, so a watchdog ends the process with the file's name instead.
+class Watchdog {
+ public:
+  explicit Watchdog(std::chrono::seconds limit) : thread_([this, limit] { run(limit); }) {}
+  ~Watchdog() {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      done_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+  void arm(const std::string& what) {
+    std::lock_guard<std::mutex> lock(m_);
+    what_ = what;
+    deadline_ = std::chrono::steady_clock::now() + limit_;
+    cv_.notify_all();
+  }
+
+ private:
+  void run(std::chrono::seconds limit) {
+    std::unique_lock<std::mutex> lock(m_);
+    limit_ = limit;
+    deadline_ = std::chrono::steady_clock::now() + limit;
+    while (!done_) {
+      if (cv_.wait_until(lock, deadline_) == std::cv_status::timeout && !done_ &&
+          std::chrono::steady_clock::now() >= deadline_) {
+        std::fprintf(stderr, "FAIL: %s did not finish within %lld s (a parser hang is back)\n", what_.c_str(),
+                     static_cast<long long>(limit_.count()));
+        std::fflush(stderr);
+        std::_Exit(1);
+      }
+    }
+  }
+  std::mutex m_;
+  std::condition_variable cv_;
+  bool done_ = false;
+  std::string what_ = "setup";
+  std::chrono::seconds limit_{0};
+  std::chrono::steady_clock::time_point deadline_;
+  std::thread thread_;
+};
+
+std::vector<fs::path> filesIn(const fs::path& dir) {
+  std::vector<fs::path> out;
+  if (!fs::is_directory(dir)) return out;
+  for (const auto& e : fs::directory_iterator(dir))
+    if (e.is_regular_file()) out.push_back(e.path());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+const char* kTargets[] = {"model", "camera", "init", "templates", "jsonl"};
+
+}  // namespace
+
+TEST(FuzzRegressions, EveryKeptInputIsHandledWithoutCrashOrHang) {
+  Watchdog dog(std::chrono::seconds(60));
+  int replayed = 0;
+  for (const char* t : kTargets) {
+    fuzz::Target target = fuzz::targetByName(t);
+    ASSERT_NE(target, nullptr) << t;
+    for (const auto& f : filesIn(kFuzzDir / "regressions" / t)) {
+      const std::string bytes = readAll(f);
+      dog.arm(f.string());
+      // Accepted or rejected with an InputError are both fine; anything else
+      // escapes (failing the test) or aborts (failing it louder).
+      EXPECT_NO_THROW(target(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size())) << f;
+      ++replayed;
+    }
+  }
+  // The fuzzers found crashes in the model, camera and init loaders.
+  EXPECT_GE(replayed, 10);
+}
+
+// The seeds are real files (shipped, or written by digiteyes itself): all accepted.
+TEST(FuzzRegressions, SeedCorpusIsAccepted) {
+  Watchdog dog(std::chrono::seconds(60));
+  std::vector<std::pair<std::string, fs::path>> seeds;
+  for (const char* t : kTargets)
+    for (const auto& f : filesIn(kFuzzDir / "corpus" / t)) seeds.emplace_back(t, f);
+  for (const auto& f : filesIn(test::data("models"))) seeds.emplace_back("model", f);
+  seeds.emplace_back("camera", test::data("camera-640x480.yaml"));
+  for (const char* t : kTargets) {
+    int n = 0;
+    for (const auto& [target, f] : seeds) n += target == t;
+    EXPECT_GT(n, 0) << "no seed for " << t;
+  }
+  for (const auto& [target, f] : seeds) {
+    const std::string bytes = readAll(f);
+    dog.arm(f.string());
+    EXPECT_TRUE(fuzz::targetByName(target)(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()))
+        << target << " rejects its seed " << f;
+  }
+}
+
+namespace {
+
+template <class F>
+std::string messageOf(F f) {
+  try {
+    f();
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "(no InputError)";
+}
+
+struct TempFile {
+  fs::path path;
+  TempFile(const std::string& name, const std::string& text)
+      : path(fs::temp_directory_path() / ("digiteyes-regression-" + std::to_string(::getpid()) + "-" + name)) {
+    std::ofstream(path, std::ios::binary) << text;
+  }
+  ~TempFile() { fs::remove(path); }
+};
+
+const std::string kCameraMatrix =
+    "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+    "   data: [ 554.2, 0., 319.5, 0., 554.2, 239.5, 0., 0., 1. ]\n";
+const std::string kCameraHead = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n" + kCameraMatrix;
+
+}  // namespace
+
+// OpenCV 4.6's YAML parser let std::length_error escape on an empty key.
+TEST(LoaderMessages, EmptyYamlKeyIsASyntaxError) {
+  std::string m = messageOf([] { parseModel("a:\n  - b: 1\n    :\n", "m.yaml"); });
+  EXPECT_NE(m.find("m.yaml"), std::string::npos) << m;
+  EXPECT_NE(m.find("YAML syntax error"), std::string::npos) << m;
+}
+
+// ... and looped forever on a '-' line after the first document, and recursed
+// once per '[' until the stack overflowed.
+TEST(LoaderMessages, YamlShapesThatHangOrOverflowOpenCvAreRejected) {
+  Watchdog dog(std::chrono::seconds(30));
+  EXPECT_EQ(messageOf([] { parseModel("a: 1\n...\n-x\n", "m.yaml"); }),
+            "m.yaml: line 2: only one YAML document is supported (unexpected '...')");
+  EXPECT_EQ(messageOf([] { parseModel("name: x\n---\n- y\n", "m.yaml"); }),
+            "m.yaml: line 2: only one YAML document is supported (unexpected '---')");
+  EXPECT_EQ(messageOf([] { parseModel(" a: 1\nxyz\n-b\n", "m.yaml"); }),
+            "m.yaml: line 1: the top-level mapping must start at column 0");
+  EXPECT_EQ(messageOf([] { parseModel("{a: 1}\n-b\n", "m.yaml"); }),
+            "m.yaml: line 2: text after the top-level collection");
+  EXPECT_EQ(messageOf([] { parseModel("a: " + std::string(100000, '['), "m.yaml"); }),
+            "m.yaml: line 1: collections nested more than 64 levels deep");
+  // What is allowed: a header, one leading '---', comments, quoted brackets.
+  EXPECT_NO_THROW(checkYamlShape("%YAML:1.0\n---\n# c\na: \"[[[\"\nb: [1, [2, 3]]\n", "ok.yaml"));
+  // The shipped files pass.
+  EXPECT_NO_THROW(loadModel(test::data("models/full-hand.yaml")));
+  EXPECT_NO_THROW(loadCamera(test::data("camera-640x480.yaml")));
+}
+
+// OpenCV allocated rows x cols before looking at the data: 80 GB for a typo.
+TEST(LoaderMessages, MatrixHeaderIsCheckedBeforeAllocating) {
+  TempFile f("huge.yaml",
+             "image_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 100000\n"
+             "   cols: 100000\n   dt: d\n   data: [ 1., 0., 0. ]\n");
+  EXPECT_EQ(messageOf([&] { loadCamera(f.path.string()); }),
+            f.path.string() + ": camera_matrix: matrix is 100000x100000x1 but has 3 numbers");
+  TempFile g("wrongsize.yaml", kCameraHead +
+                                   "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+                                   "   data: [ 0.1, 0.2 ]\n");
+  EXPECT_NE(messageOf([&] { loadCamera(g.path.string()); }).find("distortion_coefficients: matrix is 1x5x1 but has 2"),
+            std::string::npos);
+}
+
+TEST(LoaderMessages, CameraNumbersOutOfRange) {
+  // image_width 1e300 was converted to int (undefined behaviour).
+  TempFile f("width.yaml", "image_width: 1e300\nimage_height: 480\n" + kCameraMatrix);
+  EXPECT_NE(messageOf([&] { loadCamera(f.path.string()); }).find("image_width: expected a whole number of pixels"),
+            std::string::npos);
+  TempFile g("nan.yaml", kCameraHead +
+                             "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+                             "   data: [ .nan, 0., 0., 0., 0. ]\n");
+  EXPECT_NE(messageOf([&] { loadCamera(g.path.string()); }).find("distortion_coefficients: not finite"),
+            std::string::npos);
+}
+
+// nlohmann::json throws out_of_range (not parse_error) for 1e400.
+TEST(LoaderMessages, JsonNumberOverflowIsInputError) {
+  std::string m = messageOf([] { parseInit("{\"state\": {\"palm_tz\": 1e400}}", "i.json"); });
+  EXPECT_NE(m.find("i.json: not valid JSON"), std::string::npos) << m;
+  m = messageOf([] { parseJsonLine("{\"frame\": 1, \"t\": -1e400}", "t.jsonl:3"); });
+  EXPECT_NE(m.find("t.jsonl:3: not valid JSON"), std::string::npos) << m;
+}
+
+// frame and iterations were converted to integers unchecked.
+TEST(LoaderMessages, JsonLineIntegersAreRangeChecked) {
+  EXPECT_EQ(messageOf([] { parseJsonLine("{\"frame\": 1e300}", "t.jsonl:1"); }),
+            "t.jsonl:1: frame: expected a whole number");
+  EXPECT_EQ(messageOf([] { parseJsonLine("{\"frame\": 2.5}", "t.jsonl:1"); }),
+            "t.jsonl:1: frame: expected a whole number");
+  EXPECT_EQ(messageOf([] { parseJsonLine("{\"frame\": 3, \"iterations\": 1e20}", "t.jsonl:2"); }),
+            "t.jsonl:2: iterations: expected a count");
+  EXPECT_EQ(parseJsonLine("{\"frame\": 3, \"iterations\": 7}", "t").iterations, 7);
+}
+
+TEST(LoaderMessages, ModelNodesThatAreNotMappings) {
+  const std::string head = "links:\n  - name: palm\n    length: 80\n    width: [70, 80]\n";
+  EXPECT_EQ(messageOf([&] { parseModel("palm: 5\n" + head, "m.yaml"); }), "m.yaml: palm: expected a mapping");
+  EXPECT_EQ(messageOf([&] {
+              parseModel(head + "  - name: f\n    parent: palm\n    length: 40\n    width: [18, 16]\n    joints: [5]\n",
+                         "m.yaml");
+            }),
+            "m.yaml: link 'f'.joints[0]: expected a mapping {name, axis, min_deg, max_deg}");
+}
+
+TEST(LoaderMessages, TemplateFileChecks) {
+  TempFile notyaml("t.yml", "<?xml version=\"1.0\"?>\n<opencv_storage></opencv_storage>\n");
+  EXPECT_NE(messageOf([&] { loadTemplates(notyaml.path.string()); }).find("not a digiteyes template file"),
+            std::string::npos);
+  TempFile hang("h.yml", "%YAML:1.0\ndigiteyes_templates: 1\n...\n-x\n");
+  EXPECT_NE(messageOf([&] { loadTemplates(hang.path.string()); }).find("only one YAML document"), std::string::npos);
+}
+
+// Sampling far outside the grid (a state gone wild, a tiny texel) converted an
+// enormous or NaN coordinate to int.
+TEST(LoaderMessages, TemplateSampleFarOutsideIsFalse) {
+  LinkTemplate t;
+  t.texel_mm = 1e-300;
+  t.value = cv::Mat(4, 4, CV_32F, cv::Scalar(1));
+  t.valid = cv::Mat(4, 4, CV_8U, cv::Scalar(1));
+  float v = 0;
+  Eigen::Vector2d g;
+  EXPECT_FALSE(t.sample({1e9, -1e9}, v, &g));
+  EXPECT_FALSE(t.sample({std::nan(""), 0}, v, &g));
+  t.texel_mm = 1;
+  EXPECT_TRUE(t.sample({1.5, 1.5}, v, &g));
+  EXPECT_FLOAT_EQ(v, 1.f);
+}

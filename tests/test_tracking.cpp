@@ -1,0 +1,88 @@
+// The whole tracker on the report's experiment (seed-curl, rendered by the
+// independent ground-truth renderer): the report's own settings (gradient
+// descent, 2 iterations per frame, affine deformation) and Levenberg-Marquardt
+// with at most 5 iterations per frame, against the truth.
+#include <gtest/gtest.h>
+
+#include "core/scenarios.hpp"
+#include "core/tracker.hpp"
+#include "core/visibility.hpp"
+#include "tests/test_util.hpp"
+
+using namespace digiteyes;
+
+namespace {
+
+struct Sequence {
+  std::vector<cv::Mat> frames;
+  std::vector<HandState> truth;
+  HandModel model;
+  Camera camera;
+};
+
+const Sequence& seedCurl() {
+  static Sequence s = [] {
+    Sequence q;
+    SyntheticSequence seq("seed-curl", cv::Size(640, 480), 1, DIGITEYES_DATA_DIR);
+    q.model = seq.model();
+    q.camera = seq.camera();
+    for (int i = 0; i < seq.numFrames(); ++i) {
+      q.frames.push_back(seq.render(i).image);
+      q.truth.push_back(seq.frame(i).state);
+    }
+    return q;
+  }();
+  return s;
+}
+
+struct Errors {
+  std::map<std::string, double> max_abs, rms;
+  int lost = 0;
+};
+
+Errors run(TrackerConfig cfg) {
+  const Sequence& s = seedCurl();
+  cfg.order_fn = makeVisibilityOrderFn(s.model);
+  Tracker tr(s.model, s.camera, cfg);
+  tr.initialise(s.frames[0], s.truth[0]);
+  Errors e;
+  for (size_t i = 0; i < s.frames.size(); ++i) {
+    TrackOutput out = tr.track(s.frames[i]);
+    e.lost += out.lost;
+    EXPECT_TRUE(out.state.allFinite());
+    for (size_t j = 0; j < s.model.joints.size(); ++j) {
+      const std::string& n = s.model.joints[j].name;
+      double d = std::abs(out.state.joints_rad[j] - s.truth[i].joints_rad[j]);
+      e.max_abs[n] = std::max(e.max_abs[n], d);
+      e.rms[n] += d * d;
+    }
+  }
+  for (auto& [n, v] : e.rms) v = std::sqrt(v / s.frames.size());
+  for (auto& [n, v] : e.max_abs) std::printf("%-12s max %.4f rms %.4f\n", n.c_str(), v, e.rms[n]);
+  return e;
+}
+
+}  // namespace
+
+TEST(SeedCurl, ReportSettingsKeepTheUnmovedMiddleFingerWithinTenthRadian) {
+  TrackerConfig cfg;
+  cfg.optimizer = Optimizer::GradientDescent;
+  cfg.iterations = 2;
+  cfg.deformation = Deformation::Affine;
+  cfg.template_views = false;  // the report's single template per link
+  Errors e = run(cfg);
+  EXPECT_EQ(e.lost, 0);
+  for (const char* n : {"middle_mcp", "middle_pip", "middle_dip"}) EXPECT_LT(e.max_abs[n], 0.1) << n;
+}
+
+TEST(SeedCurl, LevenbergMarquardtKeepsTheMiddleFingerWithin003Radian) {
+  TrackerConfig cfg;
+  cfg.optimizer = Optimizer::LevenbergMarquardt;
+  cfg.iterations = 5;
+  Errors e = run(cfg);
+  EXPECT_EQ(e.lost, 0);
+  for (const char* n : {"middle_mcp", "middle_pip", "middle_dip"}) EXPECT_LT(e.max_abs[n], 0.03) << n;
+  // The curling finger: its base joint follows (docs/tracking.md has the
+  // distal joints, which miss the 0.05 rad bar).
+  EXPECT_LT(e.rms["index_mcp"], 0.06);
+}

@@ -1,0 +1,805 @@
+// Drives `digiteyes live` in a real X server (Xvfb, Mesa llvmpipe) with real
+// X input events (xdotool), as a user would, and checks what it did:
+//   fingertip drag -> the tip lands on the target; r -> back to the start pose;
+//   palm drag by a known offset -> the model moved by it, and now lies on the
+//   hand; screenshots of initialisation and of tracking (ImageMagick's
+//   `import`) -> boundary colours where the boundaries project, the frame's
+//   pixels elsewhere, the tint inside the palm; space -> tracking, compared
+//   with the ground truth and with `digiteyes track`; s -> the saved files; q
+//   -> a clean exit without GL errors; --record -> `track` replays it exactly.
+//
+// One session runs every check (one launch, one sequence) and writes one
+// result file per check into the results folder: "PASS|FAIL|SKIP" on the
+// first line, details after. Each check is its own ctest test that reads its
+// file (tests/ui/ui_check_result.sh). Without Xvfb (or xdotool, import) every
+// check is SKIP with the reason.
+//
+// Usage: live_ui_driver DIGITEYES DATA_DIR WORK_DIR RESULTS_DIR
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <iomanip>
+#include <iostream>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/camera.hpp"
+#include "core/init.hpp"
+#include "core/kinematics.hpp"
+#include "core/model.hpp"
+#include "core/record.hpp"
+#include "core/state.hpp"
+#include "core/templates.hpp"
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+const std::vector<std::string> kChecks = {
+    "ui_gl_context",     "ui_fingertip_drag",  "ui_reset_pose",   "ui_palm_drag",         "ui_screenshot_init",
+    "ui_screenshot_track", "ui_save_files",    "ui_no_gl_errors", "ui_record_replay",     "ui_accuracy_vs_track",
+    "ui_accuracy_bars"};
+
+std::string g_results;
+std::map<std::string, bool> g_written;
+
+void result(const std::string& check, const std::string& status, const std::string& detail) {
+  std::ofstream f(g_results + "/" + check + ".result");
+  f << status << "\n" << detail << "\n";
+  g_written[check] = true;
+  std::cerr << "[" << status << "] " << check << ": " << detail << "\n";
+}
+
+void finishAll(const std::string& status, const std::string& why) {
+  for (const auto& c : kChecks)
+    if (!g_written[c]) result(c, status, why);
+}
+
+std::string fmt(const char* f, double a, double b = 0, double c = 0, double d = 0) {
+  char buf[256];
+  std::snprintf(buf, sizeof buf, f, a, b, c, d);
+  return buf;
+}
+
+int sh(const std::string& cmd) {
+  int st = std::system(cmd.c_str());
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
+}
+
+bool have(const std::string& tool) { return sh("command -v " + tool + " > /dev/null 2>&1") == 0; }
+
+// A child process with its stdout on a pipe we read line by line.
+struct Child {
+  pid_t pid = -1;
+  int out_fd = -1;
+  std::string buffer;
+  int status = -1;
+  bool exited = false;
+
+  static Child spawn(const std::vector<std::string>& argv, const std::string& stderr_path, int extra_fd = -1) {
+    Child c;
+    int fds[2];
+    if (pipe(fds) != 0) return c;
+    c.pid = fork();
+    if (c.pid == 0) {
+      dup2(fds[1], 1);
+      int e = open(stderr_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      if (e >= 0) dup2(e, 2);
+      if (extra_fd >= 0) dup2(extra_fd, 3);
+      close(fds[0]);
+      std::vector<char*> args;
+      for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+      args.push_back(nullptr);
+      setpgid(0, 0);
+      execvp(args[0], args.data());
+      _exit(127);
+    }
+    close(fds[1]);
+    c.out_fd = fds[0];
+    fcntl(c.out_fd, F_SETFL, O_NONBLOCK);
+    return c;
+  }
+
+  // Next stdout line, waiting up to timeout; nullopt on timeout or end.
+  std::optional<std::string> line(double timeout_s) {
+    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+    for (;;) {
+      size_t nl = buffer.find('\n');
+      if (nl != std::string::npos) {
+        std::string l = buffer.substr(0, nl);
+        buffer.erase(0, nl + 1);
+        return l;
+      }
+      const double left = std::chrono::duration<double>(deadline - Clock::now()).count();
+      if (left <= 0 || out_fd < 0) return std::nullopt;
+      pollfd p{out_fd, POLLIN, 0};
+      if (poll(&p, 1, int(std::ceil(left * 1000))) <= 0) continue;
+      char buf[65536];
+      ssize_t n = read(out_fd, buf, sizeof buf);
+      if (n > 0) buffer.append(buf, size_t(n));
+      else if (n == 0) {
+        close(out_fd);
+        out_fd = -1;
+      }
+    }
+  }
+
+  bool wait(double timeout_s) {
+    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+    while (Clock::now() < deadline) {
+      int st = 0;
+      pid_t r = waitpid(pid, &st, WNOHANG);
+      if (r == pid) {
+        exited = true;
+        status = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+        return true;
+      }
+      // Drain stdout so the child never blocks on a full pipe.
+      if (out_fd >= 0) {
+        char buf[65536];
+        ssize_t n = read(out_fd, buf, sizeof buf);
+        if (n > 0) buffer.append(buf, size_t(n));
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return false;
+  }
+
+  void kill() {
+    if (pid > 0 && !exited) {
+      ::kill(-pid, SIGKILL);
+      wait(5);
+    }
+  }
+};
+
+// The live process and the events it prints in test mode.
+struct Live {
+  Child child;
+  json ready;
+  json last_drawn;
+  std::vector<json> events;
+
+  // Reads events until `pred` accepts one (true) or the timeout passes.
+  bool until(const std::function<bool(const json&)>& pred, double timeout_s) {
+    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+    for (;;) {
+      const double left = std::chrono::duration<double>(deadline - Clock::now()).count();
+      if (left <= 0) return false;
+      auto l = child.line(left);
+      if (!l) return false;
+      json e;
+      try {
+        e = json::parse(*l);
+      } catch (...) {
+        continue;  // not an event line
+      }
+      if (!e.is_object() || !e.contains("event")) continue;
+      events.push_back(e);
+      if (e["event"] == "drawn") last_drawn = e;
+      if (pred(e)) return true;
+    }
+  }
+  bool event(const std::string& name, double timeout_s) {
+    return until([&](const json& e) { return e["event"] == name; }, timeout_s);
+  }
+  // Lets the view settle: reads events until none came for `quiet_s`.
+  void settle(double quiet_s = 0.4) {
+    for (;;) {
+      if (!until([](const json&) { return true; }, quiet_s)) return;
+    }
+  }
+
+  Eigen::Vector2d toWindow(const Eigen::Vector2d& img) const {
+    const double s = ready["scale"], r = ready["framebuffer_per_window"];
+    const Eigen::Vector2d off(ready["offset"][0].get<double>(), ready["offset"][1].get<double>());
+    const Eigen::Vector2d pos(ready["window_pos"][0].get<double>(), ready["window_pos"][1].get<double>());
+    return pos + ((s * (img.array() + 0.5)).matrix() + off) / r - Eigen::Vector2d(0.5, 0.5);
+  }
+  Eigen::Vector2d toImage(const Eigen::Vector2i& screen) const {
+    const double s = ready["scale"], r = ready["framebuffer_per_window"];
+    const Eigen::Vector2d off(ready["offset"][0].get<double>(), ready["offset"][1].get<double>());
+    const Eigen::Vector2d pos(ready["window_pos"][0].get<double>(), ready["window_pos"][1].get<double>());
+    const Eigen::Vector2d win = screen.cast<double>() - pos;
+    return (((win.array() + 0.5) * r).matrix() - off) / s - Eigen::Vector2d(0.5, 0.5);
+  }
+  Eigen::Vector2d keypoint(const std::string& name) const {
+    const auto& k = last_drawn["keypoints"][name];
+    return {k[0].get<double>(), k[1].get<double>()};
+  }
+};
+
+Eigen::Vector2i screenPx(const Eigen::Vector2d& p) { return {int(std::lround(p.x())), int(std::lround(p.y()))}; }
+
+// A left- (1) or right- (3) button drag with real X events, in small steps.
+void drag(const Eigen::Vector2i& a, const Eigen::Vector2i& b, int button = 1, int steps = 10) {
+  sh("xdotool mousemove " + std::to_string(a.x()) + " " + std::to_string(a.y()));
+  std::this_thread::sleep_for(std::chrono::milliseconds(80));
+  sh("xdotool mousedown " + std::to_string(button));
+  std::this_thread::sleep_for(std::chrono::milliseconds(80));
+  for (int i = 1; i <= steps; ++i) {
+    const Eigen::Vector2d p = a.cast<double>() + (b - a).cast<double>() * (double(i) / steps);
+    sh("xdotool mousemove " + std::to_string(int(std::lround(p.x()))) + " " + std::to_string(int(std::lround(p.y()))));
+    std::this_thread::sleep_for(std::chrono::milliseconds(40));
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(80));
+  sh("xdotool mouseup " + std::to_string(button));
+}
+
+void key(const std::string& k) {
+  sh("xdotool key " + k);
+}
+
+// The last "phase": "init" line of the live --out file.
+std::optional<digiteyes::FrameRecord> lastInitLine(const std::string& path) {
+  std::optional<digiteyes::FrameRecord> last;
+  std::ifstream f(path);
+  std::string l;
+  int n = 0;
+  while (std::getline(f, l)) {
+    ++n;
+    if (l.empty()) continue;
+    try {
+      auto r = digiteyes::parseJsonLine(l, path + ":" + std::to_string(n));
+      if (r.phase == "init") last = r;
+    } catch (...) {
+    }
+  }
+  return last;
+}
+
+// Screenshot pixel checks against what the view says it drew.
+struct PixelCheck {
+  int boundary_ok = 0, boundary_n = 0;
+  int control_ok = 0, control_n = 0;
+  int frame_ok = 0, frame_n = 0;
+  int tint_ok = 0, tint_n = 0;
+  std::string detail;
+};
+
+double distToSegment(const Eigen::Vector2d& p, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+  const Eigen::Vector2d d = b - a;
+  const double t = std::clamp((p - a).dot(d) / std::max(d.squaredNorm(), 1e-12), 0.0, 1.0);
+  return (a + t * d - p).norm();
+}
+
+bool insidePoly(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& p) {
+  bool in = false;
+  for (size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++)
+    if ((poly[i].y() > p.y()) != (poly[j].y() > p.y()) &&
+        p.x() < (poly[j].x() - poly[i].x()) * (p.y() - poly[i].y()) / (poly[j].y() - poly[i].y()) + poly[i].x())
+      in = !in;
+  return in;
+}
+
+PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& drawn, const cv::Mat& frame,
+                           bool check_frame) {
+  PixelCheck pc;
+  std::vector<std::vector<Eigen::Vector2d>> polys;
+  std::vector<Eigen::Vector3d> rgbs;
+  std::vector<std::string> names;
+  for (auto it = drawn["links"].begin(); it != drawn["links"].end(); ++it) {
+    std::vector<Eigen::Vector2d> poly;
+    for (const auto& v : (*it)["poly"]) poly.emplace_back(v[0].get<double>(), v[1].get<double>());
+    polys.push_back(poly);
+    rgbs.emplace_back((*it)["rgb"][0].get<double>(), (*it)["rgb"][1].get<double>(), (*it)["rgb"][2].get<double>());
+    names.push_back(it.key());
+  }
+  std::vector<Eigen::Vector2d> kps;
+  for (auto it = drawn["keypoints"].begin(); it != drawn["keypoints"].end(); ++it)
+    kps.emplace_back((*it)[0].get<double>(), (*it)[1].get<double>());
+  auto nearOverlay = [&](const Eigen::Vector2d& p, double margin) {
+    for (const auto& poly : polys)
+      for (size_t k = 0; k < poly.size(); ++k)
+        if (distToSegment(p, poly[k], poly[(k + 1) % poly.size()]) < margin) return true;
+    for (const auto& k : kps)
+      if ((k - p).norm() < margin + 4) return true;
+    // Skeleton lines join keypoints; stay clear of any segment between two of them.
+    for (size_t a = 0; a < kps.size(); ++a)
+      for (size_t b = a + 1; b < kps.size(); ++b)
+        if (distToSegment(p, kps[a], kps[b]) < margin) return true;
+    return false;
+  };
+  auto pixelAt = [&](const Eigen::Vector2d& img, cv::Vec3b& out) {
+    const Eigen::Vector2d w = live.toWindow(img);
+    const Eigen::Vector2i s = screenPx(w);
+    if (s.x() < 0 || s.y() < 0 || s.x() >= shot.cols || s.y() >= shot.rows) return false;
+    out = shot.at<cv::Vec3b>(s.y(), s.x());
+    return true;
+  };
+  auto close = [](const cv::Vec3b& bgr, const Eigen::Vector3d& rgb, double tol) {
+    return std::abs(bgr[2] - rgb.x()) <= tol && std::abs(bgr[1] - rgb.y()) <= tol && std::abs(bgr[0] - rgb.z()) <= tol;
+  };
+  // Boundaries: the midpoint of every edge longer than 8 px, where no other
+  // boundary passes close by; and a control 7 px off the edge, inside and
+  // outside, which must not all look like the boundary.
+  for (size_t i = 0; i < polys.size(); ++i) {
+    const auto& poly = polys[i];
+    for (size_t k = 0; k < poly.size(); ++k) {
+      const Eigen::Vector2d a = poly[k], b = poly[(k + 1) % poly.size()];
+      if ((b - a).norm() < 8) continue;
+      const Eigen::Vector2d m = (a + b) / 2;
+      bool crowded = false;
+      for (size_t j = 0; j < polys.size() && !crowded; ++j) {
+        if (j == i) continue;
+        for (size_t q = 0; q < polys[j].size(); ++q)
+          if (distToSegment(m, polys[j][q], polys[j][(q + 1) % polys[j].size()]) < 5) crowded = true;
+      }
+      for (const auto& kp : kps)
+        if ((kp - m).norm() < 9) crowded = true;
+      if (crowded) continue;
+      cv::Vec3b px;
+      if (!pixelAt(m, px)) continue;
+      ++pc.boundary_n;
+      if (close(px, rgbs[i], 14)) ++pc.boundary_ok;
+      const Eigen::Vector2d n = Eigen::Vector2d(-(b - a).y(), (b - a).x()).normalized();
+      for (double off : {-7.0, 7.0}) {
+        cv::Vec3b c;
+        if (!pixelAt(m + off * n, c)) continue;
+        ++pc.control_n;
+        if (close(c, rgbs[i], 14)) ++pc.control_ok;
+      }
+    }
+  }
+  if (check_frame) {
+    const double bright = drawn["brightness"].get<double>();
+    // The frame outside the overlays: the source pixels times the brightness.
+    cv::RNG rng(7);
+    for (int tries = 0; tries < 4000 && pc.frame_n < 300; ++tries) {
+      const Eigen::Vector2d p(rng.uniform(4, frame.cols - 4), rng.uniform(4, frame.rows - 4));
+      if (nearOverlay(p, 8)) continue;
+      bool inside_any = false;
+      for (const auto& poly : polys) inside_any = inside_any || insidePoly(poly, p);
+      if (inside_any) continue;
+      cv::Vec3b s;
+      if (!pixelAt(p, s)) continue;
+      const cv::Vec3b f = frame.at<cv::Vec3b>(int(p.y()), int(p.x()));
+      ++pc.frame_n;
+      bool ok = true;
+      for (int c = 0; c < 3; ++c) ok = ok && std::abs(s[c] - bright * f[c]) <= 3;
+      if (ok) ++pc.frame_ok;
+    }
+    // Inside the palm, away from lines: the frame under the palm's tint.
+    for (size_t i = 0; i < polys.size(); ++i) {
+      if (names[i] != "palm") continue;
+      const json& l = drawn["links"]["palm"];
+      const double a = l["tint"][3].get<double>();
+      const Eigen::Vector3d tint(l["tint"][0].get<double>(), l["tint"][1].get<double>(), l["tint"][2].get<double>());
+      for (int tries = 0; tries < 3000 && pc.tint_n < 150; ++tries) {
+        const Eigen::Vector2d p(rng.uniform(4, frame.cols - 4), rng.uniform(4, frame.rows - 4));
+        if (!insidePoly(polys[i], p) || nearOverlay(p, 6)) continue;
+        bool in_other = false;
+        for (size_t j = 0; j < polys.size(); ++j) in_other = in_other || (j != i && insidePoly(polys[j], p));
+        if (in_other) continue;
+        cv::Vec3b s;
+        if (!pixelAt(p, s)) continue;
+        const cv::Vec3b f = frame.at<cv::Vec3b>(int(p.y()), int(p.x()));
+        ++pc.tint_n;
+        bool ok = true;
+        for (int c = 0; c < 3; ++c) {
+          const double expect = (1 - a) * bright * f[c] + a * 255 * tint[2 - c];
+          ok = ok && std::abs(s[c] - expect) <= 4;
+        }
+        if (ok) ++pc.tint_ok;
+      }
+    }
+  }
+  std::ostringstream o;
+  o << "boundary midpoints with the boundary colour: " << pc.boundary_ok << "/" << pc.boundary_n
+    << "; 7 px off the boundary: " << pc.control_ok << "/" << pc.control_n;
+  if (check_frame)
+    o << "; frame pixels as the source (x brightness): " << pc.frame_ok << "/" << pc.frame_n
+      << "; palm tint as expected: " << pc.tint_ok << "/" << pc.tint_n;
+  pc.detail = o.str();
+  return pc;
+}
+
+struct DofErrors {
+  std::map<std::string, double> rms, max;
+  int frames = 0, lost = 0;
+};
+
+DofErrors compare(const std::vector<digiteyes::FrameRecord>& track, const std::vector<digiteyes::FrameRecord>& truth,
+                  const std::vector<std::string>& dofs) {
+  DofErrors e;
+  std::map<int64_t, const digiteyes::FrameRecord*> by_frame;
+  for (const auto& t : truth) by_frame[t.frame] = &t;
+  std::map<std::string, double> sum2;
+  for (const auto& r : track) {
+    auto it = by_frame.find(r.frame);
+    if (it == by_frame.end()) continue;
+    ++e.frames;
+    if (r.lost) ++e.lost;
+    for (const auto& d : dofs) {
+      const double err = std::abs(r.stateValue(d) - it->second->stateValue(d));
+      sum2[d] += err * err;
+      e.max[d] = std::max(e.max[d], err);
+    }
+  }
+  for (const auto& d : dofs) e.rms[d] = e.frames ? std::sqrt(sum2[d] / e.frames) : 0;
+  return e;
+}
+
+std::vector<digiteyes::FrameRecord> trackLines(const std::string& path) {
+  std::vector<digiteyes::FrameRecord> out;
+  for (auto& r : digiteyes::readJsonLines(path))
+    if (r.phase.empty() || r.phase == "track") out.push_back(r);
+  return out;
+}
+
+int runSession(const std::string& bin, const std::string& data, const std::string& work) {
+  for (const char* tool : {"Xvfb", "xdotool", "import"})
+    if (!have(tool)) {
+      finishAll("SKIP", std::string(tool) + " is not installed (scripts/packages.txt: xvfb, xdotool, imagemagick)");
+      return 0;
+    }
+  fs::remove_all(work);
+  fs::create_directories(work);
+
+  // ---- an X server on a free display (Xvfb picks it and tells us on a pipe) ----
+  int dfd[2];
+  if (pipe(dfd) != 0) {
+    finishAll("SKIP", "cannot make a pipe for Xvfb");
+    return 0;
+  }
+  Child xvfb = Child::spawn({"Xvfb", "-displayfd", "3", "-screen", "0", "1024x768x24", "-nolisten", "tcp", "-noreset"},
+                            work + "/xvfb.log", dfd[1]);
+  close(dfd[1]);
+  std::string display;
+  {
+    Child reader;
+    reader.out_fd = dfd[0];
+    fcntl(reader.out_fd, F_SETFL, O_NONBLOCK);
+    auto l = reader.line(10);
+    if (l) display = ":" + *l;
+    close(dfd[0]);
+  }
+  struct KillOnExit {
+    Child* c;
+    ~KillOnExit() { c->kill(); }
+  } kill_xvfb{&xvfb};
+  if (display.empty()) {
+    std::ifstream f(work + "/xvfb.log");
+    std::string log((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    finishAll("SKIP", "Xvfb did not start: " + log.substr(0, 400));
+    return 0;
+  }
+  setenv("DISPLAY", display.c_str(), 1);
+  unsetenv("WAYLAND_DISPLAY");
+  std::cerr << "Xvfb on " << display << "\n";
+
+  // ---- the sequence: seed-curl with its truth ----
+  const std::string seq = work + "/seed-curl";
+  if (sh("'" + bin + "' synth --scenario seed-curl --out '" + seq + "' > '" + work + "/synth.log' 2>&1") != 0) {
+    finishAll("FAIL", "digiteyes synth --scenario seed-curl failed (see " + work + "/synth.log)");
+    return 0;
+  }
+  const auto truth = digiteyes::readJsonLines(seq + "/truth.jsonl");
+  const std::string model_path = data + "/models/two-finger.yaml";
+  const digiteyes::HandModel model = digiteyes::loadModel(model_path);
+  const cv::Mat frame0 = cv::imread(seq + "/000000.png", cv::IMREAD_COLOR);
+  const digiteyes::Camera camera = digiteyes::loadCamera(seq + "/camera.yaml");
+  // The start pose: the truth of frame 0 with the palm moved aside (in the
+  // image plane), so the test has to drag it back.
+  std::map<std::string, double> named(truth[0].state.begin(), truth[0].state.end());
+  named["palm_tx"] += 14;
+  named["palm_ty"] -= 9;
+  {
+    std::ofstream f(work + "/start.json");
+    f << "{\"state\": {";
+    bool first = true;
+    for (const auto& [k, v] : named) {
+      f << (first ? "" : ", ") << "\"" << k << "\": " << std::setprecision(12) << v;
+      first = false;
+    }
+    f << "}}\n";
+  }
+
+  // ---- launch live ----
+  const std::string out = work + "/live.jsonl", rec = work + "/rec", saved = work + "/saved";
+  Live live;
+  live.child = Child::spawn({bin, "live", "--source", seq, "--model", model_path, "--init", work + "/start.json",
+                             "--out", out, "--record", rec, "--save-dir", saved, "--test-mode", "--window-pos", "0",
+                             "0"},
+                            work + "/live.stderr");
+  struct KillLive {
+    Child* c;
+    ~KillLive() { c->kill(); }
+  } kill_live{&live.child};
+  if (!live.event("ready", 60)) {
+    finishAll("FAIL", "live printed no ready event (see " + work + "/live.stderr)");
+    return 0;
+  }
+  live.ready = live.events.back();
+  {
+    const std::string r = live.ready.value("gl_renderer", "");
+    const bool debug = live.ready.value("debug_output", false);
+    result("ui_gl_context", !r.empty() ? "PASS" : "FAIL",
+           "renderer '" + r + "', version '" + live.ready.value("gl_version", "") + "', debug output " +
+               (debug ? "on" : "off (glGetError only)"));
+  }
+  if (!live.event("drawn", 30)) {
+    finishAll("FAIL", "live drew nothing");
+    return 0;
+  }
+  live.settle();
+  const json start_drawn = live.last_drawn;
+
+  // ---- fingertip drag: the middle tip to where it would be with the finger bent ----
+  {
+    const Eigen::Vector2d tip = live.keypoint("middle_finger_tip");
+    // A reachable target: the start pose with the middle finger bent (the
+    // view's camera is the folder's camera.yaml, as here).
+    digiteyes::HandState bent = digiteyes::stateFromNamed(model, named, digiteyes::HandState::rest(model), "start");
+    bent.joints_rad[model.jointIndex("middle_mcp")] += 0.35;
+    bent.joints_rad[model.jointIndex("middle_pip")] += 0.45;
+    bent.joints_rad[model.jointIndex("middle_dip")] += 0.25;
+    const auto [tip_link, tip_p] = model.keypoint("middle_finger_tip");
+    const Eigen::Vector2d target_img =
+        camera.project(digiteyes::forwardKinematics(model, bent).camera_T_link[tip_link] * tip_p);
+    const Eigen::Vector2i a = screenPx(live.toWindow(tip)), b = screenPx(live.toWindow(target_img));
+    drag(a, b);
+    const bool released = live.event("release", 10);
+    live.settle();
+    const Eigen::Vector2d target = live.toImage(b);  // where the cursor really ended, image pixels
+    const Eigen::Vector2d got = live.keypoint("middle_finger_tip");
+    auto line = lastInitLine(out);
+    const Eigen::Vector2d* got_out = line ? line->keypoint2d("middle_finger_tip") : nullptr;
+    std::string press_kind;
+    for (const auto& e : live.events)
+      if (e["event"] == "press") press_kind = e.value("kind", "") + " " + e.value("what", "");
+    const double err = (got - target).norm();
+    const double err_out = got_out ? (*got_out - target).norm() : 1e9;
+    const bool moved = (got - tip).norm() > 15;
+    const bool ok = released && press_kind == "finger middle_finger_tip" && err <= 3 && err_out <= 3 && moved;
+    result("ui_fingertip_drag", ok ? "PASS" : "FAIL",
+           "grabbed '" + press_kind + "'; tip " + fmt("(%.1f, %.1f)", tip.x(), tip.y()) + " dragged to " +
+               fmt("(%.1f, %.1f)", target.x(), target.y()) + "; view shows it at " +
+               fmt("(%.2f, %.2f), %.2f px off;", got.x(), got.y(), err) +
+               (got_out ? fmt(" --out says %.2f px off (bar 3 px)", err_out) : std::string(" no --out init line")));
+  }
+
+  // ---- r in initialisation: back to the start pose ----
+  {
+    key("r");
+    live.until([](const json&) { return false; }, 0.6);
+    double worst = 0;
+    for (auto it = start_drawn["keypoints"].begin(); it != start_drawn["keypoints"].end(); ++it) {
+      const Eigen::Vector2d a((*it)[0].get<double>(), (*it)[1].get<double>());
+      worst = std::max(worst, (live.keypoint(it.key()) - a).norm());
+    }
+    result("ui_reset_pose", worst < 0.05 ? "PASS" : "FAIL",
+           fmt("after r every keypoint is back within %.3f px of the start pose (bar 0.05 px)", worst));
+  }
+
+  // ---- palm drag: grab the wrist, drop it on the hand's wrist in the frame ----
+  {
+    const Eigen::Vector2d wrist0 = live.keypoint("wrist");
+    const Eigen::Vector2d* truth_wrist = truth[0].keypoint2d("wrist");
+    const Eigen::Vector2i a = screenPx(live.toWindow(wrist0)), b = screenPx(live.toWindow(*truth_wrist));
+    drag(a, b);
+    live.event("release", 10);
+    live.settle();
+    const Eigen::Vector2d offset = (live.toImage(b) - live.toImage(a));  // the mouse's offset, image pixels
+    const Eigen::Vector2d wrist1 = live.keypoint("wrist");
+    auto line = lastInitLine(out);
+    const Eigen::Vector2d* out_wrist = line ? line->keypoint2d("wrist") : nullptr;
+    const double err = (wrist1 - wrist0 - offset).norm();
+    const double err_out = out_wrist ? (*out_wrist - wrist0 - offset).norm() : 1e9;
+    // After the drag the model should lie on the hand: every keypoint near the truth.
+    double worst = 0;
+    for (const auto& [name, p] : truth[0].keypoints2d) worst = std::max(worst, (live.keypoint(name) - p).norm());
+    const bool ok = err <= 2 && err_out <= 2 && offset.norm() > 20 && worst < 2.5;
+    result("ui_palm_drag", ok ? "PASS" : "FAIL",
+           fmt("mouse moved the wrist by (%.1f, %.1f) px; the model moved by it to within %.2f px in the view, ",
+               offset.x(), offset.y(), err) +
+               fmt("%.2f px in --out (bar 2 px); now every keypoint is within %.2f px of the truth", err_out, worst));
+  }
+
+  // ---- screenshot of initialisation ----
+  {
+    live.settle();
+    const std::string path = work + "/shot-init.png";
+    sh("import -window root '" + path + "'");
+    cv::Mat shot = cv::imread(path, cv::IMREAD_COLOR);
+    if (shot.empty()) {
+      result("ui_screenshot_init", "FAIL", "import wrote no screenshot");
+    } else {
+      PixelCheck pc = checkScreenshot(shot, live, live.last_drawn, frame0, true);
+      const bool ok = pc.boundary_n >= 12 && pc.boundary_ok >= 0.85 * pc.boundary_n &&
+                      pc.control_ok <= 0.1 * pc.control_n && pc.frame_n >= 100 && pc.frame_ok >= 0.97 * pc.frame_n &&
+                      pc.tint_n >= 50 && pc.tint_ok >= 0.95 * pc.tint_n;
+      result("ui_screenshot_init", ok ? "PASS" : "FAIL", pc.detail + " (" + path + ")");
+    }
+  }
+
+  // ---- space: capture and track to the end ----
+  key("space");
+  const bool tracking = live.until([](const json& e) { return e["event"] == "phase" && e["phase"] == "track"; }, 20);
+  const bool ended = tracking && live.event("end_of_stream", 150);
+  live.settle(0.8);
+
+  // ---- screenshot of tracking (the last frame stays on screen) ----
+  json track_drawn = live.last_drawn;
+  {
+    const std::string path = work + "/shot-track.png";
+    sh("import -window root '" + path + "'");
+    cv::Mat shot = cv::imread(path, cv::IMREAD_COLOR);
+    if (!ended || shot.empty()) {
+      result("ui_screenshot_track", "FAIL", ended ? "import wrote no screenshot" : "tracking did not reach the end");
+    } else {
+      PixelCheck pc = checkScreenshot(shot, live, track_drawn, cv::Mat(), false);
+      int with_template = 0;
+      for (const auto& l : track_drawn["links"]) with_template += l["template"].get<bool>() ? 1 : 0;
+      const bool ok = track_drawn["phase"] == "track" && pc.boundary_n >= 12 &&
+                      pc.boundary_ok >= 0.85 * pc.boundary_n && pc.control_ok <= 0.1 * pc.control_n &&
+                      with_template == int(model.links.size());
+      result("ui_screenshot_track", ok ? "PASS" : "FAIL",
+             pc.detail + "; template images drawn for " + std::to_string(with_template) + "/" +
+                 std::to_string(model.links.size()) + " links (" + path + ")");
+    }
+  }
+
+  // ---- s: screenshot, templates and state ----
+  {
+    key("s");
+    const bool got = live.event("saved", 10);
+    std::string detail;
+    bool ok = got;
+    if (got) {
+      const json e = live.events.back();
+      const std::string png = e["screenshot"], st = e["state"], tpl = e["templates"];
+      cv::Mat view = cv::imread(png, cv::IMREAD_COLOR);
+      ok = ok && !view.empty();
+      try {
+        digiteyes::TemplateSet t = digiteyes::loadTemplates(tpl);
+        ok = ok && !t.empty();
+        digiteyes::InitSpec spec = digiteyes::loadInit(st);
+        const double saved_mcp = spec.state.at("index_mcp");
+        const double shown_mcp = track_drawn["state"]["index_mcp"].get<double>();
+        ok = ok && std::abs(saved_mcp - shown_mcp) < 1e-3;
+        detail = png + " (" + std::to_string(view.cols) + "x" + std::to_string(view.rows) + "), " + tpl + " (" +
+                 std::to_string(t.levels.empty() ? 0 : t.levels[0].views.size()) + " links), " + st +
+                 fmt(" (index_mcp %.4f, shown %.4f)", saved_mcp, shown_mcp);
+      } catch (const std::exception& ex) {
+        ok = false;
+        detail = std::string("saved files do not load: ") + ex.what();
+      }
+    } else {
+      detail = "no saved event after s";
+    }
+    result("ui_save_files", ok ? "PASS" : "FAIL", detail);
+  }
+
+  // ---- q: clean exit, no GL errors ----
+  key("q");
+  const bool exited_event = live.event("exit", 30);
+  const int gl_errors = exited_event ? live.events.back().value("gl_errors", -1) : -1;
+  live.child.wait(30);
+  {
+    std::ifstream f(work + "/live.stderr");
+    std::string err((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    const bool ok = live.child.exited && live.child.status == 0 && gl_errors == 0;
+    result("ui_no_gl_errors", ok ? "PASS" : "FAIL",
+           "exit status " + std::to_string(live.child.status) + ", GL errors " + std::to_string(gl_errors) +
+               (ok ? "" : "; stderr: " + err.substr(0, 600)));
+  }
+
+  // ---- tracking: against the truth, against `track` from the truth, and the replay ----
+  const std::vector<std::string> dofs = {"index_mcp", "index_pip", "index_dip", "middle_mcp", "middle_pip", "middle_dip"};
+  std::vector<digiteyes::FrameRecord> live_track;
+  try {
+    live_track = trackLines(out);
+  } catch (const std::exception& e) {
+    std::cerr << e.what() << "\n";
+  }
+  if (!ended || live_track.size() < truth.size()) {
+    const std::string why = "live tracked " + std::to_string(live_track.size()) + " of " +
+                            std::to_string(truth.size()) + " frames";
+    for (const char* c : {"ui_record_replay", "ui_accuracy_vs_track", "ui_accuracy_bars"}) result(c, "FAIL", why);
+    return 0;
+  }
+  {
+    // Replay of the recording, headless: the same tracker on the same pixels from the same pose.
+    const std::string replay = work + "/replay.jsonl";
+    const int st = sh("'" + bin + "' track --source '" + rec + "' --init '" + rec + "/init.json' --model '" +
+                      model_path + "' --out '" + replay + "' --quiet > '" + work + "/replay.log' 2>&1");
+    std::string detail;
+    bool ok = st == 0;
+    if (ok) {
+      const auto rep = digiteyes::readJsonLines(replay);
+      const auto recorded = digiteyes::readJsonLines(rec + "/live.jsonl");
+      double worst = 0;
+      ok = rep.size() == recorded.size() && rep.size() == live_track.size();
+      for (size_t i = 0; i < std::min(rep.size(), recorded.size()); ++i)
+        for (const auto& [name, v] : recorded[i].state) worst = std::max(worst, std::abs(rep[i].stateValue(name) - v));
+      ok = ok && worst < 1e-6;
+      detail = std::to_string(recorded.size()) + " recorded frames, " + std::to_string(rep.size()) +
+               " replayed; largest state difference " + fmt("%.2e (bar 1e-6)", worst);
+    } else {
+      detail = "digiteyes track on the recording failed (" + work + "/replay.log)";
+    }
+    result("ui_record_replay", ok ? "PASS" : "FAIL", detail);
+  }
+  const DofErrors live_err = compare(live_track, truth, dofs);
+  {
+    // `track` from the exact truth pose: what the tracker does without a human in the loop.
+    const std::string ref = work + "/track-from-truth.jsonl";
+    const int st = sh("'" + bin + "' track --source '" + seq + "' --model '" + model_path + "' --out '" + ref +
+                      "' --quiet > '" + work + "/track.log' 2>&1");
+    std::ostringstream d;
+    bool ok = st == 0;
+    if (ok) {
+      const DofErrors ref_err = compare(trackLines(ref), truth, dofs);
+      d << "RMS (max) rad, live from the dragged pose vs track from the truth:";
+      for (const auto& n : dofs) {
+        d << " " << n << " " << fmt("%.3f (%.3f) vs %.3f (%.3f);", live_err.rms.at(n), live_err.max.at(n),
+                                    ref_err.rms.at(n), ref_err.max.at(n));
+        ok = ok && live_err.rms.at(n) <= ref_err.rms.at(n) + 0.03;
+      }
+      // RMS, not max: the tracker's worst frames switch branch on tiny differences.
+      d << " bar: each RMS within +0.03 of track's";
+    } else {
+      d << "digiteyes track failed (" << work << "/track.log)";
+    }
+    result("ui_accuracy_vs_track", ok ? "PASS" : "FAIL", d.str());
+  }
+  {
+    // The core issue's bars on seed-curl (Levenberg-Marquardt): middle finger
+    // within 0.1 rad, the curling index under 0.1 rad RMS, nothing lost.
+    bool ok = live_err.lost == 0;
+    std::ostringstream d;
+    d << live_err.frames << " frames, " << live_err.lost << " lost;";
+    for (const auto& n : dofs) {
+      const bool middle = n.rfind("middle", 0) == 0;
+      const double v = middle ? live_err.max.at(n) : live_err.rms.at(n);
+      const double bar = 0.1;
+      ok = ok && v <= bar;
+      d << " " << n << (middle ? " max " : " RMS ") << fmt("%.3f", v) << (v <= bar ? "" : " (over 0.1)") << ";";
+    }
+    result("ui_accuracy_bars", ok ? "PASS" : "FAIL", d.str());
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc != 5) {
+    std::cerr << "usage: live_ui_driver DIGITEYES DATA_DIR WORK_DIR RESULTS_DIR\n";
+    return 2;
+  }
+  g_results = argv[4];
+  fs::create_directories(g_results);
+  for (const auto& c : kChecks) fs::remove(g_results + "/" + c + ".result");
+  const auto t0 = Clock::now();
+  try {
+    runSession(argv[1], argv[2], argv[3]);
+  } catch (const std::exception& e) {
+    finishAll("FAIL", std::string("driver error: ") + e.what());
+  }
+  finishAll("FAIL", "not reached (an earlier step failed)");
+  std::cerr << "session took " << std::chrono::duration<double>(Clock::now() - t0).count() << " s\n";
+  return 0;
+}
