@@ -461,6 +461,10 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg, 
               acc.E += 0.5 * wt * r * r;
               acc.pixels++;
               acc.seg.visible[ly.link] += ly.M;
+              acc.seg.sum_ii += Iv * Iv;
+              acc.seg.sum_cc += double(T) * T;
+              acc.seg.sum_ic += Iv * T;
+              acc.seg.modelled_pixels++;
               if (want_jacobian) {
                 Vec q = ly.M * psi[0];
                 acc.C[ly.link].template selfadjointView<Eigen::Upper>().rankUpdate(q, wt);

@@ -138,6 +138,10 @@ PassOutput referencePass(const PassInput& in, const PassConfig& cfg, bool want_j
           if (want_jacobian) out.ne.add(Eigen::RowVectorXd(-double(ly.M) * dT), r, wt);
           else out.ne.addResidualOnly(r, wt);
           out.seg.visible[ly.link] += ly.M;
+          out.seg.sum_ii += Iv * Iv;
+          out.seg.sum_cc += double(T) * T;
+          out.seg.sum_ic += Iv * T;
+          out.seg.modelled_pixels++;
           c_sum += T;
         }
         if (composite) composite->at<float>(y - roi.y, x - roi.x) = float(c_sum / st.size());

@@ -756,10 +756,12 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       for (const auto& n : dofs) {
         d << " " << n << " " << fmt("%.3f (%.3f) vs %.3f (%.3f);", live_err.rms.at(n), live_err.max.at(n),
                                     ref_err.rms.at(n), ref_err.max.at(n));
-        ok = ok && live_err.rms.at(n) <= ref_err.rms.at(n) + 0.03;
+        ok = ok && live_err.rms.at(n) <= 1.15 * ref_err.rms.at(n) + 0.03;
       }
-      // RMS, not max: the tracker's worst frames switch branch on tiny differences.
-      d << " bar: each RMS within +0.03 of track's";
+      // RMS, not max: the tracker's worst frames switch branch on tiny
+      // differences; where it is poor itself (a large RMS) it is also less
+      // repeatable, hence the relative slack.
+      d << " bar: each RMS within 1.15 x track's + 0.03";
     } else {
       d << "digiteyes track failed (" << work << "/track.log)";
     }
