@@ -15,9 +15,12 @@ void addEvalCommand(CLI::App& app, Run& run) {
     std::string truth, track, plots, json, note;
   };
   auto o = std::make_shared<Opts>();
-  auto* c = app.add_subcommand("eval", "Evaluate a tracking output against ground truth (table, JSON, plots)");
-  c->add_option("--truth", o->truth, "Ground truth JSON lines (truth.jsonl of `digiteyes synth`)")->required();
-  c->add_option("--track", o->track, "Tracking output JSON lines (`digiteyes track --out`)")->required();
+  auto* c = app.add_subcommand(
+      "eval", "Evaluate a tracking output against ground truth (table, JSON, plots)");
+  c->add_option("--truth", o->truth, "Ground truth JSON lines (truth.jsonl of `digiteyes synth`)")
+      ->required();
+  c->add_option("--track", o->track, "Tracking output JSON lines (`digiteyes track --out`)")
+      ->required();
   c->add_option("--plots", o->plots, "Folder for the PNG plots (created)");
   c->add_option("--json", o->json, "Write the numbers to this JSON file");
   c->add_option("--note", o->note, "A note added to the plot titles (e.g. what the track is)");
@@ -38,7 +41,8 @@ void addEvalCommand(CLI::App& app, Run& run) {
         std::cout << "\nwrote " << o->json << "\n";
       }
       if (!o->plots.empty())
-        for (const auto& p : writeEvalPlots(r, o->plots, o->note)) std::cout << "wrote " << p << "\n";
+        for (const auto& p : writeEvalPlots(r, o->plots, o->note))
+          std::cout << "wrote " << p << "\n";
       return 0;
     };
   });

@@ -1,11 +1,11 @@
 // digiteyes synth: renders a ground-truth sequence of a named scenario into a
 // folder: numbered PNG frames, camera.yaml, model.yaml, sequence.json and
-// truth.jsonl (with --maps also label and depth maps). truth.jsonl is written as truth.jsonl.part and renamed only when
-// every frame is written, so a killed run never leaves a truth file that looks
-// complete.
+// truth.jsonl (with --maps also label and depth maps). truth.jsonl is written as truth.jsonl.part
+// and renamed only when every frame is written, so a killed run never leaves a truth file that
+// looks complete.
 #include <chrono>
-#include <ctime>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -63,14 +63,17 @@ void addSynthCommand(CLI::App& app, Run& run) {
     bool list = false, maps = false;
   };
   auto o = std::make_shared<Opts>();
-  auto* c = app.add_subcommand("synth", "Render a ground-truth sequence of a scenario (frames, camera, truth.jsonl)");
+  auto* c = app.add_subcommand(
+      "synth", "Render a ground-truth sequence of a scenario (frames, camera, truth.jsonl)");
   c->add_option("--scenario", o->scenario, "Scenario name (--list shows them)");
   c->add_option("--out", o->out, "Output folder (created)");
   c->add_option("--size", o->size, "Image size WIDTHxHEIGHT")->default_str("640x480");
-  c->add_option("--seed", o->seed, "Seed of the background texture and sensor noise")->default_str("1");
+  c->add_option("--seed", o->seed, "Seed of the background texture and sensor noise")
+      ->default_str("1");
   c->add_option("--frames", o->frames, "Render only the first N frames (default: all)");
   c->add_flag("--maps", o->maps,
-              "Also write labels/NNNNNN.png (16-bit: 0 none, k+1 link k) and depth/NNNNNN.png (16-bit, 0.1 mm)");
+              "Also write labels/NNNNNN.png (16-bit: 0 none, k+1 link k) and depth/NNNNNN.png "
+              "(16-bit, 0.1 mm)");
   c->add_flag("--list", o->list, "List the scenarios and what each tests");
   c->callback([o, &run] {
     run = [o]() {
@@ -78,42 +81,49 @@ void addSynthCommand(CLI::App& app, Run& run) {
         std::cout << scenarioList();
         return 0;
       }
-      if (o->scenario.empty()) throw InputError("--scenario: missing (valid: " + [] {
-        std::string v;
-        for (const auto& s : scenarios()) v += (v.empty() ? "" : ", ") + s.name;
-        return v;
-      }() + ")");
+      if (o->scenario.empty())
+        throw InputError("--scenario: missing (valid: " + [] {
+          std::string v;
+          for (const auto& s : scenarios()) v += (v.empty() ? "" : ", ") + s.name;
+          return v;
+        }() + ")");
       if (o->out.empty()) throw InputError("--out: missing (the output folder)");
       const cv::Size size = parseSize(o->size);
       scenarioInfo(o->scenario);  // unknown names fail here, before any file is touched
       SyntheticSequence seq(o->scenario, size, o->seed, dataPath(""));
       const int total = seq.numFrames();
       if (o->frames < 0 || o->frames > total)
-        throw InputError("--frames: expected 1.." + std::to_string(total) + " for scenario " + o->scenario +
-                         ", got " + std::to_string(o->frames));
+        throw InputError("--frames: expected 1.." + std::to_string(total) + " for scenario " +
+                         o->scenario + ", got " + std::to_string(o->frames));
       const int n = o->frames > 0 ? o->frames : total;
 
       const fs::path dir(o->out);
       std::error_code ec;
       fs::create_directories(dir, ec);
-      if (!fs::is_directory(dir)) throw InputError(o->out + ": cannot create the output folder" + (ec ? ": " + ec.message() : ""));
+      if (!fs::is_directory(dir))
+        throw InputError(o->out + ": cannot create the output folder" +
+                         (ec ? ": " + ec.message() : ""));
       // A truth file (or frames) left by an earlier run must not stand beside
       // this run's frames.
       const fs::path truth = dir / "truth.jsonl", part = dir / "truth.jsonl.part";
       static const std::regex frame_re(R"(^[0-9]{6}\.png$)");
       for (const auto& p : {truth, part, dir / "sequence.json"}) fs::remove(p, ec);
       for (const auto& e : fs::directory_iterator(dir))
-        if (e.is_regular_file() && std::regex_match(e.path().filename().string(), frame_re)) fs::remove(e.path(), ec);
+        if (e.is_regular_file() && std::regex_match(e.path().filename().string(), frame_re))
+          fs::remove(e.path(), ec);
 
       if (o->maps)
         for (const char* sub : {"labels", "depth"}) {
           fs::create_directories(dir / sub, ec);
           for (const auto& e : fs::directory_iterator(dir / sub))
-            if (e.is_regular_file() && std::regex_match(e.path().filename().string(), frame_re)) fs::remove(e.path(), ec);
+            if (e.is_regular_file() && std::regex_match(e.path().filename().string(), frame_re))
+              fs::remove(e.path(), ec);
         }
       saveCamera(seq.camera(), (dir / "camera.yaml").string());
       fs::copy_file(seq.modelPath(), dir / "model.yaml", fs::copy_options::overwrite_existing, ec);
-      if (ec) throw InputError((dir / "model.yaml").string() + ": cannot copy the model: " + ec.message());
+      if (ec)
+        throw InputError((dir / "model.yaml").string() +
+                         ": cannot copy the model: " + ec.message());
 
       const auto t0 = std::chrono::steady_clock::now();
       const std::clock_t c0 = std::clock();
@@ -124,44 +134,45 @@ void addSynthCommand(CLI::App& app, Run& run) {
         for (int i = 0; i < n; ++i) {
           const auto r0 = std::chrono::steady_clock::now();
           const RenderedFrame f = seq.render(i);
-          render_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - r0).count();
+          render_ms +=
+              std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - r0)
+                  .count();
           char name[32];
           std::snprintf(name, sizeof name, "%06d.png", i);
           const fs::path img = dir / name;
-          if (!cv::imwrite(img.string(), f.image, png)) throw InputError(img.string() + ": cannot write image");
+          if (!cv::imwrite(img.string(), f.image, png))
+            throw InputError(img.string() + ": cannot write image");
           if (o->maps) {
             cv::Mat lab16, dep16;
-            f.labels.convertTo(lab16, CV_16U, 1, 1);   // -1 (none) -> 0
-            f.depth.convertTo(dep16, CV_16U, 10.0);    // mm -> 0.1 mm, 0 where no link
-            for (const auto& [sub, m] : {std::pair<const char*, const cv::Mat&>{"labels", lab16}, {"depth", dep16}}) {
+            f.labels.convertTo(lab16, CV_16U, 1, 1);  // -1 (none) -> 0
+            f.depth.convertTo(dep16, CV_16U, 10.0);   // mm -> 0.1 mm, 0 where no link
+            for (const auto& [sub, m] :
+                 {std::pair<const char*, const cv::Mat&>{"labels", lab16}, {"depth", dep16}}) {
               const fs::path p = dir / sub / name;
-              if (!cv::imwrite(p.string(), m, png)) throw InputError(p.string() + ": cannot write image");
+              if (!cv::imwrite(p.string(), m, png))
+                throw InputError(p.string() + ": cannot write image");
             }
           }
           w.write(f.truth);
         }
         w.close();
       }
-      const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const double secs =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const double cpu_secs = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
-      nlohmann::json meta = {{"scenario", o->scenario},
-                             {"description", seq.info().description},
-                             {"seed", o->seed},
-                             {"width", size.width},
-                             {"height", size.height},
-                             {"frames", n},
-                             {"scenario_frames", total},
-                             {"fps", seq.fps()},
-                             {"model", "model.yaml"},
-                             {"model_source", seq.info().model_file},
-                             {"camera", "camera.yaml"},
-                             {"truth", "truth.jsonl"}};
+      nlohmann::json meta = {{"scenario", o->scenario},  {"description", seq.info().description},
+                             {"seed", o->seed},          {"width", size.width},
+                             {"height", size.height},    {"frames", n},
+                             {"scenario_frames", total}, {"fps", seq.fps()},
+                             {"model", "model.yaml"},    {"model_source", seq.info().model_file},
+                             {"camera", "camera.yaml"},  {"truth", "truth.jsonl"}};
       writeTextAtomically(dir / "sequence.json", meta.dump(2) + "\n");
       fs::rename(part, truth, ec);
       if (ec) throw InputError(truth.string() + ": cannot rename from .part: " + ec.message());
-      std::cout << "wrote " << n << " frames of " << o->scenario << " (" << size.width << "x" << size.height
-                << ", seed " << o->seed << ") to " << o->out << " in " << secs << " s: render " << render_ms / n
-                << " ms/frame wall, all work " << 1000 * cpu_secs / n << " ms/frame CPU\n";
+      std::cout << "wrote " << n << " frames of " << o->scenario << " (" << size.width << "x"
+                << size.height << ", seed " << o->seed << ") to " << o->out << " in " << secs
+                << " s: render " << render_ms / n << " ms/frame wall, all work "
+                << 1000 * cpu_secs / n << " ms/frame CPU\n";
       return 0;
     };
   });

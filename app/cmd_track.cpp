@@ -162,8 +162,6 @@ int runTrack(const TrackOpts& o) {
   // --loop: frame numbers and times continue across passes over the source.
   int64_t frame_offset = 0, t_offset_ns = 0, last_index = -1, last_t_ns = 0;
   auto t0 = std::chrono::steady_clock::now();
-  HandState held = init_state;
-  int64_t index = 0;
   while (true) {
     FrameRecord rec;
     if (frame.skipped || frame.image.empty()) {
@@ -200,7 +198,6 @@ int runTrack(const TrackOpts& o) {
     }
     if (writer) writer->write(rec);
     ++count;
-    ++index;
     last_index = frame.index;
     last_t_ns = frame.t_ns;
     double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -78,12 +78,13 @@ void LiveSession::setUp(const Frame& frame) {
       notes.push_back("camera: " + cfg_.camera_path + " scaled to " + std::to_string(w) + "x" + std::to_string(h));
     }
     camera_ = c;
+  } else if (cfg_.camera && cfg_.camera->width == w && cfg_.camera->height == h) {
+    camera_ = *cfg_.camera;
   } else {
     camera_ = cameraFromOptions("", cfg_.fov_deg, w, h);
     char buf[200];
     std::snprintf(buf, sizeof buf,
-                  "no calibration: camera from a %.0f deg field of view (pass --camera FILE; `digiteyes calibrate` "
-                  "makes one)",
+                  "no calibration: a %.0f deg field of view is assumed (--camera FILE)",
                   cfg_.fov_deg);
     notes.push_back(buf);
   }

@@ -100,6 +100,7 @@ struct LiveResult {
 
 struct LiveSessionConfig {
   std::string model_path, hand, init_path, camera_path;
+  std::optional<Camera> camera;     // used when camera_path is empty (a synth: source's camera)
   double fov_deg = 60;
   bool camera_from_folder = false;  // camera_path was found beside the frames, not given
   bool live_source = false;

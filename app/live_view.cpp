@@ -32,6 +32,7 @@
 #include "app/common.hpp"
 #include "app/live_session.hpp"
 #include "app/pipeline.hpp"
+#include "app/source_schemes.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
@@ -175,10 +176,12 @@ class RateMeter {
   double rate_ = 0;
 };
 
-const char* kInitHelp =
-    "drag palm: move | scroll or +/-: distance | right-drag: rotate (shift: roll) | drag finger: bend | "
-    "space: start | p: live/freeze | r: reset pose | s: save | q: quit";
-const char* kTrackHelp = "p: pause | r: re-initialise | s: save screenshot, templates, state | q: quit";
+// The help, two short lines so that a 640-pixel window holds it.
+const std::vector<const char*> kInitHelp = {
+    "drag palm: move | scroll, +/-: distance | right-drag: rotate (shift: roll)",
+    "drag finger: bend | space: track | p: freeze | r: reset | s: save | q: quit"};
+const std::vector<const char*> kTrackHelp = {
+    "p: pause | r: re-initialise | s: save screenshot, templates and state | q: quit"};
 
 }  // namespace
 
@@ -187,13 +190,17 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   if (!(o.fov > 1 && o.fov < 179)) throw InputError("--fov: expected degrees in (1, 179)");
   const std::string uri = o.source.empty() ? firstCamera() : o.source;
   SourceOptions so;
-  auto source = openSource(uri, so);
+  const std::string data_dir = dataPath("");
+  // A synth: source brings its camera and model (as a folder from `synth` brings camera.yaml).
+  const auto synth = synthSequenceFor(uri, so, data_dir);
+  auto source = openAppSource(uri, so, data_dir);
   const bool live = source->isLive();
   const std::string description = source->description();
   std::cerr << "digiteyes: live view of " << description << (live ? " (live)" : " (file: every frame)") << "\n";
 
   LiveSessionConfig sc;
-  sc.model_path = o.model;
+  sc.model_path = o.model.empty() && synth ? synth->modelPath() : o.model;
+  if (synth) sc.camera = synth->camera();
   sc.hand = o.hand;
   sc.init_path = o.init;
   sc.camera_path = o.camera.empty() ? siblingFile(uri, "camera.yaml") : o.camera;
@@ -223,14 +230,21 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       std::signal(SIGTERM, t);
     }
   } restore_signals{old_int, old_term};
+  // However this function ends (an error too), the tracker thread must not be
+  // left holding a frozen file source, or the pipeline's shutdown would wait on it.
+  struct QuitOnExit {
+    LiveSession& s;
+    ~QuitOnExit() { s.commands().push({LiveCommand::Type::kQuit, {}}); }
+  } quit_on_exit{session};
   pipeline.start();
 
-  auto finish = [&](bool quit_session) {
-    if (quit_session) session.commands().push({LiveCommand::Type::kQuit, {}});
+  // The shutdown order of the file comment; `summary` off where an error follows.
+  auto finish = [&](bool summary_text) {
+    session.commands().push({LiveCommand::Type::kQuit, {}});
     pipeline.stop();
     PipelineSummary summary = pipeline.wait();  // rethrows a tracker-thread failure
     session.flush();
-    std::cerr << summary.text();
+    if (summary_text) std::cerr << summary.text();
     if (!summary.error.empty()) throw InputError(summary.error);
   };
 
@@ -239,11 +253,11 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   const auto t_wait = std::chrono::steady_clock::now();
   while (!(snap = pipeline.latest())) {
     if (pipeline.done() || g_interrupted.load()) {
-      finish(true);
+      finish(false);
       throw InputError(uri + ": the source ended before its first frame");
     }
     if (std::chrono::steady_clock::now() - t_wait > std::chrono::seconds(15)) {
-      finish(true);
+      finish(false);
       throw InputError(uri + ": no frame within 15 s");
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
@@ -263,7 +277,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   try {
     view_owner = std::make_unique<ui::View>(vc);
   } catch (...) {
-    finish(true);
+    finish(false);
     throw;
   }
   ui::View& view = *view_owner;
@@ -476,21 +490,24 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       phase_name = "track";
     }
     if (ended) hud.top.back().text += "   END OF STREAM";
-    std::snprintf(buf, sizeof buf,
-                  "view %.0f fps | tracker %.1f ms/frame, %.1f frames/s | residual %.3f | confidence %.2f | dropped %llu "
-                  "| latency %.0f ms",
-                  view_rate.rate(), res.tracker_ms, tracker_rate.rate(), res.residual, res.confidence,
-                  static_cast<unsigned long long>(snap->drops), snap->latency_ms);
-    hud.top.push_back({buf, white});
     if (phase == UiPhase::kTrack) {
-      std::string order = "order:";
+      std::snprintf(buf, sizeof buf, "tracker %.1f ms/frame, %.1f frames/s | view %.0f fps | dropped %llu | latency %.0f ms",
+                    res.tracker_ms, tracker_rate.rate(), view_rate.rate(),
+                    static_cast<unsigned long long>(snap->drops), snap->latency_ms);
+      hud.top.push_back({buf, white});
+      std::snprintf(buf, sizeof buf, "residual %.3f | confidence %.2f | order:", res.residual, res.confidence);
+      std::string order = buf;
       for (int j : res.order) order += " " + model->links[j].name;
       hud.top.push_back({order, white});
+    } else {
+      std::snprintf(buf, sizeof buf, "view %.0f fps | source: %s | dropped %llu", view_rate.rate(),
+                    live ? "live, newest frame wins" : "file, every frame", static_cast<unsigned long long>(snap->drops));
+      hud.top.push_back({buf, white});
     }
     if (now < flash_until) hud.top.push_back({flash, yellow});
     for (const auto& n : notices) hud.top.push_back({n, yellow});
-    while (hud.top.size() > 4) hud.top.erase(hud.top.begin() + 2);  // keep status, numbers, notices
-    hud.bottom.push_back({phase == UiPhase::kTrack ? kTrackHelp : kInitHelp, cv::Vec4f(0.8f, 0.8f, 0.8f, 1)});
+    const cv::Vec4f help_rgba(0.8f, 0.8f, 0.8f, 1);
+    for (const char* h : phase == UiPhase::kTrack ? kTrackHelp : kInitHelp) hud.bottom.push_back({h, help_rgba});
 
     cv::Mat shot;
     const ui::DrawReport drawn = view.draw(scene, hud, save_next ? &shot : nullptr);

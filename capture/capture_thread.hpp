@@ -59,7 +59,9 @@ class CaptureThread {
   // Starts the source (throws InputError on failure) and then the thread.
   void start();
   // Asks the loop to end, waits for it to publish the end marker, joins.
-  // Safe to call more than once, and after the thread ended by itself.
+  // Safe to call more than once, and after the thread ended by itself. With
+  // a blocking ring the marker waits for room: a consumer that has stopped
+  // consuming must cancel() the ring first.
   void stop();
   // The loop has published its end marker.
   bool finished() const { return finished_.load(std::memory_order_acquire); }

@@ -22,7 +22,9 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-bool isQuat(const std::string& n) { return n == "palm_qw" || n == "palm_qx" || n == "palm_qy" || n == "palm_qz"; }
+bool isQuat(const std::string& n) {
+  return n == "palm_qw" || n == "palm_qx" || n == "palm_qy" || n == "palm_qz";
+}
 bool isTrans(const std::string& n) { return n == "palm_tx" || n == "palm_ty" || n == "palm_tz"; }
 
 std::string at(const std::string& path, int line) { return path + ":" + std::to_string(line); }
@@ -114,13 +116,18 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
   r.track_path = rp;
   if (truth.empty()) throw InputError(tp + ": no frames");
   if (track.size() < truth.size()) {
-    const std::string last = track.empty() ? rp + ": is empty" : at(rp, track.back().line) + ": ends after " + std::to_string(track.size()) + " frames";
-    throw InputError(last + ", but " + tp + " has " + std::to_string(truth.size()) + " frames (the next is frame " +
-                     std::to_string(truth[track.size()].record.frame) + " at " + at(tp, truth[track.size()].line) + ")");
+    const std::string last = track.empty() ? rp + ": is empty"
+                                           : at(rp, track.back().line) + ": ends after " +
+                                                 std::to_string(track.size()) + " frames";
+    throw InputError(last + ", but " + tp + " has " + std::to_string(truth.size()) +
+                     " frames (the next is frame " +
+                     std::to_string(truth[track.size()].record.frame) + " at " +
+                     at(tp, truth[track.size()].line) + ")");
   }
   if (track.size() > truth.size())
-    throw InputError(at(rp, track[truth.size()].line) + ": frame " + std::to_string(track[truth.size()].record.frame) +
-                     " has no counterpart: " + tp + " has only " + std::to_string(truth.size()) + " frames");
+    throw InputError(at(rp, track[truth.size()].line) + ": frame " +
+                     std::to_string(track[truth.size()].record.frame) + " has no counterpart: " +
+                     tp + " has only " + std::to_string(truth.size()) + " frames");
   // The DOFs: every state name of the first truth frame (quaternion as one angle).
   const FrameRecord& t0 = truth[0].record;
   std::vector<std::string> dofs;
@@ -128,10 +135,13 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
   std::set<std::string> truth_names;
   for (const auto& [n, v] : t0.state) {
     truth_names.insert(n);
-    if (isQuat(n)) has_rotation = true;
-    else dofs.push_back(n);
+    if (isQuat(n))
+      has_rotation = true;
+    else
+      dofs.push_back(n);
   }
-  if (t0.state.empty()) throw InputError(at(tp, truth[0].line) + ": state: missing (a truth file needs the state)");
+  if (t0.state.empty())
+    throw InputError(at(tp, truth[0].line) + ": state: missing (a truth file needs the state)");
   std::set<std::string> truth_kps;
   for (const auto& [n, v] : t0.keypoints2d) truth_kps.insert(n);
   for (const auto& [n, v] : t0.keypoints3d) truth_kps.insert(n);
@@ -157,25 +167,35 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     const std::string ta = at(tp, truth[i].line), ea = at(rp, track[i].line);
     se.frame.push_back(static_cast<double>(t.frame));
     if (t.frame != e.frame)
-      throw InputError(ea + ": frame " + std::to_string(e.frame) + ", but " + ta + " (the same position) is frame " +
-                       std::to_string(t.frame));
+      throw InputError(ea + ": frame " + std::to_string(e.frame) + ", but " + ta +
+                       " (the same position) is frame " + std::to_string(t.frame));
     // Names the truth does not know are errors in any frame.
     for (const auto& [n, v] : t.state)
-      if (!truth_names.count(n)) throw InputError(ta + ": state." + n + ": not in the first truth frame (" + at(tp, truth[0].line) + ")");
+      if (!truth_names.count(n))
+        throw InputError(ta + ": state." + n + ": not in the first truth frame (" +
+                         at(tp, truth[0].line) + ")");
     for (const auto& [n, v] : e.state)
       if (!truth_names.count(n))
-        throw InputError(ea + ": state." + n + ": unknown DOF name (the truth " + tp + " has no such DOF)");
+        throw InputError(ea + ": state." + n + ": unknown DOF name (the truth " + tp +
+                         " has no such DOF)");
     for (const auto& [n, v] : e.keypoints2d)
-      if (!truth_kps.count(n)) throw InputError(ea + ": keypoints2d." + n + ": unknown keypoint (not in the truth " + tp + ")");
+      if (!truth_kps.count(n))
+        throw InputError(ea + ": keypoints2d." + n + ": unknown keypoint (not in the truth " + tp +
+                         ")");
     for (const auto& [n, v] : e.keypoints3d)
-      if (!truth_kps.count(n)) throw InputError(ea + ": keypoints3d." + n + ": unknown keypoint (not in the truth " + tp + ")");
+      if (!truth_kps.count(n))
+        throw InputError(ea + ": keypoints3d." + n + ": unknown keypoint (not in the truth " + tp +
+                         ")");
     for (size_t d = 0; d < dofs.size(); ++d) {
       const double* tv = stateOf(t, dofs[d]);
-      if (!tv) throw InputError(ta + ": state: lacks '" + dofs[d] + "' (present in " + at(tp, truth[0].line) + ")");
+      if (!tv)
+        throw InputError(ta + ": state: lacks '" + dofs[d] + "' (present in " +
+                         at(tp, truth[0].line) + ")");
       se.truth[d][i] = *tv;
     }
     Eigen::Vector4d tq;
-    if (has_rotation && !quatOf(t, tq)) throw InputError(ta + ": state: lacks some of palm_qw, palm_qx, palm_qy, palm_qz");
+    if (has_rotation && !quatOf(t, tq))
+      throw InputError(ta + ": state: lacks some of palm_qw, palm_qx, palm_qy, palm_qz");
     if (has_rotation) se.truth[dofs.size()][i] = 0;
     if (e.lost || e.skipped) {
       ++r.lost_frames;
@@ -184,13 +204,16 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     if (e.state.empty()) throw InputError(ea + ": state: missing (the frame is not marked lost)");
     for (size_t d = 0; d < dofs.size(); ++d) {
       const double* ev = stateOf(e, dofs[d]);
-      if (!ev) throw InputError(ea + ": state: lacks '" + dofs[d] + "' (present in the truth " + ta + ")");
+      if (!ev)
+        throw InputError(ea + ": state: lacks '" + dofs[d] + "' (present in the truth " + ta + ")");
       se.estimate[d][i] = *ev;
       dof_err[d].push_back(std::abs(*ev - se.truth[d][i]));
     }
     if (has_rotation) {
       Eigen::Vector4d eq;
-      if (!quatOf(e, eq)) throw InputError(ea + ": state: lacks some of palm_qw, palm_qx, palm_qy, palm_qz (the truth has them)");
+      if (!quatOf(e, eq))
+        throw InputError(
+            ea + ": state: lacks some of palm_qw, palm_qx, palm_qy, palm_qz (the truth has them)");
       const double a = quatAngle(tq, eq);
       if (!std::isfinite(a)) throw InputError(ea + ": state: palm quaternion is zero");
       rot_err.push_back(a);
@@ -234,7 +257,8 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
   for (size_t i = 1; i + 1 < F; ++i) {
     if (!usable[i - 1] || !usable[i] || !usable[i + 1]) continue;
     const FrameRecord& t = truth[i].record;
-    if (truth[i + 1].record.frame - t.frame != 1 || t.frame - truth[i - 1].record.frame != 1) continue;
+    if (truth[i + 1].record.frame - t.frame != 1 || t.frame - truth[i - 1].record.frame != 1)
+      continue;
     for (const auto& [n, v] : track[i].record.keypoints2d) {
       const Eigen::Vector2d* a = track[i - 1].record.keypoint2d(n);
       const Eigen::Vector2d* b = track[i + 1].record.keypoint2d(n);
@@ -273,10 +297,13 @@ std::string fmt(double v, int prec = 3) {
 }
 
 nlohmann::json statsJson(const ErrorStats& s) {
-  return {{"count", s.count}, {"mean", s.mean}, {"median", s.median}, {"p95", s.p95}, {"max", s.max}, {"rms", s.rms}};
+  return {{"count", s.count}, {"mean", s.mean}, {"median", s.median},
+          {"p95", s.p95},     {"max", s.max},   {"rms", s.rms}};
 }
 nlohmann::json splitJson(const SplitStats& s) {
-  return {{"all", statsJson(s.all)}, {"visible", statsJson(s.visible)}, {"occluded", statsJson(s.occluded)}};
+  return {{"all", statsJson(s.all)},
+          {"visible", statsJson(s.visible)},
+          {"occluded", statsJson(s.occluded)}};
 }
 
 }  // namespace
@@ -284,23 +311,28 @@ nlohmann::json splitJson(const SplitStats& s) {
 std::string formatEvalTable(const EvalResult& r) {
   std::ostringstream o;
   o << "truth " << r.truth_path << "\ntrack " << r.track_path << "\n";
-  o << "frames " << r.frames << ", lost " << r.lost_frames << ", evaluated " << r.evaluated_frames << "\n\n";
+  o << "frames " << r.frames << ", lost " << r.lost_frames << ", evaluated " << r.evaluated_frames
+    << "\n\n";
   char line[256];
   std::snprintf(line, sizeof line, "%-18s %5s %10s %10s\n", "DOF", "unit", "RMS", "max");
   o << line;
   for (const auto& d : r.dofs) {
-    std::snprintf(line, sizeof line, "%-18s %5s %10s %10s\n", d.name.c_str(), d.unit.c_str(), fmt(d.count ? d.rms : NAN, 4).c_str(),
-                  fmt(d.count ? d.max : NAN, 4).c_str());
+    std::snprintf(line, sizeof line, "%-18s %5s %10s %10s\n", d.name.c_str(), d.unit.c_str(),
+                  fmt(d.count ? d.rms : NAN, 4).c_str(), fmt(d.count ? d.max : NAN, 4).c_str());
     o << line;
   }
   auto block = [&](const char* title, const SplitStats& s) {
     o << "\n" << title << "\n";
-    std::snprintf(line, sizeof line, "  %-9s %7s %9s %9s %9s %9s\n", "", "count", "median", "mean", "p95", "max");
+    std::snprintf(line, sizeof line, "  %-9s %7s %9s %9s %9s %9s\n", "", "count", "median", "mean",
+                  "p95", "max");
     o << line;
-    for (const auto& [name, st] : {std::pair<const char*, const ErrorStats&>{"all", s.all}, {"visible", s.visible}, {"occluded", s.occluded}}) {
+    for (const auto& [name, st] : {std::pair<const char*, const ErrorStats&>{"all", s.all},
+                                   {"visible", s.visible},
+                                   {"occluded", s.occluded}}) {
       const bool any = st.count > 0;
-      std::snprintf(line, sizeof line, "  %-9s %7d %9s %9s %9s %9s\n", name, st.count, fmt(any ? st.median : NAN, 2).c_str(),
-                    fmt(any ? st.mean : NAN, 2).c_str(), fmt(any ? st.p95 : NAN, 2).c_str(), fmt(any ? st.max : NAN, 2).c_str());
+      std::snprintf(line, sizeof line, "  %-9s %7d %9s %9s %9s %9s\n", name, st.count,
+                    fmt(any ? st.median : NAN, 2).c_str(), fmt(any ? st.mean : NAN, 2).c_str(),
+                    fmt(any ? st.p95 : NAN, 2).c_str(), fmt(any ? st.max : NAN, 2).c_str());
       o << line;
     }
   };
@@ -319,7 +351,8 @@ std::string evalToJson(const EvalResult& r) {
   j["lost_frames"] = r.lost_frames;
   j["evaluated_frames"] = r.evaluated_frames;
   nlohmann::json d = nlohmann::json::object();
-  for (const auto& x : r.dofs) d[x.name] = {{"unit", x.unit}, {"count", x.count}, {"rms", x.rms}, {"max", x.max}};
+  for (const auto& x : r.dofs)
+    d[x.name] = {{"unit", x.unit}, {"count", x.count}, {"rms", x.rms}, {"max", x.max}};
   j["dofs"] = d;
   j["keypoints2d_px"] = splitJson(r.kp2d_px);
   j["keypoints3d_mm"] = splitJson(r.kp3d_mm);
@@ -328,7 +361,8 @@ std::string evalToJson(const EvalResult& r) {
   return j.dump(2) + "\n";
 }
 
-std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& dir, const std::string& note) {
+std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& dir,
+                                        const std::string& note) {
   namespace fs = std::filesystem;
   std::error_code ec;
   fs::create_directories(dir, ec);
@@ -349,7 +383,8 @@ std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& 
   auto titled = [&](const cv::Mat& body, const std::string& title) {
     cv::Mat head(34, body.cols, CV_8UC3, cv::Scalar(255, 255, 255));
     const std::string t = note.empty() ? title : title + "  [" + note + "]";
-    cv::putText(head, t, {10, 23}, cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(20, 20, 20), 1, cv::LINE_AA);
+    cv::putText(head, t, {10, 23}, cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(20, 20, 20), 1,
+                cv::LINE_AA);
     cv::Mat out;
     cv::vconcat(head, body, out);
     return out;
@@ -358,17 +393,22 @@ std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& 
   int rot = -1;
   for (size_t d = 0; d < s.dof_names.size(); ++d) {
     const std::string& n = s.dof_names[d];
-    if (n == "palm_rotation") rot = static_cast<int>(d);
-    else if (isTrans(n)) trans.push_back(panel(d, "mm"));
-    else joints.push_back(panel(d, "rad"));
+    if (n == "palm_rotation")
+      rot = static_cast<int>(d);
+    else if (isTrans(n))
+      trans.push_back(panel(d, "mm"));
+    else
+      joints.push_back(panel(d, "rad"));
   }
   auto save = [&](const cv::Mat& img, const std::string& name) {
     const std::string path = (fs::path(dir) / name).string();
     writePlotPng(img, path);
     written.push_back(path);
   };
-  if (!joints.empty()) save(titled(plotGrid(joints, 3), "Joint angles: estimate vs truth"), "joints.png");
-  if (!trans.empty()) save(titled(plotGrid(trans, 3), "Palm translation: estimate vs truth"), "palm_translation.png");
+  if (!joints.empty())
+    save(titled(plotGrid(joints, 3), "Joint angles: estimate vs truth"), "joints.png");
+  if (!trans.empty())
+    save(titled(plotGrid(trans, 3), "Palm translation: estimate vs truth"), "palm_translation.png");
   if (rot >= 0) {
     PlotSpec p;
     p.title = "palm rotation error (angle between estimate and truth)";

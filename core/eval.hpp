@@ -34,10 +34,10 @@ struct SplitStats {
 // Per-frame values for the plots (NaN where a frame is lost or a value absent).
 struct EvalSeries {
   std::vector<double> frame;
-  std::vector<std::string> dof_names;                 // as in EvalResult::dofs
-  std::vector<std::vector<double>> truth, estimate;   // [dof][frame]; palm_rotation: 0 / the error
-  std::vector<double> kp2d_visible, kp2d_occluded;    // mean 2D error per frame, px
-  std::vector<double> kp3d_all;                       // mean 3D error per frame, mm
+  std::vector<std::string> dof_names;                // as in EvalResult::dofs
+  std::vector<std::vector<double>> truth, estimate;  // [dof][frame]; palm_rotation: 0 / the error
+  std::vector<double> kp2d_visible, kp2d_occluded;   // mean 2D error per frame, px
+  std::vector<double> kp3d_all;                      // mean 3D error per frame, mm
 };
 
 struct EvalResult {

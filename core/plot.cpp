@@ -17,8 +17,8 @@ namespace {
 constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
 const cv::Scalar kInk(40, 40, 40), kGrid(225, 225, 225), kFrame(120, 120, 120);
 
-void text(cv::Mat& img, const std::string& s, cv::Point at, double scale, const cv::Scalar& c, int align_x = 0,
-          int align_y = 0) {
+void text(cv::Mat& img, const std::string& s, cv::Point at, double scale, const cv::Scalar& c,
+          int align_x = 0, int align_y = 0) {
   int base = 0;
   const cv::Size ts = cv::getTextSize(s, kFont, scale, 1, &base);
   // align: -1 left/top, 0 centre, 1 right/bottom (of the text box at `at`)
@@ -52,13 +52,15 @@ std::vector<double> niceTicks(double lo, double hi, int target) {
   std::vector<double> t;
   const long long k0 = static_cast<long long>(std::ceil(lo / step - 1e-9));
   const long long k1 = static_cast<long long>(std::floor(hi / step + 1e-9));
-  for (long long k = k0; k <= k1 && t.size() < 1000; ++k) t.push_back(static_cast<double>(k) * step);
+  for (long long k = k0; k <= k1 && t.size() < 1000; ++k)
+    t.push_back(static_cast<double>(k) * step);
   return t;
 }
 
 std::string tickLabel(double v, double step) {
   int d = 0;
-  while (d < 6 && std::abs(step * std::pow(10.0, d) - std::round(step * std::pow(10.0, d))) > 1e-6) ++d;
+  while (d < 6 && std::abs(step * std::pow(10.0, d) - std::round(step * std::pow(10.0, d))) > 1e-6)
+    ++d;
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*f", d, v);
   return buf;
@@ -100,21 +102,26 @@ cv::Mat renderPlot(const PlotSpec& spec) {
     y1 += m;
   }
   auto px = [&](double x, double y) {
-    return cv::Point2d(area.x + (x - x0) / (x1 - x0) * area.width, area.y + area.height - (y - y0) / (y1 - y0) * area.height);
+    return cv::Point2d(area.x + (x - x0) / (x1 - x0) * area.width,
+                       area.y + area.height - (y - y0) / (y1 - y0) * area.height);
   };
   // Grid, ticks and labels.
   const auto xt = niceTicks(x0, x1, std::max(2, area.width / 90));
-  const auto yt = niceTicks(y0, y1, std::max(2, area.height / 50));
+  const auto yt = niceTicks(y0, y1, std::max(2, area.height / 38));
   const double xs = xt.size() > 1 ? xt[1] - xt[0] : 1, ys = yt.size() > 1 ? yt[1] - yt[0] : 1;
   for (double x : xt) {
     const cv::Point2d p = px(x, y0);
-    cv::line(img, {static_cast<int>(p.x), area.y}, {static_cast<int>(p.x), area.y + area.height}, kGrid, 1);
-    cv::line(img, {static_cast<int>(p.x), area.y + area.height}, {static_cast<int>(p.x), area.y + area.height + 4}, kInk, 1);
-    text(img, tickLabel(x, xs), {static_cast<int>(p.x), area.y + area.height + 8}, 0.38, kInk, 0, -1);
+    cv::line(img, {static_cast<int>(p.x), area.y}, {static_cast<int>(p.x), area.y + area.height},
+             kGrid, 1);
+    cv::line(img, {static_cast<int>(p.x), area.y + area.height},
+             {static_cast<int>(p.x), area.y + area.height + 4}, kInk, 1);
+    text(img, tickLabel(x, xs), {static_cast<int>(p.x), area.y + area.height + 8}, 0.38, kInk, 0,
+         -1);
   }
   for (double y : yt) {
     const cv::Point2d p = px(x0, y);
-    cv::line(img, {area.x, static_cast<int>(p.y)}, {area.x + area.width, static_cast<int>(p.y)}, kGrid, 1);
+    cv::line(img, {area.x, static_cast<int>(p.y)}, {area.x + area.width, static_cast<int>(p.y)},
+             kGrid, 1);
     cv::line(img, {area.x - 4, static_cast<int>(p.y)}, {area.x, static_cast<int>(p.y)}, kInk, 1);
     text(img, tickLabel(y, ys), {area.x - 7, static_cast<int>(p.y)}, 0.38, kInk, 1, 0);
   }
@@ -131,8 +138,10 @@ cv::Mat renderPlot(const PlotSpec& spec) {
       }
       const cv::Point2d p = px(s.x[i], s.y[i]) - cv::Point2d(area.x, area.y);
       if (have) {
-        if (s.dashed) dashedLine(roi, prev, p, s.color, s.thickness);
-        else cv::line(roi, prev, p, s.color, s.thickness, cv::LINE_AA);
+        if (s.dashed)
+          dashedLine(roi, prev, p, s.color, s.thickness);
+        else
+          cv::line(roi, prev, p, s.color, s.thickness, cv::LINE_AA);
       } else if (i + 1 >= s.x.size() || !std::isfinite(s.y[i + 1])) {
         cv::circle(roi, p, 1, s.color, cv::FILLED, cv::LINE_AA);  // an isolated point
       }
@@ -142,7 +151,8 @@ cv::Mat renderPlot(const PlotSpec& spec) {
   }
   // Title and axis labels.
   if (!spec.title.empty()) text(img, spec.title, {spec.size.width / 2, 8}, 0.5, kInk, 0, -1);
-  if (!spec.xlabel.empty()) text(img, spec.xlabel, {area.x + area.width / 2, spec.size.height - 6}, 0.42, kInk, 0, 1);
+  if (!spec.xlabel.empty())
+    text(img, spec.xlabel, {area.x + area.width / 2, spec.size.height - 6}, 0.42, kInk, 0, 1);
   if (!spec.ylabel.empty()) {
     int base = 0;
     const cv::Size ts = cv::getTextSize(spec.ylabel, kFont, 0.42, 1, &base);
@@ -150,7 +160,8 @@ cv::Mat renderPlot(const PlotSpec& spec) {
     cv::putText(lab, spec.ylabel, {2, ts.height + 1}, kFont, 0.42, kInk, 1, cv::LINE_AA);
     cv::rotate(lab, lab, cv::ROTATE_90_COUNTERCLOCKWISE);
     const int yy = std::max(0, area.y + area.height / 2 - lab.rows / 2);
-    if (yy + lab.rows <= img.rows && lab.cols <= img.cols) lab.copyTo(img(cv::Rect(2, yy, lab.cols, lab.rows)));
+    if (yy + lab.rows <= img.rows && lab.cols <= img.cols)
+      lab.copyTo(img(cv::Rect(2, yy, lab.cols, lab.rows)));
   }
   // Legend, top right inside the plot.
   if (spec.legend) {
@@ -163,15 +174,37 @@ cv::Mat renderPlot(const PlotSpec& spec) {
       }
     if (n > 0) {
       const int lh = 15, bw = w + 40, bh = n * lh + 8;
-      const cv::Rect box(area.x + area.width - bw - 6, area.y + 6, bw, bh);
+      // The corner of the plot with the fewest data points under the box.
+      const cv::Rect corners[4] = {
+          {area.x + area.width - bw - 6, area.y + 6, bw, bh},
+          {area.x + 6, area.y + 6, bw, bh},
+          {area.x + area.width - bw - 6, area.y + area.height - bh - 6, bw, bh},
+          {area.x + 6, area.y + area.height - bh - 6, bw, bh}};
+      int best = 0, best_count = -1;
+      for (int k = 0; k < 4; ++k) {
+        int cnt = 0;
+        for (const auto& sr : spec.series)
+          for (size_t i = 0; i < sr.x.size() && i < sr.y.size(); ++i)
+            if (std::isfinite(sr.x[i]) && std::isfinite(sr.y[i]) &&
+                corners[k].contains(px(sr.x[i], sr.y[i])))
+              ++cnt;
+        if (best_count < 0 || cnt < best_count) {
+          best = k;
+          best_count = cnt;
+        }
+      }
+      const cv::Rect box = corners[best];
       cv::rectangle(img, box, cv::Scalar(255, 255, 255), cv::FILLED);
       cv::rectangle(img, box, kFrame, 1);
       int k = 0;
       for (const auto& s : spec.series) {
         if (s.label.empty()) continue;
         const int y = box.y + 4 + lh * k + lh / 2;
-        if (s.dashed) dashedLine(img, cv::Point2d(box.x + 6, y), cv::Point2d(box.x + 28, y), s.color, s.thickness);
-        else cv::line(img, {box.x + 6, y}, {box.x + 28, y}, s.color, s.thickness, cv::LINE_AA);
+        if (s.dashed)
+          dashedLine(img, cv::Point2d(box.x + 6, y), cv::Point2d(box.x + 28, y), s.color,
+                     s.thickness);
+        else
+          cv::line(img, {box.x + 6, y}, {box.x + 28, y}, s.color, s.thickness, cv::LINE_AA);
         text(img, s.label, {box.x + 34, y}, 0.38, kInk, -1, 0);
         ++k;
       }

@@ -35,8 +35,9 @@ inline uint32_t hash32(uint32_t x) {
 }
 
 inline float lattice(int ix, int iy, int iz, uint32_t seed) {
-  uint32_t h = hash32(static_cast<uint32_t>(ix) * 0x8da6b343U ^ static_cast<uint32_t>(iy) * 0xd8163841U ^
-                      static_cast<uint32_t>(iz) * 0xcb1ab31fU ^ hash32(seed));
+  uint32_t h =
+      hash32(static_cast<uint32_t>(ix) * 0x8da6b343U ^ static_cast<uint32_t>(iy) * 0xd8163841U ^
+             static_cast<uint32_t>(iz) * 0xcb1ab31fU ^ hash32(seed));
   return static_cast<float>(h >> 8) * (1.0f / 16777216.0f);
 }
 
@@ -51,7 +52,8 @@ float vnoise(const V3& p, uint32_t seed) {
   const float c000 = lattice(ix, iy, iz, seed), c100 = lattice(ix + 1, iy, iz, seed);
   const float c010 = lattice(ix, iy + 1, iz, seed), c110 = lattice(ix + 1, iy + 1, iz, seed);
   const float c001 = lattice(ix, iy, iz + 1, seed), c101 = lattice(ix + 1, iy, iz + 1, seed);
-  const float c011 = lattice(ix, iy + 1, iz + 1, seed), c111 = lattice(ix + 1, iy + 1, iz + 1, seed);
+  const float c011 = lattice(ix, iy + 1, iz + 1, seed),
+              c111 = lattice(ix + 1, iy + 1, iz + 1, seed);
   return lerp(lerp(lerp(c000, c100, ux), lerp(c010, c110, ux), uy),
               lerp(lerp(c001, c101, ux), lerp(c011, c111, ux), uy), uz);
 }
@@ -136,16 +138,17 @@ V3 skinAlbedo(const LinkLook& lk, const V3& pl, const V3& base, float fp_mm) {
     const float we2 = w * w + 0.25f * fp_mm * fp_mm;
     return std::sqrt(w * w / we2) * std::exp(-(d * d) / we2);
   };
-  const float m1 = 0.65f * vnoise(pl * (1 / 7.0f), s) + 0.35f * vnoise(pl * (1 / 3.3f), s + 5) - 0.5f;
+  const float m1 =
+      0.65f * vnoise(pl * (1 / 7.0f), s) + 0.35f * vnoise(pl * (1 / 3.3f), s + 5) - 0.5f;
   const float m2 = keep(1.9f) * (vnoise(pl * (1 / 1.9f), s + 11) - 0.5f);
   const float red = vnoise(pl * (1 / 12.0f), s + 23);
-  V3 c = base * (1.0f + 0.2f * m1 + 0.16f * m2);
+  V3 c = base * (1.0f + 0.2f * m1 + 0.12f * m2);
   c.x() *= 1.0f - 0.09f * red;  // redder patches: less blue and green
   c.y() *= 1.0f - 0.06f * red;
   const float kf = keep(1.3f);
   if (kf > 0) {
     const float spot = kf * smoothstepf(0.84f, 0.95f, vnoise(pl * (1 / 1.3f), s + 37));  // freckles
-    c = c.cwiseProduct(V3(1 - 0.16f * spot, 1 - 0.13f * spot, 1 - 0.08f * spot));
+    c = c.cwiseProduct(V3(1 - 0.13f * spot, 1 - 0.11f * spot, 1 - 0.07f * spot));
   }
 
   float crease = 0, nail = 0, lunula = 0;
@@ -157,16 +160,21 @@ V3 skinAlbedo(const LinkLook& lk, const V3& pl, const V3& base, float fp_mm) {
       const V2 p(pl.x() * lk.mirror, pl.y());
       const float wob = 0.9f * (vnoise(V3(p.x() * 0.3f, p.y() * 0.3f, 3.1f), s + 51) - 0.5f);
       for (const auto& pline : palmLines()) {
-        if (p.x() < pline.lo.x() || p.y() < pline.lo.y() || p.x() > pline.hi.x() || p.y() > pline.hi.y()) continue;
+        if (p.x() < pline.lo.x() || p.y() < pline.lo.y() || p.x() > pline.hi.x() ||
+            p.y() > pline.hi.y())
+          continue;
         const float d = polylineDistance(pline.pts, p) + wob;
-        const float depth = pline.depth * (0.7f + 0.6f * vnoise(V3(p.x() * 0.15f, p.y() * 0.15f, 7.3f), s + 57));
+        const float depth =
+            pline.depth * (0.7f + 0.6f * vnoise(V3(p.x() * 0.15f, p.y() * 0.15f, 7.3f), s + 57));
         crease = std::max(crease, depth * line(d, pline.width_mm));
       }
       // Minor creases: thin ridges of a low-frequency noise stretched across the
       // palm, so they run mostly sideways like real flexion wrinkles; in patches.
-      const float patch = smoothstepf(0.45f, 0.7f, vnoise(V3(p.x() / 14.0f, p.y() / 14.0f, 4.1f), s + 63));
+      const float patch =
+          smoothstepf(0.45f, 0.7f, vnoise(V3(p.x() / 14.0f, p.y() / 14.0f, 4.1f), s + 63));
       if (patch > 0) {
-        const float r = 1.0f - std::abs(2.0f * vnoise(V3(p.x() / 9.0f, p.y() / 3.5f, 1.7f), s + 61) - 1.0f);
+        const float r =
+            1.0f - std::abs(2.0f * vnoise(V3(p.x() / 9.0f, p.y() / 3.5f, 1.7f), s + 61) - 1.0f);
         crease = std::max(crease, 0.22f * patch * keep(0.8f) * smoothstepf(0.93f, 0.99f, r));
       }
       crease *= palmar;
@@ -185,7 +193,8 @@ V3 skinAlbedo(const LinkLook& lk, const V3& pl, const V3& base, float fp_mm) {
       // strength varies across the finger and fades towards its sides.
       const float across = 1 - smoothstepf(0.5f, 0.95f, std::abs(pl.x()) / std::max(rad, 1e-3f));
       const float vary = 0.55f + 0.45f * vnoise(V3(pl.x() * 0.4f, pl.y() * 0.1f, 2.2f), s + 73);
-      const float fc = std::max(line(y - 1.2f, 0.55f), (lk.leaf ? 0.5f : 0.85f) * line(y - 3.1f, 0.5f));
+      const float fc =
+          std::max(line(y - 1.2f, 0.55f), (lk.leaf ? 0.5f : 0.85f) * line(y - 3.1f, 0.5f));
       crease = std::max(crease, 0.6f * palmar * fc * (0.35f + 0.65f * across) * vary);
     }
     // Wrinkles over the knuckle at the far end (dorsal side).
@@ -199,13 +208,15 @@ V3 skinAlbedo(const LinkLook& lk, const V3& pl, const V3& base, float fp_mm) {
       const float y0 = 0.42f * L, y1 = L + 0.5f * lk.wt;
       const float u = pl.x() / (0.78f * rad);
       const float v = (pl.y() - y0) / (y1 - y0);
-      const float inside = (1 - smoothstepf(0.8f, 1.0f, std::abs(u))) * smoothstepf(0.0f, 0.08f, v) *
+      const float inside = (1 - smoothstepf(0.8f, 1.0f, std::abs(u))) *
+                           smoothstepf(0.0f, 0.08f, v) *
                            (1 - smoothstepf(0.93f, 1.0f, v + 0.25f * u * u));
       nail = dorsal * inside;
       lunula = nail * (1 - smoothstepf(0.12f, 0.2f, v + 0.1f * u * u));
       // The nail fold: a dark rim just outside the nail.
       const float rim = dorsal * (1 - inside) * smoothstepf(1.3f, 0.95f, std::abs(u)) *
-                        smoothstepf(-0.1f, 0.02f, v) * (1 - smoothstepf(0.9f, 1.05f, v + 0.25f * u * u));
+                        smoothstepf(-0.1f, 0.02f, v) *
+                        (1 - smoothstepf(0.9f, 1.05f, v + 0.25f * u * u));
       crease = std::max(crease, 0.3f * rim);
     }
   }
@@ -236,7 +247,7 @@ enum class Shape { RoundCone, Sphere, Slab };
 struct SlabGeometry {
   std::vector<V2> outline;  // smoothed boundary, closed
   float half_thickness = 13, rounding = 9;
-  V2 lo, hi;                // outline bounding box
+  V2 lo, hi;  // outline bounding box
   // Signed distance to the outline (negative inside) on a grid of `cell` mm
   // from `grid_lo`, bilinear in between.
   std::vector<float> grid;
@@ -253,7 +264,7 @@ float polygonSdf(const std::vector<V2>& v, const V2& p) {
     const V2 e = v[j] - v[i], w = p - v[i];
     const V2 b = w - e * std::clamp(w.dot(e) / e.squaredNorm(), 0.0f, 1.0f);
     d = std::min(d, b.squaredNorm());
-    const bool c1 = p.y() >= v[i].y(), c2 = p.y() < v[j].y(), c3 = e.x() * w.y() > e.y() * w.x();
+    const bool c1 = p.y() >= v[i].y(), c2 = p.y()<v[j].y(), c3 = e.x() * w.y()> e.y() * w.x();
     if ((c1 && c2 && c3) || (!c1 && !c2 && !c3)) sign = -sign;
   }
   return sign * std::sqrt(d);
@@ -281,12 +292,12 @@ float slabSdf(const SlabGeometry& g, const V3& p) {
 
 struct Piece {
   Shape shape = Shape::RoundCone;
-  int label = -1;        // link index, or kForearm
-  int look = 0;          // index into the LinkLook table (the frame holding the texture)
-  M3 M;                  // local (scaled link frame) = M * camera + m0
+  int label = -1;  // link index, or kForearm
+  int look = 0;    // index into the LinkLook table (the frame holding the texture)
+  M3 M;            // local (scaled link frame) = M * camera + m0
   V3 m0;
-  M3 normal_to_camera;   // local gradient -> camera-frame normal (R S^-1)
-  M3 link_R_camera;      // texture frame coordinates = link_R_camera * p + link_t
+  M3 normal_to_camera;  // local gradient -> camera-frame normal (R S^-1)
+  M3 link_R_camera;     // texture frame coordinates = link_R_camera * p + link_t
   V3 link_t;
   V3 pa{0, 0, 0}, pb{0, 0, 0};  // round cone / sphere (pa) in local coordinates
   float ra = 0, rb = 0;
@@ -294,7 +305,7 @@ struct Piece {
   ClipPlane planes[2];
   int num_planes = 0;
   int x0 = 0, y0 = 0, x1 = -1, y1 = -1;  // pixel bounding box, inclusive
-  bool capsule_bound = false;  // screen-space bound: within sr of segment sa-sb
+  bool capsule_bound = false;            // screen-space bound: within sr of segment sa-sb
   V2 sa, sb;
   float sr = 0;
 };
@@ -369,7 +380,8 @@ bool roundConeRay(const V3& ro, const V3& rd, const V3& pa, const V3& pb, float 
   return true;
 }
 
-bool sphereRay(const V3& ro, const V3& rd, const V3& c, float r, float& s_in, V3& n_in, float& s_out) {
+bool sphereRay(const V3& ro, const V3& rd, const V3& c, float r, float& s_in, V3& n_in,
+               float& s_out) {
   const V3 oc = ro - c;
   const float b = oc.dot(rd), cc = oc.dot(oc) - r * r;
   const float h = b * b - cc;
@@ -437,7 +449,8 @@ bool intersectPiece(const Piece& pc, const V3& dir, Hit& hit) {
   const V3 ro_near = ro + s0 * rd;
   switch (pc.shape) {
     case Shape::RoundCone:
-      if (!roundConeRay(ro_near, rd, pc.pa, pc.pb, pc.ra, pc.rb, need_exit, s_in, n_loc, s_out)) return false;
+      if (!roundConeRay(ro_near, rd, pc.pa, pc.pb, pc.ra, pc.rb, need_exit, s_in, n_loc, s_out))
+        return false;
       s_in += s0;
       s_out += s0;
       break;
@@ -481,7 +494,6 @@ V3 hitNormalCamera(const Piece& pc, const Hit& h) {
   return (pc.normal_to_camera * nl).normalized();
 }
 
-
 // ---------------------------------------------------------------------------
 // Background: a textured plane. A desk mat (mottled, speckled, a faint printed
 // grid; colour and grid from the seed), and for Clutter skin-coloured blobs and
@@ -509,7 +521,8 @@ V3 backgroundAlbedoAt(const V2& uv, const V3& base, uint32_t seed, float grid_an
   const float speck = smoothstepf(0.8f, 0.9f, vnoise(p3 / 2.2f, seed + 3));
   V3 c = base * (1 + 0.35f * lf + 0.12f * mf - 0.25f * speck);
   const float gc = std::cos(grid_angle), gs = std::sin(grid_angle);
-  const V2 g((uv.x() * gc - uv.y() * gs) + grid_off.x(), (uv.x() * gs + uv.y() * gc) + grid_off.y());
+  const V2 g((uv.x() * gc - uv.y() * gs) + grid_off.x(),
+             (uv.x() * gs + uv.y() * gc) + grid_off.y());
   float line = 0;
   for (int a = 0; a < 2; ++a) {
     const float v = g[a] / grid_mm;
@@ -540,17 +553,22 @@ V3 backgroundAlbedoAt(const V2& uv, const V3& base, uint32_t seed, float grid_an
 // Per pixel and sample: the N x N stratified offsets inside a pixel.
 inline double sampleOffset(int s, int N) { return (s + 0.5) / N - 0.5; }
 
-cv::Mat makeBackground(const Camera& cam, const RenderSettings& st, const std::vector<V3>& sample_dirs) {
+cv::Mat makeBackground(const Camera& cam, const RenderSettings& st,
+                       const std::vector<V3>& sample_dirs) {
   const BackgroundSpec& bg = st.background;
   cv::Mat alb(cam.height, cam.width, CV_32FC3);
   if (bg.kind == BackgroundKind::Flat) {
     alb.setTo(cv::Scalar(bg.flat_bgr[0], bg.flat_bgr[1], bg.flat_bgr[2]));
     return alb;
   }
-  const uint32_t seed = hash32(static_cast<uint32_t>(st.seed) ^ hash32(static_cast<uint32_t>(st.seed >> 32) + 0x5bd1e995U));
-  auto rnd = [&](uint32_t k) { return static_cast<float>(hash32(seed ^ (k * 0x9e3779b9U)) >> 8) / 16777216.0f; };
-  static const V3 palettes[] = {V3(0.50f, 0.46f, 0.40f), V3(0.40f, 0.47f, 0.41f), V3(0.47f, 0.47f, 0.47f),
-                                V3(0.46f, 0.42f, 0.32f), V3(0.36f, 0.38f, 0.44f)};
+  const uint32_t seed = hash32(static_cast<uint32_t>(st.seed) ^
+                               hash32(static_cast<uint32_t>(st.seed >> 32) + 0x5bd1e995U));
+  auto rnd = [&](uint32_t k) {
+    return static_cast<float>(hash32(seed ^ (k * 0x9e3779b9U)) >> 8) / 16777216.0f;
+  };
+  static const V3 palettes[] = {V3(0.50f, 0.46f, 0.40f), V3(0.40f, 0.47f, 0.41f),
+                                V3(0.47f, 0.47f, 0.47f), V3(0.46f, 0.42f, 0.32f),
+                                V3(0.36f, 0.38f, 0.44f)};
   const V3 base = palettes[hash32(seed + 1) % 5];
   const float grid_angle = rnd(3) * 3.14159f;
   const float grid_mm = 20 + 15 * rnd(4);
@@ -562,7 +580,8 @@ cv::Mat makeBackground(const Camera& cam, const RenderSettings& st, const std::v
   if (bg.kind == BackgroundKind::Clutter) {
     Eigen::Vector3d cc = bg.clutter_centre_camera;
     cc -= nrm * (nrm.dot(cc) - bg.offset_mm);  // onto the plane
-    const V2 c0(static_cast<float>((cc - origin).dot(e1)), static_cast<float>((cc - origin).dot(e2)));
+    const V2 c0(static_cast<float>((cc - origin).dot(e1)),
+                static_cast<float>((cc - origin).dot(e2)));
     // Sizes as seen on a plane ~0.85 m away: blobs 8-20 cm, finger-like strips
     // 10-18 cm long and 2.5-3.5 cm wide (at that distance they look finger-sized).
     for (uint32_t i = 0; i < 12; ++i) {
@@ -588,7 +607,8 @@ cv::Mat makeBackground(const Camera& cam, const RenderSettings& st, const std::v
         for (int sx = 0; sx < N; ++sx) {
           Eigen::Vector3d dir;
           if (!sample_dirs.empty())
-            dir = sample_dirs[(static_cast<size_t>(y) * N + sy) * cam.width * N + static_cast<size_t>(x) * N + sx]
+            dir = sample_dirs[(static_cast<size_t>(y) * N + sy) * cam.width * N +
+                              static_cast<size_t>(x) * N + sx]
                       .cast<double>();
           else
             dir = Eigen::Vector3d((x + sampleOffset(sx, N) - cam.cx) / cam.fx,
@@ -599,7 +619,8 @@ cv::Mat makeBackground(const Camera& cam, const RenderSettings& st, const std::v
             continue;
           }
           const Eigen::Vector3d q = dir * (bg.offset_mm / nd);
-          const V2 uv(static_cast<float>((q - origin).dot(e1)), static_cast<float>((q - origin).dot(e2)));
+          const V2 uv(static_cast<float>((q - origin).dot(e1)),
+                      static_cast<float>((q - origin).dot(e2)));
           acc += backgroundAlbedoAt(uv, base, seed, grid_angle, grid_mm, grid_off, blobs, skin);
         }
       acc /= static_cast<float>(N * N);
@@ -638,7 +659,8 @@ SlabGeometry makeSlab(const HandModel& model) {
   SlabGeometry g;
   const Link& palm = model.links[0];
   std::vector<V2> poly;
-  for (const auto& p : palm.boundary) poly.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
+  for (const auto& p : palm.boundary)
+    poly.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
   // Chaikin corner cutting: a smooth outline inside the polygon's hull.
   for (int it = 0; it < 4; ++it) {
     std::vector<V2> next;
@@ -665,7 +687,8 @@ SlabGeometry makeSlab(const HandModel& model) {
   g.grid.resize(static_cast<size_t>(g.gw) * g.gh);
   for (int y = 0; y < g.gh; ++y)
     for (int x = 0; x < g.gw; ++x)
-      g.grid[static_cast<size_t>(y) * g.gw + x] = polygonSdf(g.outline, g.grid_lo + V2(x * g.cell, y * g.cell));
+      g.grid[static_cast<size_t>(y) * g.gw + x] =
+          polygonSdf(g.outline, g.grid_lo + V2(x * g.cell, y * g.cell));
   return g;
 }
 
@@ -722,9 +745,9 @@ namespace detail {
 struct RendererData {
   std::vector<LinkLook> looks;
   SlabGeometry slab;
-  cv::Mat background_albedo;     // CV_32FC3
-  std::vector<V3> sample_dirs;   // distorted cameras only: one ray per colour sample
-  std::vector<V3> centre_dirs;   // distorted cameras only: one ray per pixel centre
+  cv::Mat background_albedo;    // CV_32FC3
+  std::vector<V3> sample_dirs;  // distorted cameras only: one ray per colour sample
+  std::vector<V3> centre_dirs;  // distorted cameras only: one ray per pixel centre
 };
 }  // namespace detail
 
@@ -737,8 +760,12 @@ struct TruthCounts {
   std::vector<std::vector<int>> occ;  // [link][occluder]; column n: the forearm
   std::vector<double> depth_sum;
   TruthCounts(int h, int w, int n)
-      : labels(h, w, CV_32SC1, cv::Scalar(-1)), depth(h, w, CV_32FC1, cv::Scalar(0)), covered(n, 0),
-        visible(n, 0), occ(n, std::vector<int>(n + 1, 0)), depth_sum(n, 0) {}
+      : labels(h, w, CV_32SC1, cv::Scalar(-1)),
+        depth(h, w, CV_32FC1, cv::Scalar(0)),
+        covered(n, 0),
+        visible(n, 0),
+        occ(n, std::vector<int>(n + 1, 0)),
+        depth_sum(n, 0) {}
 };
 
 // Everything one render needs, by reference.
@@ -750,17 +777,20 @@ struct Ctx {
 
   V3 sampleDir(int x, int y, int sx, int sy, int N) const {
     if (!d.sample_dirs.empty())
-      return d.sample_dirs[(static_cast<size_t>(y) * N + sy) * cam.width * N + static_cast<size_t>(x) * N + sx];
+      return d.sample_dirs[(static_cast<size_t>(y) * N + sy) * cam.width * N +
+                           static_cast<size_t>(x) * N + sx];
     return V3(static_cast<float>((x + sampleOffset(sx, N) - cam.cx) / cam.fx),
               static_cast<float>((y + sampleOffset(sy, N) - cam.cy) / cam.fy), 1.0f);
   }
   V3 centreDir(int x, int y) const {
     if (!d.centre_dirs.empty()) return d.centre_dirs[static_cast<size_t>(y) * cam.width + x];
-    return V3(static_cast<float>((x - cam.cx) / cam.fx), static_cast<float>((y - cam.cy) / cam.fy), 1.0f);
+    return V3(static_cast<float>((x - cam.cx) / cam.fx), static_cast<float>((y - cam.cy) / cam.fy),
+              1.0f);
   }
   V3 dirAt(const Eigen::Vector2d& px) const {
     if (!cam.hasDistortion())
-      return V3(static_cast<float>((px.x() - cam.cx) / cam.fx), static_cast<float>((px.y() - cam.cy) / cam.fy), 1.0f);
+      return V3(static_cast<float>((px.x() - cam.cx) / cam.fx),
+                static_cast<float>((px.y() - cam.cy) / cam.fy), 1.0f);
     return cam.unproject(px).cast<float>();
   }
 
@@ -768,7 +798,8 @@ struct Ctx {
                  const Eigen::Vector3d& hi) const {
     double u0 = 1e30, v0 = 1e30, u1 = -1e30, v1 = -1e30;
     for (int k = 0; k < 8; ++k) {
-      const Eigen::Vector3d c((k & 1) ? hi.x() : lo.x(), (k & 2) ? hi.y() : lo.y(), (k & 4) ? hi.z() : lo.z());
+      const Eigen::Vector3d c((k & 1) ? hi.x() : lo.x(), (k & 2) ? hi.y() : lo.y(),
+                              (k & 4) ? hi.z() : lo.z());
       const Eigen::Vector3d p = camera_T_local * c;
       if (p.z() < 1.0) {  // reaches behind the camera: test every pixel
         pc.x0 = 0;
@@ -787,14 +818,16 @@ struct Ctx {
     pc.x0 = std::max(0, static_cast<int>(std::floor(std::max(u0 - m, -1.0))));
     pc.y0 = std::max(0, static_cast<int>(std::floor(std::max(v0 - m, -1.0))));
     pc.x1 = std::min(cam.width - 1, static_cast<int>(std::ceil(std::min(u1 + m, cam.width + 1.0))));
-    pc.y1 = std::min(cam.height - 1, static_cast<int>(std::ceil(std::min(v1 + m, cam.height + 1.0))));
+    pc.y1 =
+        std::min(cam.height - 1, static_cast<int>(std::ceil(std::min(v1 + m, cam.height + 1.0))));
   }
 
   // A conservative screen-space capsule around a round cone or sphere: the
   // projection of the hull of two spheres lies in the hull of their projections.
   void addCapsuleBound(Piece& pc, const Eigen::Affine3d& camera_T_local) const {
     if (cam.hasDistortion()) return;
-    const Eigen::Vector3d a = camera_T_local * pc.pa.cast<double>(), b = camera_T_local * pc.pb.cast<double>();
+    const Eigen::Vector3d a = camera_T_local * pc.pa.cast<double>(),
+                          b = camera_T_local * pc.pb.cast<double>();
     const double scale = camera_T_local.linear().colwise().norm().maxCoeff();
     const double rw = std::max(pc.ra, pc.rb) * scale;
     const double zmin = std::min(a.z(), b.z()) - rw;
@@ -808,10 +841,12 @@ struct Ctx {
   }
 
   Scene buildScene(const HandState& state) const;
-  V3 shade(const Scene& sc, const Hit& h, const V3& dir, const Lighting& light, const V3& to_light) const;
+  V3 shade(const Scene& sc, const Hit& h, const V3& dir, const Lighting& light,
+           const V3& to_light) const;
   void pixelPass(const Scene& sc, const Lighting& light, const cv::Mat& bg_lit, cv::Mat& colour,
                  TruthCounts* truth, bool want_colour = true) const;
-  Hit castInScene(const Scene& sc, const Eigen::Vector2d& px, int only_label = kNoLabelFilter) const;
+  Hit castInScene(const Scene& sc, const Eigen::Vector2d& px,
+                  int only_label = kNoLabelFilter) const;
 };
 
 Eigen::Affine3d scaledFrame(const Eigen::Isometry3d& camera_T_link, double sz) {
@@ -855,7 +890,8 @@ Scene Ctx::buildScene(const HandState& state) const {
   };
   auto setTexFrame = [&](Piece& pc, const Eigen::Isometry3d& camera_T_tex) {
     pc.link_R_camera = toF(Eigen::Matrix3d(camera_T_tex.linear().transpose()));
-    pc.link_t = toF(Eigen::Vector3d(-(camera_T_tex.linear().transpose() * camera_T_tex.translation())));
+    pc.link_t =
+        toF(Eigen::Vector3d(-(camera_T_tex.linear().transpose() * camera_T_tex.translation())));
   };
 
   for (int i = 0; i < n; ++i) {
@@ -870,7 +906,8 @@ Scene Ctx::buildScene(const HandState& state) const {
       pc.slab = &d.slab;
       setFrame(pc, T, 1.0);
       setTexFrame(pc, T);
-      setBounds(pc, scaledFrame(T, 1.0), Eigen::Vector3d(d.slab.lo.x(), d.slab.lo.y(), -d.slab.half_thickness),
+      setBounds(pc, scaledFrame(T, 1.0),
+                Eigen::Vector3d(d.slab.lo.x(), d.slab.lo.y(), -d.slab.half_thickness),
                 Eigen::Vector3d(d.slab.hi.x(), d.slab.hi.y(), d.slab.half_thickness));
       sc.pieces.push_back(pc);
       // Knuckles: the palm side of each finger's base sphere belongs to the palm.
@@ -908,7 +945,8 @@ Scene Ctx::buildScene(const HandState& state) const {
         setFrame(f, T, sz);
         setTexFrame(f, T);
         const Eigen::Affine3d TL = scaledFrame(T, sz);
-        setBounds(f, TL, Eigen::Vector3d(-f.rb, f.pb.y() - f.rb, -f.rb), Eigen::Vector3d(f.rb, f.pa.y() + f.ra, f.rb));
+        setBounds(f, TL, Eigen::Vector3d(-f.rb, f.pb.y() - f.rb, -f.rb),
+                  Eigen::Vector3d(f.rb, f.pa.y() + f.ra, f.rb));
         addCapsuleBound(f, TL);
         sc.pieces.push_back(f);
       }
@@ -923,15 +961,18 @@ Scene Ctx::buildScene(const HandState& state) const {
     pc.rb = static_cast<float>(l.width_tip_mm / 2);
     const bool leaf = children[i].empty();
     // A fingertip ends at the tip keypoint: its end sphere sits one radius short.
-    const double end = leaf ? std::max(l.length_mm - l.width_tip_mm / 2, 0.3 * l.length_mm) : l.length_mm;
+    const double end =
+        leaf ? std::max(l.length_mm - l.width_tip_mm / 2, 0.3 * l.length_mm) : l.length_mm;
     pc.pb = V3(0, static_cast<float>(end), 0);
     setFrame(pc, T, sz);
     setTexFrame(pc, T);
-    if (model.links[l.parent].parent >= 0 || fingerLike(i)) pc.planes[pc.num_planes++] = bisector(l.parent, i, false);
+    if (model.links[l.parent].parent >= 0 || fingerLike(i))
+      pc.planes[pc.num_planes++] = bisector(l.parent, i, false);
     if (children[i].size() == 1) pc.planes[pc.num_planes++] = bisector(i, children[i][0], true);
     const double rmax = std::max(pc.ra, pc.rb);
     const Eigen::Affine3d TL = scaledFrame(T, sz);
-    setBounds(pc, TL, Eigen::Vector3d(-rmax, -pc.ra, -rmax), Eigen::Vector3d(rmax, end + pc.rb, rmax));
+    setBounds(pc, TL, Eigen::Vector3d(-rmax, -pc.ra, -rmax),
+              Eigen::Vector3d(rmax, end + pc.rb, rmax));
     addCapsuleBound(pc, TL);
     sc.pieces.push_back(pc);
   }
@@ -952,7 +993,8 @@ Scene Ctx::buildScene(const HandState& state) const {
   return sc;
 }
 
-V3 Ctx::shade(const Scene& sc, const Hit& h, const V3& dir, const Lighting& light, const V3& to_light) const {
+V3 Ctx::shade(const Scene& sc, const Hit& h, const V3& dir, const Lighting& light,
+              const V3& to_light) const {
   const Piece& pc = sc.pieces[h.piece];
   V3 n = hitNormalCamera(pc, h);
   const V3 p = h.t * dir;
@@ -967,7 +1009,9 @@ V3 Ctx::shade(const Scene& sc, const Hit& h, const V3& dir, const Lighting& ligh
     const V3 base(st.skin_bgr[0], st.skin_bgr[1], st.skin_bgr[2]);
     // Pixel footprint on the surface, mm (grows on surfaces seen at a slant).
     const float fp = h.t / static_cast<float>(cam.fx) / std::max(0.3f, n.dot(view));
-    albedo = st.texture ? skinAlbedo(d.looks[pc.look], V3(pc.link_R_camera * p + pc.link_t), base, fp) : base;
+    albedo = st.texture
+                 ? skinAlbedo(d.looks[pc.look], V3(pc.link_R_camera * p + pc.link_t), base, fp)
+                 : base;
   }
   // Skin: wrapped diffuse (light bleeds a little past the terminator) and a weak sheen.
   const float ndl = n.dot(to_light);
@@ -1017,9 +1061,12 @@ void Ctx::pixelPass(const Scene& sc, const Lighting& light, const cv::Mat& bg_li
         h.piece = cand[k];
         if (truth) {
           const int label = sc.pieces[cand[k]].label;
-          auto it = std::find_if(hits.begin(), hits.end(), [&](const auto& q) { return q.first == label; });
-          if (it == hits.end()) hits.emplace_back(label, h.t);
-          else it->second = std::min(it->second, h.t);
+          auto it = std::find_if(hits.begin(), hits.end(),
+                                 [&](const auto& q) { return q.first == label; });
+          if (it == hits.end())
+            hits.emplace_back(label, h.t);
+          else
+            it->second = std::min(it->second, h.t);
         }
         if (h.t < hc.t) hc = h;
       }
@@ -1071,8 +1118,10 @@ void Ctx::pixelPass(const Scene& sc, const Lighting& light, const cv::Mat& bg_li
         for (int sx = 0; sx < N; ++sx, ++i) {
           const V3 dir = sampleDir(x, y, sx, sy, N);
           sub[i] = nearestHit(sc, cand.data(), nc, dir);
-          if (sub[i].piece < 0) ++misses;
-          else acc += shade(sc, sub[i], dir, light, to_light);
+          if (sub[i].piece < 0)
+            ++misses;
+          else
+            acc += shade(sc, sub[i], dir, light, to_light);
         }
       if (misses == N * N) continue;
       const cv::Vec3f b = bg[x];
@@ -1097,13 +1146,16 @@ Hit Ctx::castInScene(const Scene& sc, const Eigen::Vector2d& px, int only_label)
 
 }  // namespace
 
-HandRenderer::HandRenderer(const HandModel& model, const Camera& camera, const RenderSettings& settings)
+HandRenderer::HandRenderer(const HandModel& model, const Camera& camera,
+                           const RenderSettings& settings)
     : model_(model), camera_(camera), settings_(settings) {
   if (model_.links.empty() || model_.links[0].parent >= 0)
     throw InputError(model_.source + ": renderer: the first link must be the root (palm)");
-  if (camera_.width <= 0 || camera_.height <= 0) throw InputError("renderer: camera image size must be positive");
+  if (camera_.width <= 0 || camera_.height <= 0)
+    throw InputError("renderer: camera image size must be positive");
   if (settings_.supersample < 1 || settings_.supersample > 8)
-    throw InputError("renderer: supersample must be in 1..8, got " + std::to_string(settings_.supersample));
+    throw InputError("renderer: supersample must be in 1..8, got " +
+                     std::to_string(settings_.supersample));
   if (!settings_.flat_link_bgr.empty() && settings_.flat_link_bgr.size() < model_.links.size())
     throw InputError("renderer: flat_link_bgr needs one colour per link");
   auto d = std::make_shared<detail::RendererData>();
@@ -1116,11 +1168,14 @@ HandRenderer::HandRenderer(const HandModel& model, const Camera& camera, const R
     d->centre_dirs.resize(static_cast<size_t>(W) * H);
     for (int y = 0; y < H; ++y)
       for (int x = 0; x < W; ++x) {
-        d->centre_dirs[static_cast<size_t>(y) * W + x] = camera_.unproject(Eigen::Vector2d(x, y)).cast<float>();
+        d->centre_dirs[static_cast<size_t>(y) * W + x] =
+            camera_.unproject(Eigen::Vector2d(x, y)).cast<float>();
         for (int sy = 0; sy < N; ++sy)
           for (int sx = 0; sx < N; ++sx)
-            d->sample_dirs[(static_cast<size_t>(y) * N + sy) * W * N + static_cast<size_t>(x) * N + sx] =
-                camera_.unproject(Eigen::Vector2d(x + sampleOffset(sx, N), y + sampleOffset(sy, N))).cast<float>();
+            d->sample_dirs[(static_cast<size_t>(y) * N + sy) * W * N + static_cast<size_t>(x) * N +
+                           sx] =
+                camera_.unproject(Eigen::Vector2d(x + sampleOffset(sx, N), y + sampleOffset(sy, N)))
+                    .cast<float>();
       }
   }
   d->background_albedo = makeBackground(camera_, settings_, d->sample_dirs);
@@ -1142,7 +1197,8 @@ RayHit HandRenderer::castRay(const HandState& state, const Eigen::Vector2d& px) 
   return out;
 }
 
-RenderResult HandRenderer::render(const HandState& state, const Lighting& light, uint64_t frame_seed,
+RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
+                                  uint64_t frame_seed,
                                   const std::vector<HandState>& blur_states) const {
   const auto t0 = std::chrono::steady_clock::now();
   Ctx c{model_, camera_, settings_, *data_};
@@ -1153,7 +1209,9 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
 
   // Background lit by the same light as the hand.
   const Eigen::Vector3d L = light.to_light_camera.normalized();
-  const double bg_k = light.ambient + light.intensity * std::max(0.0, settings_.background.normal_camera.normalized().dot(L));
+  const double bg_k =
+      light.ambient +
+      light.intensity * std::max(0.0, settings_.background.normal_camera.normalized().dot(L));
   cv::Mat bg_lit = data_->background_albedo * bg_k;
 
   // Colour and truth in one pass; with motion blur the colour is the average
@@ -1183,11 +1241,15 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
   out.links.resize(n);
   for (int j = 0; j < n; ++j) {
     LinkVisibility& lv = out.links[j];
-    lv.visible = out.covered_px[j] > 0 ? static_cast<double>(out.visible_px[j]) / out.covered_px[j] : 0.0;
+    lv.visible =
+        out.covered_px[j] > 0 ? static_cast<double>(out.visible_px[j]) / out.covered_px[j] : 0.0;
     std::vector<std::pair<int, int>> by;
     for (int k = 0; k < n; ++k)
-      if (occ[j][k] > 0 && occ[j][k] > settings_.occluder_min_fraction * out.covered_px[j]) by.emplace_back(occ[j][k], k);
-    std::sort(by.begin(), by.end(), [](const auto& a, const auto& b) { return a.first != b.first ? a.first > b.first : a.second < b.second; });
+      if (occ[j][k] > 0 && occ[j][k] > settings_.occluder_min_fraction * out.covered_px[j])
+        by.emplace_back(occ[j][k], k);
+    std::sort(by.begin(), by.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first : a.second < b.second;
+    });
     for (const auto& [cnt, k] : by) lv.occluded_by.push_back(model_.links[k].name);
   }
   // Visibility order: a topological order of "k hides part of j" (front first);
@@ -1197,9 +1259,10 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
     const Pose pose = forwardKinematics(model_, state);
     std::vector<double> key(n);
     for (int j = 0; j < n; ++j)
-      key[j] = out.visible_px[j] > 0
-                   ? depth_sum[j] / out.visible_px[j]
-                   : (pose.camera_T_link[j] * Eigen::Vector3d(0, model_.links[j].length_mm / 2, 0)).z();
+      key[j] =
+          out.visible_px[j] > 0
+              ? depth_sum[j] / out.visible_px[j]
+              : (pose.camera_T_link[j] * Eigen::Vector3d(0, model_.links[j].length_mm / 2, 0)).z();
     auto edge = [&](int k, int j) {  // k hides j
       return occ[j][k] > std::max(2.0, 0.002 * out.covered_px[j]);
     };
@@ -1245,7 +1308,8 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
             bool neighbour = hl == link || (hl == kForearm && lk.parent < 0);
             if (hl >= 0 && hl != link) {
               if (hl == lk.parent && p_link.norm() < 1e-6) neighbour = true;
-              if (model_.links[hl].parent == link && (model_.links[hl].anchor_mm - p_link).norm() < 1e-6)
+              if (model_.links[hl].parent == link &&
+                  (model_.links[hl].anchor_mm - p_link).norm() < 1e-6)
                 neighbour = true;
             }
             if (!neighbour) {
@@ -1263,8 +1327,12 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
   // Sensor noise, then 8 bits.
   if (settings_.noise_sigma > 0) {
     cv::Mat noise(H, W, CV_32FC3);
-    cv::RNG rng(hash32(static_cast<uint32_t>(settings_.seed)) ^ (static_cast<uint64_t>(hash32(static_cast<uint32_t>(frame_seed) + 0x68e31da4U)) << 20) ^ frame_seed);
-    rng.fill(noise, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(settings_.noise_sigma / 255.0));
+    cv::RNG rng(
+        hash32(static_cast<uint32_t>(settings_.seed)) ^
+        (static_cast<uint64_t>(hash32(static_cast<uint32_t>(frame_seed) + 0x68e31da4U)) << 20) ^
+        frame_seed);
+    rng.fill(noise, cv::RNG::NORMAL, cv::Scalar::all(0),
+             cv::Scalar::all(settings_.noise_sigma / 255.0));
     colour += noise;
   }
   colour.convertTo(out.image, CV_8UC3, 255.0);
@@ -1272,8 +1340,8 @@ RenderResult HandRenderer::render(const HandState& state, const Lighting& light,
   return out;
 }
 
-void fillTruthRecord(const HandModel& model, const Camera& camera, const HandState& state, const RenderResult& r,
-                     FrameRecord& rec) {
+void fillTruthRecord(const HandModel& model, const Camera& camera, const HandState& state,
+                     const RenderResult& r, FrameRecord& rec) {
   rec.state = stateToNamed(model, state);
   const Pose pose = forwardKinematics(model, state);
   const auto names = model.keypointNames();
@@ -1284,10 +1352,12 @@ void fillTruthRecord(const HandModel& model, const Camera& camera, const HandSta
   for (size_t i = 0; i < names.size(); ++i) {
     rec.keypoints3d.emplace_back(names[i], k3[i]);
     rec.keypoints2d.emplace_back(names[i], camera.project(k3[i]));
-    rec.keypoints_visible.emplace_back(names[i], i < r.keypoints_visible.size() && r.keypoints_visible[i]);
+    rec.keypoints_visible.emplace_back(names[i],
+                                       i < r.keypoints_visible.size() && r.keypoints_visible[i]);
   }
   rec.links.clear();
-  for (size_t j = 0; j < model.links.size(); ++j) rec.links.emplace_back(model.links[j].name, r.links[j]);
+  for (size_t j = 0; j < model.links.size(); ++j)
+    rec.links.emplace_back(model.links[j].name, r.links[j]);
   rec.visibility_order = r.visibility_order;
   rec.lost = false;
   rec.residual = 0;

@@ -32,7 +32,7 @@ namespace digiteyes {
 // (lighting drift, lighting change).
 struct Lighting {
   Eigen::Vector3d to_light_camera{-0.35, -0.55, -0.75};  // toward the light, camera frame
-  double intensity = 0.8;  // diffuse strength
+  double intensity = 0.8;                                // diffuse strength
   double ambient = 0.33;
 };
 
@@ -47,16 +47,16 @@ enum class BackgroundKind {
 struct BackgroundSpec {
   BackgroundKind kind = BackgroundKind::Table;
   Eigen::Vector3d normal_camera{0, 0, -1};
-  double offset_mm = -900;          // normal.dot(p): the plane z = 900 by default
+  double offset_mm = -900;                 // normal.dot(p): the plane z = 900 by default
   cv::Vec3f flat_bgr{0.35f, 0.4f, 0.45f};  // albedo for Flat, 0..1
   // Clutter: blobs are placed around this camera-frame point (the hand's region).
   Eigen::Vector3d clutter_centre_camera{0, 0, 900};
 };
 
 struct RenderSettings {
-  int supersample = 2;        // N x N colour samples per pixel (anti-aliasing)
-  double noise_sigma = 2.0;   // Gaussian sensor noise, 8-bit levels; 0 = none
-  bool texture = true;        // procedural skin texture (off: plain skin colour)
+  int supersample = 2;           // N x N colour samples per pixel (anti-aliasing)
+  double noise_sigma = 2.0;      // Gaussian sensor noise, 8-bit levels; 0 = none
+  bool texture = true;           // procedural skin texture (off: plain skin colour)
   double forearm_length_mm = 0;  // a forearm stub from the wrist (not a link); 0 = none
   // Tests: a flat albedo (BGR, 0..1) per link instead of skin; empty = skin.
   std::vector<cv::Vec3f> flat_link_bgr;

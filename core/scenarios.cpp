@@ -35,9 +35,15 @@ double progress(double x, double T, double r) {
   return (r / 2 + (x - r)) / total;
 }
 
-Eigen::Matrix3d rotX(double deg) { return Eigen::AngleAxisd(deg * kDeg, Eigen::Vector3d::UnitX()).toRotationMatrix(); }
-Eigen::Matrix3d rotY(double deg) { return Eigen::AngleAxisd(deg * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix(); }
-Eigen::Matrix3d rotZ(double deg) { return Eigen::AngleAxisd(deg * kDeg, Eigen::Vector3d::UnitZ()).toRotationMatrix(); }
+Eigen::Matrix3d rotX(double deg) {
+  return Eigen::AngleAxisd(deg * kDeg, Eigen::Vector3d::UnitX()).toRotationMatrix();
+}
+Eigen::Matrix3d rotY(double deg) {
+  return Eigen::AngleAxisd(deg * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
+}
+Eigen::Matrix3d rotZ(double deg) {
+  return Eigen::AngleAxisd(deg * kDeg, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+}
 
 // Puts the palm point p_palm (palm frame, mm) at c_camera with orientation R:
 // rotations then turn the hand about that point rather than about the wrist.
@@ -49,7 +55,8 @@ void placePalm(HandState& s, const Eigen::Matrix3d& camera_R_palm, const Eigen::
 
 void setJoint(const HandModel& m, HandState& s, const std::string& name, double rad) {
   const int j = m.jointIndex(name);
-  if (j < 0) throw InputError(m.source + ": scenario needs the joint '" + name + "', which the model lacks");
+  if (j < 0)
+    throw InputError(m.source + ": scenario needs the joint '" + name + "', which the model lacks");
   s.joints_rad[j] = std::clamp(rad, m.joints[j].min_rad, m.joints[j].max_rad);
 }
 
@@ -87,12 +94,13 @@ HandState seedCurlPose(const HandModel& m, double x) {
   return s;
 }
 
-BackgroundSpec tableUnderPalm(const HandState& first, const Eigen::Matrix3d& camera_R_table, double below_mm,
-                              BackgroundKind kind) {
+BackgroundSpec tableUnderPalm(const HandState& first, const Eigen::Matrix3d& camera_R_table,
+                              double below_mm, BackgroundKind kind) {
   BackgroundSpec bg;
   bg.kind = kind;
   bg.normal_camera = camera_R_table * Eigen::Vector3d(0, 0, 1);  // toward the camera
-  const Eigen::Vector3d centre = first.camera_t_palm_mm + first.camera_R_palm * Eigen::Vector3d(0, 50, 0);
+  const Eigen::Vector3d centre =
+      first.camera_t_palm_mm + first.camera_R_palm * Eigen::Vector3d(0, 50, 0);
   bg.offset_mm = bg.normal_camera.dot(centre - below_mm * bg.normal_camera);
   bg.clutter_centre_camera = centre;
   return bg;
@@ -111,7 +119,8 @@ HandState fullHandPose(const HandModel& m, double x) {
   const double pitch = 12 * std::sin(2 * w + 0.5);
   const double roll = 8 * std::sin(w + 1.0);
   placePalm(s, rotY(yaw) * rotX(180 + pitch) * rotZ(roll), Eigen::Vector3d(0, 55, 0),
-            Eigen::Vector3d(25 * std::sin(1.5 * w), 30 + 15 * std::sin(w + 2.0), 470 + 40 * std::sin(2 * w)));
+            Eigen::Vector3d(25 * std::sin(1.5 * w), 30 + 15 * std::sin(w + 2.0),
+                            470 + 40 * std::sin(2 * w)));
   // Events in sequence time u = 0..1: the fingers flex in turn; the fingers
   // spread and close; the thumb crosses in front of the palm and the fingers
   // close over it (the visibility order changes), and everything opens again.
@@ -174,7 +183,8 @@ const std::vector<Def>& defs() {
     {
       Def s;
       s.info = {"seed-curl",
-                "the report's experiment (method.md 7): 9-DOF model, index curls into the palm in front of the "
+                "the report's experiment (method.md 7): 9-DOF model, index curls into the palm in "
+                "front of the "
                 "still middle finger; 45-degree table view; fingertip ~3 px/frame",
                 "models/two-finger.yaml", kCurlFrames, 15.0};
       s.pose = seedCurlPose;
@@ -195,7 +205,8 @@ const std::vector<Def>& defs() {
     {
       Def s;
       s.info = {"full-hand",
-                "full 27-DOF hand: palm turns +-40 degrees and translates, fingers flex in turn, the thumb "
+                "full 27-DOF hand: palm turns +-40 degrees and translates, fingers flex in turn, "
+                "the thumb "
                 "crosses in front of the palm and back (the visibility order changes)",
                 "models/full-hand.yaml", kFullFrames, 30.0};
       s.pose = fullHandPose;
@@ -205,10 +216,11 @@ const std::vector<Def>& defs() {
     }
     {
       Def s;
-      s.info = {"stop-gesture",
-                "flat hand, fingers together, facing the camera, turning about the vertical axis to near "
-                "edge-on: the report's occlusion-ambiguity case",
-                "models/full-hand.yaml", kStopFrames, 30.0};
+      s.info = {
+          "stop-gesture",
+          "flat hand, fingers together, facing the camera, turning about the vertical axis to near "
+          "edge-on: the report's occlusion-ambiguity case",
+          "models/full-hand.yaml", kStopFrames, 30.0};
       s.pose = stopPose;
       s.light = [](double) { return steadyLight(); };
       s.background = wall;
@@ -227,7 +239,8 @@ const std::vector<Def>& defs() {
     {
       Def s;
       s.info = {"clutter",
-                "full-hand over skin-coloured clutter (blobs, finger-like strips), with a lighting change "
+                "full-hand over skin-coloured clutter (blobs, finger-like strips), with a lighting "
+                "change "
                 "(frames 90-140) and slow drift",
                 "models/full-hand.yaml", kFullFrames, 30.0};
       s.pose = fullHandPose;
@@ -238,7 +251,8 @@ const std::vector<Def>& defs() {
         bg.normal_camera = Eigen::Vector3d(0.12, -0.3, -1).normalized();
         bg.offset_mm = bg.normal_camera.dot(Eigen::Vector3d(0, 0, 850));
         (void)m;
-        bg.clutter_centre_camera = first.camera_t_palm_mm + first.camera_R_palm * Eigen::Vector3d(0, 60, 0);
+        bg.clutter_centre_camera =
+            first.camera_t_palm_mm + first.camera_R_palm * Eigen::Vector3d(0, 60, 0);
         return bg;
       };
       v.push_back(s);
@@ -273,14 +287,14 @@ SyntheticSequence::SyntheticSequence(const std::string& scenario, cv::Size size,
                                      const std::string& data_dir)
     : info_(findDef(scenario).info), seed_(seed) {
   if (size.width < 32 || size.height < 32 || size.width > 8192 || size.height > 8192)
-    throw InputError("image size " + std::to_string(size.width) + "x" + std::to_string(size.height) +
-                     ": expected 32..8192 pixels each way");
+    throw InputError("image size " + std::to_string(size.width) + "x" +
+                     std::to_string(size.height) + ": expected 32..8192 pixels each way");
   const Def& d = findDef(scenario);
   model_path_ = (std::filesystem::path(data_dir) / d.info.model_file).string();
   HandModel model = loadModel(model_path_);
   // The scenes are laid out for 640x480 with a 60-degree horizontal field of
-  // view (seed-curl: 40 degrees, a longer lens); other sizes keep that focal length relative to the smaller scale so
-  // the hand stays in the picture.
+  // view (seed-curl: 40 degrees, a longer lens); other sizes keep that focal length relative to the
+  // smaller scale so the hand stays in the picture.
   Camera cam = Camera::fromFov(d.hfov_deg, 640, 480);
   const double s = std::min(size.width / 640.0, size.height / 480.0);
   cam.fx *= s;
@@ -298,8 +312,8 @@ SyntheticSequence::SyntheticSequence(const std::string& scenario, cv::Size size,
 
 ScenarioFrame SyntheticSequence::frame(int i) const {
   if (i < 0 || i >= info_.frames)
-    throw InputError("scenario " + info_.name + ": frame " + std::to_string(i) + " out of range 0.." +
-                     std::to_string(info_.frames - 1));
+    throw InputError("scenario " + info_.name + ": frame " + std::to_string(i) +
+                     " out of range 0.." + std::to_string(info_.frames - 1));
   const Def& d = findDef(info_.name);
   ScenarioFrame f;
   f.state = d.pose(model(), i);
@@ -307,7 +321,8 @@ ScenarioFrame SyntheticSequence::frame(int i) const {
   f.t = i / info_.fps;
   if (d.blur_frames > 0)
     for (int k = 0; k < d.blur_samples; ++k) {
-      const double u = d.blur_samples == 1 ? 0.0 : (static_cast<double>(k) / (d.blur_samples - 1) - 0.5);
+      const double u =
+          d.blur_samples == 1 ? 0.0 : (static_cast<double>(k) / (d.blur_samples - 1) - 0.5);
       f.blur_states.push_back(d.pose(model(), i + u * d.blur_frames));
     }
   return f;
@@ -315,7 +330,8 @@ ScenarioFrame SyntheticSequence::frame(int i) const {
 
 RenderedFrame SyntheticSequence::render(int i) const {
   const ScenarioFrame f = frame(i);
-  const RenderResult r = renderer_->render(f.state, f.light, static_cast<uint64_t>(i), f.blur_states);
+  const RenderResult r =
+      renderer_->render(f.state, f.light, static_cast<uint64_t>(i), f.blur_states);
   RenderedFrame out;
   out.image = r.image;
   out.labels = r.labels;

@@ -56,7 +56,8 @@ class SyntheticSequence {
  public:
   // `data_dir` is the folder holding models/ (the shipped data folder). Throws
   // InputError for an unknown scenario or a bad size.
-  SyntheticSequence(const std::string& scenario, cv::Size size, uint64_t seed, const std::string& data_dir);
+  SyntheticSequence(const std::string& scenario, cv::Size size, uint64_t seed,
+                    const std::string& data_dir);
 
   int numFrames() const { return info_.frames; }
   double fps() const { return info_.fps; }

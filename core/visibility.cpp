@@ -1535,6 +1535,23 @@ const VisibilityOrder& VisibilitySequence::update(const Camera& camera, const Ha
   return current_;
 }
 
+void VisibilitySequence::choose(const std::vector<int>& order) {
+  const int n = current_.num_links;
+  std::vector<bool> seen(n, false);
+  bool ok = have_ && static_cast<int>(order.size()) == n;
+  for (int l : order) {
+    if (!ok || l < 0 || l >= n || seen[l]) {
+      ok = false;
+      break;
+    }
+    seen[l] = true;
+  }
+  if (!ok)
+    throw InputError("visibility: chosen order is not a permutation of the " + std::to_string(n) +
+                     " links of the last update");
+  current_.order = order;
+}
+
 void VisibilitySequence::reset() {
   have_ = false;
   current_ = VisibilityOrder{};

@@ -251,6 +251,10 @@ class VisibilitySequence {
   const VisibilityOrder& current() const { return current_; }
   // Between the last two update() calls; empty after the first.
   const OcclusionEvent& lastEvent() const { return event_; }
+  // The tracker evaluated an alternative order (ambiguity policy) and kept it:
+  // it becomes this frame's order and next frame's tie-break. Must be a
+  // permutation of the links; throws InputError otherwise.
+  void choose(const std::vector<int>& order);
   void reset();  // forget the previous frame (after a loss / re-initialisation)
   const HandModel& model() const { return analyzer_.model(); }
   VisibilityAnalyzer& analyzer() { return analyzer_; }

@@ -28,13 +28,14 @@ std::string writeFile(const std::string& name, const std::string& text) {
 // (100, 100) px, the index tip at (200, 100 + 10 i), hidden in frame 1.
 std::string truthLine(int i) {
   char b[1024];
-  std::snprintf(b, sizeof b,
-                R"({"frame": %d, "t": %g, "state": {"palm_qw": 1, "palm_qx": 0, "palm_qy": 0, "palm_qz": 0, )"
-                R"("palm_tx": 0, "palm_ty": 0, "palm_tz": 500, "j1": %g}, )"
-                R"("keypoints2d": {"wrist": [100, 100], "index_finger_tip": [200, %d]}, )"
-                R"("keypoints3d": {"wrist": [0, 0, 500], "index_finger_tip": [50, %d, 500]}, )"
-                R"("keypoints_visible": {"wrist": true, "index_finger_tip": %s}, "lost": false})",
-                i, i / 30.0, 0.1 * i, 100 + 10 * i, 10 * i, i == 1 ? "false" : "true");
+  std::snprintf(
+      b, sizeof b,
+      R"({"frame": %d, "t": %g, "state": {"palm_qw": 1, "palm_qx": 0, "palm_qy": 0, "palm_qz": 0, )"
+      R"("palm_tx": 0, "palm_ty": 0, "palm_tz": 500, "j1": %g}, )"
+      R"("keypoints2d": {"wrist": [100, 100], "index_finger_tip": [200, %d]}, )"
+      R"("keypoints3d": {"wrist": [0, 0, 500], "index_finger_tip": [50, %d, 500]}, )"
+      R"("keypoints_visible": {"wrist": true, "index_finger_tip": %s}, "lost": false})",
+      i, i / 30.0, 0.1 * i, 100 + 10 * i, 10 * i, i == 1 ? "false" : "true");
   return b;
 }
 
@@ -75,13 +76,15 @@ const DofError& dof(const EvalResult& r, const std::string& n) {
   throw std::runtime_error("no DOF " + n);
 }
 
-void expectInputError(const std::string& truth, const std::string& track, const std::vector<std::string>& needles) {
+void expectInputError(const std::string& truth, const std::string& track,
+                      const std::vector<std::string>& needles) {
   try {
     evaluateFiles(truth, track);
     ADD_FAILURE() << "no error for " << track;
   } catch (const InputError& e) {
     const std::string m = e.what();
-    for (const auto& n : needles) EXPECT_NE(m.find(n), std::string::npos) << "missing '" << n << "' in: " << m;
+    for (const auto& n : needles)
+      EXPECT_NE(m.find(n), std::string::npos) << "missing '" << n << "' in: " << m;
   }
 }
 
@@ -99,7 +102,8 @@ TEST(Eval, ErrorStatsInterpolateLikeNumpy) {
 }
 
 TEST(Eval, HandMadePairGivesHandComputedNumbers) {
-  const std::string tp = writeFile("truth.jsonl", truthText()), rp = writeFile("track.jsonl", trackText());
+  const std::string tp = writeFile("truth.jsonl", truthText()),
+                    rp = writeFile("track.jsonl", trackText());
   const EvalResult r = evaluateFiles(tp, rp);
   EXPECT_EQ(r.frames, 4);
   EXPECT_EQ(r.lost_frames, 1);
@@ -167,14 +171,17 @@ TEST(Eval, TruthAgainstItselfIsExact) {
 TEST(Eval, MalformedOrMismatchedFilesNameFileAndLine) {
   const std::string tp = writeFile("truth_m.jsonl", truthText());
   // One frame fewer.
-  expectInputError(tp, writeFile("short.jsonl", trackText(3)), {"short.jsonl:3", "ends after 3 frames", "4 frames", "truth_m.jsonl:4"});
+  expectInputError(tp, writeFile("short.jsonl", trackText(3)),
+                   {"short.jsonl:3", "ends after 3 frames", "4 frames", "truth_m.jsonl:4"});
   // One frame more.
-  expectInputError(tp, writeFile("long.jsonl", trackText(4) + oneLine(kTrack[3]).replace(10, 1, "4") + "\n"),
-                   {"long.jsonl:5", "frame 4", "no counterpart"});
+  expectInputError(
+      tp, writeFile("long.jsonl", trackText(4) + oneLine(kTrack[3]).replace(10, 1, "4") + "\n"),
+      {"long.jsonl:5", "frame 4", "no counterpart"});
   // A DOF the truth does not have, in the third line.
   std::string bad = trackText();
   bad.replace(bad.find("\"j1\": 0.4"), 9, "\"bogus_dof\": 0.4");
-  expectInputError(tp, writeFile("dof.jsonl", bad), {"dof.jsonl:3", "state.bogus_dof", "unknown DOF"});
+  expectInputError(tp, writeFile("dof.jsonl", bad),
+                   {"dof.jsonl:3", "state.bogus_dof", "unknown DOF"});
   // A DOF missing.
   std::string missing = trackText();
   missing.replace(missing.find(", \"j1\": -0.1"), 12, "");
@@ -182,7 +189,8 @@ TEST(Eval, MalformedOrMismatchedFilesNameFileAndLine) {
   // Frame numbers out of step.
   std::string shifted = trackText();
   shifted.replace(shifted.find("\"frame\": 1"), 10, "\"frame\": 7");
-  expectInputError(tp, writeFile("shifted.jsonl", shifted), {"shifted.jsonl:2", "frame 7", "truth_m.jsonl:2", "frame 1"});
+  expectInputError(tp, writeFile("shifted.jsonl", shifted),
+                   {"shifted.jsonl:2", "frame 7", "truth_m.jsonl:2", "frame 1"});
   // A truncated last line (a writer killed mid-line).
   std::string cut = trackText(3) + oneLine(kTrack[3]).substr(0, 20);
   expectInputError(tp, writeFile("cut.jsonl", cut), {"cut.jsonl:4", "truncated"});
@@ -193,14 +201,16 @@ TEST(Eval, MalformedOrMismatchedFilesNameFileAndLine) {
   // An unknown keypoint name.
   std::string kp = trackText();
   kp.replace(kp.find("\"wrist\": [100, 100]"), 7, "\"wrist2\"");
-  expectInputError(tp, writeFile("kp.jsonl", kp), {"kp.jsonl:2", "keypoints2d.wrist2", "unknown keypoint"});
+  expectInputError(tp, writeFile("kp.jsonl", kp),
+                   {"kp.jsonl:2", "keypoints2d.wrist2", "unknown keypoint"});
   // Missing files.
   expectInputError(tp, "/no/such/track.jsonl", {"/no/such/track.jsonl", "cannot open"});
   expectInputError(writeFile("empty.jsonl", ""), tp, {"empty.jsonl", "no frames"});
 }
 
 TEST(Eval, PlotsAreWrittenWithTruthAndEstimate) {
-  const std::string tp = writeFile("truth_p.jsonl", truthText()), rp = writeFile("track_p.jsonl", trackText());
+  const std::string tp = writeFile("truth_p.jsonl", truthText()),
+                    rp = writeFile("track_p.jsonl", trackText());
   const EvalResult r = evaluateFiles(tp, rp);
   const std::string dir = (fs::path(testing::TempDir()) / "eval_plots").string();
   fs::remove_all(dir);
@@ -241,10 +251,17 @@ TEST(EvalCli, TruthOfASynthesisedSequenceAgainstItselfAndAgainstAShortTrack) {
   const fs::path dir = fs::path(testing::TempDir()) / "eval_cli";
   fs::remove_all(dir);
   std::string out;
-  ASSERT_EQ(test::run(test::bin() + " synth --scenario seed-curl --frames 4 --size 320x240 --out " + dir.string(), &out), 0) << out;
+  ASSERT_EQ(test::run(test::bin() + " synth --scenario seed-curl --frames 4 --size 320x240 --out " +
+                          dir.string(),
+                      &out),
+            0)
+      << out;
   const std::string truth = (dir / "truth.jsonl").string(), json = (dir / "eval.json").string();
-  ASSERT_EQ(test::run(test::bin() + " eval --truth " + truth + " --track " + truth + " --json " + json + " --plots " +
-                          (dir / "plots").string(), &out), 0) << out;
+  ASSERT_EQ(test::run(test::bin() + " eval --truth " + truth + " --track " + truth + " --json " +
+                          json + " --plots " + (dir / "plots").string(),
+                      &out),
+            0)
+      << out;
   EXPECT_NE(out.find("index_mcp"), std::string::npos) << out;
   std::ifstream f(json);
   const auto j = nlohmann::json::parse(f);

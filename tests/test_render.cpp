@@ -139,7 +139,8 @@ TEST(Render, WhereLinksOverlapTheNearerWins) {
     HandState s = HandState::rest(m);
     // Palm z along the optical axis (flip: against it), so f (palm z = +40) is
     // behind g (palm z = -40), or in front of it.
-    s.camera_R_palm = Eigen::Quaterniond(Eigen::AngleAxisd(flip ? M_PI : 0, Eigen::Vector3d::UnitY()));
+    s.camera_R_palm =
+        Eigen::Quaterniond(Eigen::AngleAxisd(flip ? M_PI : 0, Eigen::Vector3d::UnitY()));
     s.camera_t_palm_mm = Eigen::Vector3d(0, -20, 400);
     const RenderResult out = r.render(s, unlit(), 0);
     // f runs along palm y from (0, 0, +-40); g along palm x at y = 20: they
@@ -165,7 +166,8 @@ TEST(Render, WhereLinksOverlapTheNearerWins) {
 // The truth's visible fractions and occluders against a brute-force count:
 // every link rendered alone, compared pixel by pixel with the full label map.
 TEST(Render, VisibleFractionsMatchABruteForceCountFromLabelRenders) {
-  for (const auto& [scenario, frame] : {std::pair<const char*, int>{"full-hand", 200}, {"seed-curl", 79}}) {
+  for (const auto& [scenario, frame] :
+       {std::pair<const char*, int>{"full-hand", 200}, {"seed-curl", 79}}) {
     SyntheticSequence seq(scenario, cv::Size(640, 480), 3, test::data(""));
     const ScenarioFrame f = seq.frame(frame);
     const HandModel& m = seq.model();
@@ -182,7 +184,8 @@ TEST(Render, VisibleFractionsMatchABruteForceCountFromLabelRenders) {
       const HandRenderer alone_r(m, seq.camera(), st);
       const cv::Mat alone = alone_r.render(f.state, f.light, 0).labels;
       const int covered = countLabel(alone, static_cast<int>(j));
-      const int visible = cv::countNonZero((full.labels == static_cast<int>(j)) & (alone == static_cast<int>(j)));
+      const int visible =
+          cv::countNonZero((full.labels == static_cast<int>(j)) & (alone == static_cast<int>(j)));
       ASSERT_GT(covered, 0) << m.links[j].name;
       EXPECT_EQ(covered, full.covered_px[j]) << m.links[j].name;
       EXPECT_EQ(visible, countLabel(full.labels, static_cast<int>(j))) << m.links[j].name;
@@ -194,7 +197,8 @@ TEST(Render, VisibleFractionsMatchABruteForceCountFromLabelRenders) {
       std::vector<std::pair<int, int>> counts;
       for (size_t k = 0; k < m.links.size(); ++k) {
         if (k == j) continue;
-        const int n = cv::countNonZero((alone == static_cast<int>(j)) & (full.labels == static_cast<int>(k)));
+        const int n =
+            cv::countNonZero((alone == static_cast<int>(j)) & (full.labels == static_cast<int>(k)));
         if (n > 0.01 * covered) counts.emplace_back(-n, static_cast<int>(k));
       }
       std::sort(counts.begin(), counts.end());
@@ -229,14 +233,16 @@ TEST(Render, SeedCurlIndexPassesInFrontOfTheMiddleFinger) {
   };
   const FrameRecord first = seq.render(0).truth;
   for (const auto& [k, v] : first.keypoints_visible) EXPECT_TRUE(v) << k << " at frame 0";
-  for (const char* n : {"middle_proximal", "middle_middle", "middle_distal"}) EXPECT_FALSE(byIndex(link(first, n))) << n;
+  for (const char* n : {"middle_proximal", "middle_middle", "middle_distal"})
+    EXPECT_FALSE(byIndex(link(first, n))) << n;
   std::map<std::string, bool> hidden_by_index;
   for (int i = 0; i < seq.numFrames(); i += 6) {
     const FrameRecord r = seq.render(i).truth;
     for (const char* n : {"middle_proximal", "middle_middle", "middle_distal"})
       if (byIndex(link(r, n))) hidden_by_index[n] = true;
   }
-  for (const char* n : {"middle_proximal", "middle_middle", "middle_distal"}) EXPECT_TRUE(hidden_by_index[n]) << n;
+  for (const char* n : {"middle_proximal", "middle_middle", "middle_distal"})
+    EXPECT_TRUE(hidden_by_index[n]) << n;
   const FrameRecord last = seq.render(seq.numFrames() - 1).truth;
   EXPECT_LT(link(last, "middle_proximal").visible, 0.1);
   EXPECT_TRUE(byIndex(link(last, "middle_proximal")));
@@ -287,12 +293,15 @@ TEST(Render, ScenariosStayInsideLimitsAndImage) {
     for (int i = 0; i < seq.numFrames(); ++i) {
       const ScenarioFrame f = seq.frame(i);
       for (size_t j = 0; j < m.joints.size(); ++j) {
-        EXPECT_GE(f.state.joints_rad[j], m.joints[j].min_rad) << info.name << " " << i << " " << m.joints[j].name;
-        EXPECT_LE(f.state.joints_rad[j], m.joints[j].max_rad) << info.name << " " << i << " " << m.joints[j].name;
+        EXPECT_GE(f.state.joints_rad[j], m.joints[j].min_rad)
+            << info.name << " " << i << " " << m.joints[j].name;
+        EXPECT_LE(f.state.joints_rad[j], m.joints[j].max_rad)
+            << info.name << " " << i << " " << m.joints[j].name;
       }
       for (const auto& k : keypoints3d(m, forwardKinematics(m, f.state))) {
         const Eigen::Vector2d w = seq.camera().project(k);
-        EXPECT_TRUE(w.x() > 40 && w.y() > 40 && w.x() < 600 && w.y() < 440) << info.name << " frame " << i << ": " << w.transpose();
+        EXPECT_TRUE(w.x() > 40 && w.y() > 40 && w.x() < 600 && w.y() < 440)
+            << info.name << " frame " << i << ": " << w.transpose();
       }
     }
     // The hand's solids (not just the keypoints) stay off the border.
@@ -310,7 +319,8 @@ TEST(Render, DeterministicForASeed) {
   SyntheticSequence a("clutter", cv::Size(320, 240), 7, test::data(""));
   SyntheticSequence b("clutter", cv::Size(320, 240), 7, test::data(""));
   SyntheticSequence c("clutter", cv::Size(320, 240), 8, test::data(""));
-  const RenderedFrame fa = a.render(100), fb = b.render(100), fa2 = a.render(100), fc = c.render(100);
+  const RenderedFrame fa = a.render(100), fb = b.render(100), fa2 = a.render(100),
+                      fc = c.render(100);
   EXPECT_EQ(cv::norm(fa.image, fb.image, cv::NORM_INF), 0);
   EXPECT_EQ(cv::norm(fa.image, fa2.image, cv::NORM_INF), 0);
   EXPECT_EQ(toJsonLine(fa.truth), toJsonLine(fb.truth));
@@ -344,7 +354,8 @@ TEST(Render, SkinTextureMovesWithTheLinkAndGivesTheLoGStructure) {
   flat.ambient = 0.3;
   const cv::Mat a = logOf(r.render(s, flat, 0).image), b = logOf(r.render(t, flat, 0).image);
   // A patch of the palm on the little-finger side, clear of the thumb's edge.
-  const Eigen::Vector2d c = cam.project(s.camera_R_palm * Eigen::Vector3d(-8, 58, 13) + s.camera_t_palm_mm);
+  const Eigen::Vector2d c =
+      cam.project(s.camera_R_palm * Eigen::Vector3d(-8, 58, 13) + s.camera_t_palm_mm);
   const cv::Rect pa(static_cast<int>(c.x()) - 20, static_cast<int>(c.y()) - 20, 40, 40);
   const cv::Rect pb = pa + cv::Point(0, 12);
   EXPECT_GT(correlation(a(pa), b(pb)), 0.9);
@@ -386,7 +397,8 @@ TEST(Render, DistortedCameraPutsTheHandWhereProjectSays) {
   const cv::Moments mo = cv::moments(out.labels == m.linkIndex("index_distal"), true);
   ASSERT_GT(mo.m00, 20);
   const Pose pose = forwardKinematics(m, s);
-  const Eigen::Vector2d c = cam.project(pose.camera_T_link[m.linkIndex("index_distal")] * Eigen::Vector3d(0, 8, 0));
+  const Eigen::Vector2d c =
+      cam.project(pose.camera_T_link[m.linkIndex("index_distal")] * Eigen::Vector3d(0, 8, 0));
   EXPECT_NEAR(mo.m10 / mo.m00, c.x(), 1.5);
   EXPECT_NEAR(mo.m01 / mo.m00, c.y(), 1.5);
 }
@@ -398,7 +410,8 @@ TEST(Render, A640x480FrameRendersWellUnderASecond) {
   for (int i : {0, 120, 200}) {
     const auto t0 = std::chrono::steady_clock::now();
     seq.render(i);
-    worst = std::max(worst, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    worst = std::max(worst,
+                     std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   }
   RecordProperty("worst_frame_s", std::to_string(worst));
 #if defined(NDEBUG) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
@@ -419,8 +432,13 @@ std::string tmpDir(const std::string& name) {
 TEST(SynthCli, WritesFramesCameraModelAndTruth) {
   const std::string dir = tmpDir("synth_seed_curl");
   std::string out;
-  ASSERT_EQ(test::run(test::bin() + " synth --scenario seed-curl --out " + dir + " --frames 3 --size 320x240 --seed 5 --maps", &out), 0) << out;
-  for (const char* f : {"000000.png", "000001.png", "000002.png", "camera.yaml", "model.yaml", "truth.jsonl", "sequence.json"})
+  ASSERT_EQ(test::run(test::bin() + " synth --scenario seed-curl --out " + dir +
+                          " --frames 3 --size 320x240 --seed 5 --maps",
+                      &out),
+            0)
+      << out;
+  for (const char* f : {"000000.png", "000001.png", "000002.png", "camera.yaml", "model.yaml",
+                        "truth.jsonl", "sequence.json"})
     EXPECT_TRUE(fs::exists(fs::path(dir) / f)) << f;
   EXPECT_FALSE(fs::exists(fs::path(dir) / "000003.png"));
   EXPECT_FALSE(fs::exists(fs::path(dir) / "truth.jsonl.part"));
@@ -454,25 +472,34 @@ TEST(SynthCli, WritesFramesCameraModelAndTruth) {
   EXPECT_EQ(truth[0].visibility_order.size(), m.links.size());
   EXPECT_FALSE(truth[0].lost);
   // Positions agree with the camera file and the state.
-  const Pose pose = forwardKinematics(m, stateFromNamed(m, std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()),
-                                                        HandState::rest(m), "truth"));
+  const Pose pose = forwardKinematics(
+      m,
+      stateFromNamed(m, std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()),
+                     HandState::rest(m), "truth"));
   const auto [l, p] = m.keypoint("index_finger_tip");
-  EXPECT_LT((cam.project(pose.camera_T_link[l] * p) - *truth[0].keypoint2d("index_finger_tip")).norm(), 1e-6);
+  EXPECT_LT(
+      (cam.project(pose.camera_T_link[l] * p) - *truth[0].keypoint2d("index_finger_tip")).norm(),
+      1e-6);
 }
 
 TEST(SynthCli, BadOptionsNameTheProblem) {
   const std::string dir = tmpDir("synth_bad");
   std::string out;
   EXPECT_EQ(test::run(test::bin() + " synth --scenario nope --out " + dir, &out), 2);
-  for (const char* s : {"unknown scenario 'nope'", "seed-curl", "full-hand", "stop-gesture", "fast", "clutter"})
+  for (const char* s :
+       {"unknown scenario 'nope'", "seed-curl", "full-hand", "stop-gesture", "fast", "clutter"})
     EXPECT_NE(out.find(s), std::string::npos) << out;
   EXPECT_FALSE(fs::exists(dir));
-  EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --size 640by480", &out), 2);
+  EXPECT_EQ(
+      test::run(test::bin() + " synth --scenario fast --out " + dir + " --size 640by480", &out), 2);
   EXPECT_NE(out.find("--size"), std::string::npos) << out;
   EXPECT_NE(out.find("640by480"), std::string::npos) << out;
-  EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --size 8x8", &out), 2);
+  EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --size 8x8", &out),
+            2);
   EXPECT_NE(out.find("8x8"), std::string::npos) << out;
-  EXPECT_EQ(test::run(test::bin() + " synth --scenario seed-curl --out " + dir + " --frames 81", &out), 2);
+  EXPECT_EQ(
+      test::run(test::bin() + " synth --scenario seed-curl --out " + dir + " --frames 81", &out),
+      2);
   EXPECT_NE(out.find("--frames"), std::string::npos) << out;
   EXPECT_EQ(test::run(test::bin() + " synth --list", &out), 0);
   EXPECT_NE(out.find("stop-gesture"), std::string::npos) << out;

@@ -837,6 +837,23 @@ TEST(Events, OrderFunctionForTheTracker) {
   EXPECT_EQ(fn(m, cam, s, Eigen::VectorXd::Zero(m.numDofs())), order);  // stable
 }
 
+TEST(Events, ChosenAlternativeBecomesTheTieBreak) {
+  // The ambiguity policy: the tracker keeps an alternative order; the next
+  // frame at the same state keeps it too (the swapped pair is free).
+  const HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  const Camera cam = Camera::fromFov(60, 320, 240);
+  VisibilitySequence vs(m);
+  const HandState s = stopPose(m, 10);
+  const VisibilityOrder first = vs.update(cam, s, Eigen::VectorXd());
+  std::optional<std::vector<int>> alt;
+  for (const auto& a : first.ambiguities)
+    if ((alt = alternativeOrder(first, a.a, a.b))) break;
+  ASSERT_TRUE(alt.has_value());
+  vs.choose(*alt);
+  EXPECT_EQ(vs.update(cam, s, Eigen::VectorXd()).order, *alt);
+  EXPECT_THROW(vs.choose({0, 1}), InputError);
+}
+
 // ---------------------------------------------------------------------------
 // Bad input
 

@@ -8,7 +8,7 @@ namespace digiteyes::ui {
 
 namespace {
 constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
-constexpr double kScale = 0.42;
+constexpr double kScale = 0.40;
 constexpr int kThickness = 1;
 constexpr int kColumns = 16;
 constexpr int kFloatsPerVertex = 8;
