@@ -20,28 +20,39 @@ struct LiveCommandOptions {
 void addLiveCommand(CLI::App& app, Run& run) {
   auto all = std::make_shared<LiveCommandOptions>();
   LiveViewOptions* o = &all->view;
-  auto* c = app.add_subcommand("live", "Track a hand live in a window: click-drag initialisation, template overlays");
+  auto* c = app.add_subcommand(
+      "live", "Track a hand live in a window: click-drag initialisation, template overlays");
   c->add_option("--source", o->source,
-                "Camera or file URI (v4l2:/dev/video0, libcamera:0, an image folder, a video file, synth:NAME); "
+                "Camera or file URI (v4l2:/dev/video0, libcamera:0, an image folder, a video file, "
+                "synth:NAME); "
                 "default: the first camera found");
-  c->add_option("--camera", o->camera, "OpenCV calibration YAML (default: the folder's camera.yaml, else --fov)");
-  c->add_option("--fov", o->fov, "Without a calibration: horizontal field of view, degrees")->capture_default_str();
+  c->add_option("--camera", o->camera,
+                "OpenCV calibration YAML (default: the folder's camera.yaml, else --fov)");
+  c->add_option("--fov", o->fov, "Without a calibration: horizontal field of view, degrees")
+      ->capture_default_str();
   c->add_option("--model", o->model, "Hand model YAML (default: data/models/full-hand.yaml)");
   c->add_option("--hand", o->hand, "left or right (default: as in the model)");
-  c->add_option("--init", o->init, "Start initialisation from this pose (JSON: state or keypoints; `s` saves one)");
-  c->add_option("--out", o->out, "JSON lines, one per tracked frame and one per initialisation step (\"phase\": \"init\")");
+  c->add_option("--init", o->init,
+                "Start initialisation from this pose (JSON: state or keypoints; `s` saves one)");
+  c->add_option(
+      "--out", o->out,
+      "JSON lines, one per tracked frame and one per initialisation step (\"phase\": \"init\")");
   c->add_option("--record", o->record,
-                "Record the tracked frames, camera.yaml, init.json and live.jsonl into DIR (replay: digiteyes track "
+                "Record the tracked frames, camera.yaml, init.json and live.jsonl into DIR "
+                "(replay: digiteyes track "
                 "--source DIR --init DIR/init.json)");
-  c->add_option("--save-dir", o->save_dir, "Where `s` writes the screenshot, templates and state")->capture_default_str();
+  c->add_option("--save-dir", o->save_dir, "Where `s` writes the screenshot, templates and state")
+      ->capture_default_str();
   c->add_flag("--test-mode", o->test_mode,
               "For scripts: GL debug output, fail (exit 4) on any GL error, JSON events on stdout");
-  c->add_flag("--exit-at-end", o->exit_at_end, "Quit when a file source ends (default: keep showing the last frame)");
+  c->add_flag("--exit-at-end", o->exit_at_end,
+              "Quit when a file source ends (default: keep showing the last frame)");
   c->add_option("--window-pos", o->window_pos, "Window position X Y")->expected(2);
   all->tracking.add(*c);
   c->callback([all, &run] {
     run = [all]() {
-      auto cfg = std::make_shared<const TrackerConfig>(all->tracking.config());  // InputError on bad values
+      auto cfg = std::make_shared<const TrackerConfig>(
+          all->tracking.config());  // InputError on bad values
       return runLiveView(all->view, cfg, [all](TrackerConfig& tc, const HandModel& m) {
         all->tracking.applyOrder(tc, m);  // as `track` does, once the model is known
       });

@@ -25,7 +25,8 @@ void CommandQueue::push(LiveCommand c) {
 
 std::vector<LiveCommand> CommandQueue::takeAll() {
   std::lock_guard<std::mutex> lock(mutex_);
-  std::vector<LiveCommand> out(std::make_move_iterator(queue_.begin()), std::make_move_iterator(queue_.end()));
+  std::vector<LiveCommand> out(std::make_move_iterator(queue_.begin()),
+                               std::make_move_iterator(queue_.end()));
   queue_.clear();
   return out;
 }
@@ -43,7 +44,8 @@ std::string stateJson(const HandModel& model, const HandState& s) {
   for (const auto& [name, v] : stateToNamed(model, s)) {
     char buf[96];
     // 17 digits: the file gives back the same doubles (replays are exact).
-    std::snprintf(buf, sizeof buf, "%s\"%s\": %.17g", first ? "" : ", ", name.c_str(), std::isfinite(v) ? v : 0.0);
+    std::snprintf(buf, sizeof buf, "%s\"%s\": %.17g", first ? "" : ", ", name.c_str(),
+                  std::isfinite(v) ? v : 0.0);
     j += buf;
     first = false;
   }
@@ -62,9 +64,11 @@ std::vector<std::string> LiveSession::notices() const {
 
 void LiveSession::setUp(const Frame& frame) {
   if (frame.image.empty())
-    throw InputError("the first frame is unreadable" + (frame.note.empty() ? std::string() : " (" + frame.note + ")"));
+    throw InputError("the first frame is unreadable" +
+                     (frame.note.empty() ? std::string() : " (" + frame.note + ")"));
   const int w = frame.image.cols, h = frame.image.rows;
-  HandModel model = loadModelForHand(cfg_.model_path.empty() ? defaultModelPath() : cfg_.model_path, cfg_.hand);
+  HandModel model =
+      loadModelForHand(cfg_.model_path.empty() ? defaultModelPath() : cfg_.model_path, cfg_.hand);
   std::vector<std::string> notes;
   if (!cfg_.camera_path.empty()) {
     Camera c = loadCamera(cfg_.camera_path);
@@ -72,10 +76,11 @@ void LiveSession::setUp(const Frame& frame) {
       // Same aspect: the calibration scales; otherwise it belongs to another mode.
       if (std::abs(double(c.width) * h - double(c.height) * w) > 0.01 * w * h)
         throw InputError(cfg_.camera_path + ": calibrated for " + std::to_string(c.width) + "x" +
-                         std::to_string(c.height) + " but the source delivers " + std::to_string(w) + "x" +
-                         std::to_string(h));
+                         std::to_string(c.height) + " but the source delivers " +
+                         std::to_string(w) + "x" + std::to_string(h));
       c = c.scaled(double(w) / c.width);
-      notes.push_back("camera: " + cfg_.camera_path + " scaled to " + std::to_string(w) + "x" + std::to_string(h));
+      notes.push_back("camera: " + cfg_.camera_path + " scaled to " + std::to_string(w) + "x" +
+                      std::to_string(h));
     }
     camera_ = c;
   } else if (cfg_.camera && cfg_.camera->width == w && cfg_.camera->height == h) {
@@ -92,7 +97,8 @@ void LiveSession::setUp(const Frame& frame) {
   if (!cfg_.init_path.empty()) {
     const InitSpec spec = loadInit(cfg_.init_path);
     IkResult r = initialState(model, camera_, spec, cfg_.hand.empty() && !spec.hasState());
-    if (!r.ok) throw InputError(cfg_.init_path + ": the model could not be fitted to the keypoints");
+    if (!r.ok)
+      throw InputError(cfg_.init_path + ": the model could not be fitted to the keypoints");
     model = r.model;
     start = r.state;
   }
@@ -121,7 +127,7 @@ void LiveSession::writeInitLine(const std::string& event) {
   o.state = pose_;
   FrameRecord rec = tracker_->record(o, frozen_index_, frozen_t_s_);
   rec.phase = "init";
-  rec.links.clear();              // nothing is segmented before tracking
+  rec.links.clear();  // nothing is segmented before tracking
   rec.keypoints_visible.clear();
   rec.extra.clear();
   if (!event.empty()) rec.events.push_back(event);
@@ -154,7 +160,8 @@ void LiveSession::recordFrame(const cv::Mat& image, const FrameRecord& rec_in) {
   char name[64];
   std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(recorded_));
   const std::string path = cfg_.record_dir + name;
-  if (!cv::imwrite(path, image, {cv::IMWRITE_PNG_COMPRESSION, 1})) throw InputError(path + ": cannot write");
+  if (!cv::imwrite(path, image, {cv::IMWRITE_PNG_COMPRESSION, 1}))
+    throw InputError(path + ": cannot write");
   FrameRecord rec = rec_in;
   rec.extra["source_frame"] = double(rec.frame);
   rec.frame = recorded_;
@@ -236,7 +243,8 @@ LiveResult LiveSession::resultFor(const TrackOutput* out) const {
     r.tracker_ms = out->timings.total_ms;
     Camera pinhole = camera_;
     pinhole.k1 = pinhole.k2 = pinhole.p1 = pinhole.p2 = pinhole.k3 = 0;
-    r.warps = computeWarps(*model_, pinhole, out->state, cfg_.tracker->deformation, cfg_.tracker->pass_config.ramp_px);
+    r.warps = computeWarps(*model_, pinhole, out->state, cfg_.tracker->deformation,
+                           cfg_.tracker->pass_config.ramp_px);
   }
   return r;
 }
@@ -262,7 +270,8 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
   if (phase_ == LivePhase::kInit) {
     if (settle_pending_) {
       const double age_s =
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - *first_frame_time_).count();
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - *first_frame_time_)
+              .count();
       if (age_s >= cfg_.settle_s) {
         settle_pending_ = false;
         frozen_ = true;
@@ -281,7 +290,8 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
     LiveResult r = resultFor(nullptr);
     TrackOutput held;
     held.state = tracker_->state();
-    auto rec = std::make_shared<FrameRecord>(tracker_->record(held, frame.index, frame.t_ns * 1e-9));
+    auto rec =
+        std::make_shared<FrameRecord>(tracker_->record(held, frame.index, frame.t_ns * 1e-9));
     rec->skipped = true;
     rec->phase = "track";
     rec->links.clear();
@@ -297,7 +307,8 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
   return r;
 }
 
-void LiveSession::sink(const LiveResult& result, const cv::Mat& image, double latency_ms, uint64_t drops) {
+void LiveSession::sink(const LiveResult& result, const cv::Mat& image, double latency_ms,
+                       uint64_t drops) {
   if (!result.record) return;
   FrameRecord rec = *result.record;
   rec.extra["latency_ms"] = latency_ms;

@@ -79,17 +79,17 @@ const char* livePhaseName(LivePhase p);
 struct LiveResult {
   LivePhase phase = LivePhase::kInit;
   bool frozen = false;
-  cv::Mat shown;              // the frame to show instead of the snapshot's (the frozen one); shared buffer
-  int64_t shown_index = -1;   // its frame index
-  bool tracked = false;       // this frame went through the tracker
-  HandState state;            // tracked, or the pose of the last kSetPose
+  cv::Mat shown;  // the frame to show instead of the snapshot's (the frozen one); shared buffer
+  int64_t shown_index = -1;  // its frame index
+  bool tracked = false;      // this frame went through the tracker
+  HandState state;           // tracked, or the pose of the last kSetPose
   bool lost = false;
   double residual = 0, confidence = 0;
   int iterations = 0;
   std::vector<int> order;
   std::vector<LinkWarp> warps;
   std::vector<bool> keypoint_visible;
-  double tracker_ms = 0;      // the tracker's time for this frame
+  double tracker_ms = 0;                         // the tracker's time for this frame
   std::shared_ptr<const TemplateSet> templates;  // the captured set (nullptr before)
   std::shared_ptr<const HandModel> model;        // decided at the first frame
   Camera camera;                                 // decided at the first frame
@@ -100,13 +100,13 @@ struct LiveResult {
 
 struct LiveSessionConfig {
   std::string model_path, hand, init_path, camera_path;
-  std::optional<Camera> camera;     // used when camera_path is empty (a synth: source's camera)
+  std::optional<Camera> camera;  // used when camera_path is empty (a synth: source's camera)
   double fov_deg = 60;
   bool camera_from_folder = false;  // camera_path was found beside the frames, not given
   bool live_source = false;
-  double settle_s = 0.5;            // live: show frames this long before freezing (auto exposure)
-  std::string out_path;             // --out
-  std::string record_dir;           // --record
+  double settle_s = 0.5;   // live: show frames this long before freezing (auto exposure)
+  std::string out_path;    // --out
+  std::string record_dir;  // --record
   std::shared_ptr<const TrackerConfig> tracker;  // required
   // Completes the tracker's settings once the model is known (the visibility
   // order of --order needs it); runs on the tracker thread at the first frame.

@@ -28,9 +28,9 @@
 #include <GLFW/glfw3.h>
 #include <opencv2/imgcodecs.hpp>
 
-#include "app/live_view.hpp"
 #include "app/common.hpp"
 #include "app/live_session.hpp"
+#include "app/live_view.hpp"
 #include "app/pipeline.hpp"
 #include "app/source_schemes.hpp"
 #include "capture/source.hpp"
@@ -55,14 +55,16 @@ std::string firstCamera() {
   std::string problem;
   if (!listLibcameras(&problem).empty()) return "libcamera:0";
   throw InputError(
-      "no camera found (no V4L2 capture device, no libcamera camera); pass --source: an image folder, a video file, "
+      "no camera found (no V4L2 capture device, no libcamera camera); pass --source: an image "
+      "folder, a video file, "
       "v4l2:/dev/videoN or synth:NAME");
 }
 
 std::string siblingFile(const std::string& source, const std::string& name) {
   std::filesystem::path p(source);
   std::error_code ec;
-  if (std::filesystem::is_directory(p, ec) && std::filesystem::exists(p / name, ec)) return (p / name).string();
+  if (std::filesystem::is_directory(p, ec) && std::filesystem::exists(p / name, ec))
+    return (p / name).string();
   return "";
 }
 
@@ -98,14 +100,16 @@ class TestReport {
     const ui::ViewMapping m = v.mapping();
     const Eigen::Vector2i pos = v.windowPosition(), size = v.windowSize();
     std::ostringstream o;
-    o << "{\"event\":\"" << event << "\",\"window_pos\":[" << pos.x() << "," << pos.y() << "],\"window_size\":["
-      << size.x() << "," << size.y() << "],\"framebuffer_size\":[" << m.framebuffer_width << ","
-      << m.framebuffer_height << "],\"framebuffer_per_window\":" << num(m.framebuffer_per_window)
-      << ",\"image_size\":[" << m.image_width << "," << m.image_height << "],\"scale\":" << num(m.scale)
-      << ",\"offset\":[" << num(m.offset.x()) << "," << num(m.offset.y()) << "]"
+    o << "{\"event\":\"" << event << "\",\"window_pos\":[" << pos.x() << "," << pos.y()
+      << "],\"window_size\":[" << size.x() << "," << size.y() << "],\"framebuffer_size\":["
+      << m.framebuffer_width << "," << m.framebuffer_height
+      << "],\"framebuffer_per_window\":" << num(m.framebuffer_per_window) << ",\"image_size\":["
+      << m.image_width << "," << m.image_height << "],\"scale\":" << num(m.scale) << ",\"offset\":["
+      << num(m.offset.x()) << "," << num(m.offset.y()) << "]"
       << ",\"rule\":\"image = ((window + 0.5) * framebuffer_per_window - offset) / scale - 0.5\""
-      << ",\"gl_renderer\":\"" << jsonEscape(v.glRenderer()) << "\",\"gl_version\":\"" << jsonEscape(v.glVersion())
-      << "\",\"debug_output\":" << (v.debugOutput() ? "true" : "false") << "}";
+      << ",\"gl_renderer\":\"" << jsonEscape(v.glRenderer()) << "\",\"gl_version\":\""
+      << jsonEscape(v.glVersion()) << "\",\"debug_output\":" << (v.debugOutput() ? "true" : "false")
+      << "}";
     line(o.str());
   }
 
@@ -116,18 +120,21 @@ class TestReport {
 std::string drawnJson(int64_t seq, const std::string& phase, int64_t frame, const ui::DrawReport& r,
                       const HandModel& model, const HandState& s) {
   std::ostringstream o;
-  o << "{\"event\":\"drawn\",\"seq\":" << seq << ",\"phase\":\"" << phase << "\",\"frame\":" << frame
-    << ",\"brightness\":" << num(r.frame_brightness) << ",\"keypoints\":{";
+  o << "{\"event\":\"drawn\",\"seq\":" << seq << ",\"phase\":\"" << phase
+    << "\",\"frame\":" << frame << ",\"brightness\":" << num(r.frame_brightness)
+    << ",\"keypoints\":{";
   for (size_t k = 0; k < r.keypoints.size(); ++k)
-    o << (k ? "," : "") << "\"" << r.keypoints[k].first << "\":[" << num(r.keypoints[k].second.x()) << ","
-      << num(r.keypoints[k].second.y()) << "]";
+    o << (k ? "," : "") << "\"" << r.keypoints[k].first << "\":[" << num(r.keypoints[k].second.x())
+      << "," << num(r.keypoints[k].second.y()) << "]";
   o << "},\"links\":{";
   for (size_t i = 0; i < r.links.size(); ++i) {
     const auto& l = r.links[i];
-    o << (i ? "," : "") << "\"" << l.name << "\":{\"rank\":" << l.rank << ",\"rgb\":[" << int(std::lround(255 * l.boundary_rgb.x()))
-      << "," << int(std::lround(255 * l.boundary_rgb.y())) << "," << int(std::lround(255 * l.boundary_rgb.z()))
-      << "],\"tint\":[" << num(l.tint_rgba.x()) << "," << num(l.tint_rgba.y()) << "," << num(l.tint_rgba.z()) << ","
-      << num(l.tint_rgba.w()) << "],\"template\":" << (l.template_drawn ? "true" : "false") << ",\"poly\":[";
+    o << (i ? "," : "") << "\"" << l.name << "\":{\"rank\":" << l.rank << ",\"rgb\":["
+      << int(std::lround(255 * l.boundary_rgb.x())) << ","
+      << int(std::lround(255 * l.boundary_rgb.y())) << ","
+      << int(std::lround(255 * l.boundary_rgb.z())) << "],\"tint\":[" << num(l.tint_rgba.x()) << ","
+      << num(l.tint_rgba.y()) << "," << num(l.tint_rgba.z()) << "," << num(l.tint_rgba.w())
+      << "],\"template\":" << (l.template_drawn ? "true" : "false") << ",\"poly\":[";
     for (size_t k = 0; k < l.poly.size(); ++k)
       o << (k ? "," : "") << "[" << num(l.poly[k].x()) << "," << num(l.poly[k].y()) << "]";
     o << "]}";
@@ -196,7 +203,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   auto source = openAppSource(uri, so, data_dir);
   const bool live = source->isLive();
   const std::string description = source->description();
-  std::cerr << "digiteyes: live view of " << description << (live ? " (live)" : " (file: every frame)") << "\n";
+  std::cerr << "digiteyes: live view of " << description
+            << (live ? " (live)" : " (file: every frame)") << "\n";
 
   LiveSessionConfig sc;
   sc.model_path = o.model.empty() && synth ? synth->modelPath() : o.model;
@@ -211,6 +219,13 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.tracker = std::move(tracker_cfg);
   sc.configure = std::move(configure);
   if (!o.save_dir.empty()) std::filesystem::create_directories(o.save_dir);
+  {
+    // A recording mixed with an older one's frames would replay wrongly.
+    std::error_code ec;
+    if (!o.record.empty() && std::filesystem::exists(o.record, ec) &&
+        (!std::filesystem::is_directory(o.record, ec) || !std::filesystem::is_empty(o.record, ec)))
+      throw InputError("--record " + o.record + ": exists and is not an empty folder");
+  }
   LiveSession session(sc);
 
   PipelineConfig pc;
@@ -218,7 +233,9 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   pc.snapshot_image = true;   // the view draws from the snapshot's own copy
   Pipeline<LiveResult> pipeline(
       std::move(source), pc, [&session](const Frame& f) { return session.process(f); },
-      [&session](const Snapshot<LiveResult>& s) { session.sink(s.result, s.frame.image, s.latency_ms, s.drops); });
+      [&session](const Snapshot<LiveResult>& s) {
+        session.sink(s.result, s.frame.image, s.latency_ms, s.drops);
+      });
   g_interrupted.store(false);
   auto old_int = std::signal(SIGINT, onSignal);
   auto old_term = std::signal(SIGTERM, onSignal);
@@ -286,8 +303,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   ui::InitEditor editor(*model, camera, snap->result.state);
   enum class UiPhase { kInit, kCapturing, kTrack };
   UiPhase phase = UiPhase::kInit;
-  bool paused = false;       // tracking: the view holds `held`
-  bool frozen_init = true;   // initialisation: the session shows a frozen frame
+  bool paused = false;      // tracking: the view holds `held`
+  bool frozen_init = true;  // initialisation: the session shows a frozen frame
   std::shared_ptr<const Snapshot<LiveResult>> held;
   uint64_t captures_wanted = 0;
   bool ended = false, reported_end = false;
@@ -323,7 +340,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     if (shown_snap != snap) dirty = true;
     snap = shown_snap;
     const LiveResult& res = snap->result;
-    if (phase == UiPhase::kCapturing && res.captures >= captures_wanted && res.phase == LivePhase::kTrack) {
+    if (phase == UiPhase::kCapturing && res.captures >= captures_wanted &&
+        res.phase == LivePhase::kTrack) {
       phase = UiPhase::kTrack;
       dirty = true;
     }
@@ -339,8 +357,9 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
           if (phase == UiPhase::kInit) {
             ui::Pick p = editor.press(e.button, px, (e.mods & GLFW_MOD_SHIFT) != 0);
             if (report.on())
-              report.line("{\"event\":\"press\",\"kind\":\"" + std::string(ui::dragKindName(p.kind)) +
-                          "\",\"what\":\"" + p.what + "\",\"image\":[" + num(px.x()) + "," + num(px.y()) + "]}");
+              report.line("{\"event\":\"press\",\"kind\":\"" +
+                          std::string(ui::dragKindName(p.kind)) + "\",\"what\":\"" + p.what +
+                          "\",\"image\":[" + num(px.x()) + "," + num(px.y()) + "]}");
           }
           break;
         case ui::InputEvent::Type::kMouseMove:
@@ -352,7 +371,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
             editor.release();
             sendPose();
             if (report.on())
-              report.line("{\"event\":\"release\",\"image\":[" + num(px.x()) + "," + num(px.y()) + "]}");
+              report.line("{\"event\":\"release\",\"image\":[" + num(px.x()) + "," + num(px.y()) +
+                          "]}");
           }
           break;
         case ui::InputEvent::Type::kScroll:
@@ -388,7 +408,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
               if (phase == UiPhase::kTrack) {
                 paused = !paused;
                 held = paused ? snap : nullptr;
-                session.commands().push({paused ? LiveCommand::Type::kFreeze : LiveCommand::Type::kUnfreeze, {}});
+                session.commands().push(
+                    {paused ? LiveCommand::Type::kFreeze : LiveCommand::Type::kUnfreeze, {}});
               } else if (phase == UiPhase::kInit) {
                 frozen_init = !res.frozen;
                 session.commands().push(
@@ -429,7 +450,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     }
     if (ended && !reported_end) {
       reported_end = true;
-      report.line("{\"event\":\"end_of_stream\",\"frame\":" + std::to_string(snap->frame.index) + "}");
+      report.line("{\"event\":\"end_of_stream\",\"frame\":" + std::to_string(snap->frame.index) +
+                  "}");
       if (o.exit_at_end) break;
     }
     const auto now = std::chrono::steady_clock::now();
@@ -462,7 +484,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       scene.warps = res.warps;
       scene.keypoint_visible = res.keypoint_visible;
     }
-    scene.frame.format = scene.frame.image.channels() == 1 ? ui::PixelFormat::kGrey : ui::PixelFormat::kBgr;
+    scene.frame.format =
+        scene.frame.image.channels() == 1 ? ui::PixelFormat::kGrey : ui::PixelFormat::kBgr;
     scene.frame.width = scene.frame.image.cols;
     scene.frame.height = scene.frame.image.rows;
     scene.frame.id = shown_index;
@@ -471,7 +494,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     tracker_rate.tick(snap->processed);
     view_rate.tick(draws);
     ui::Hud hud;
-    const cv::Vec4f white(1, 1, 1, 1), yellow(1, 0.85f, 0.3f, 1), red(1, 0.3f, 0.25f, 1), green(0.5f, 1, 0.5f, 1);
+    const cv::Vec4f white(1, 1, 1, 1), yellow(1, 0.85f, 0.3f, 1), red(1, 0.3f, 0.25f, 1),
+        green(0.5f, 1, 0.5f, 1);
     char buf[512];
     std::string phase_name;
     if (phase == UiPhase::kInit) {
@@ -484,30 +508,37 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       phase_name = "capturing";
     } else {
       const bool lost = res.lost;
-      std::snprintf(buf, sizeof buf, "%s frame %lld%s", lost ? "LOST - press r to re-initialise:" : "TRACKING",
-                    static_cast<long long>(snap->frame.index), paused ? "  (paused: p resumes)" : "");
+      std::snprintf(buf, sizeof buf, "%s frame %lld%s",
+                    lost ? "LOST - press r to re-initialise:" : "TRACKING",
+                    static_cast<long long>(snap->frame.index),
+                    paused ? "  (paused: p resumes)" : "");
       hud.top.push_back({buf, lost ? red : green});
       phase_name = "track";
     }
     if (ended) hud.top.back().text += "   END OF STREAM";
     if (phase == UiPhase::kTrack) {
-      std::snprintf(buf, sizeof buf, "tracker %.1f ms/frame, %.1f frames/s | view %.0f fps | dropped %llu | latency %.0f ms",
-                    res.tracker_ms, tracker_rate.rate(), view_rate.rate(),
-                    static_cast<unsigned long long>(snap->drops), snap->latency_ms);
+      std::snprintf(
+          buf, sizeof buf,
+          "tracker %.1f ms/frame, %.1f frames/s | view %.0f fps | dropped %llu | latency %.0f ms",
+          res.tracker_ms, tracker_rate.rate(), view_rate.rate(),
+          static_cast<unsigned long long>(snap->drops), snap->latency_ms);
       hud.top.push_back({buf, white});
-      std::snprintf(buf, sizeof buf, "residual %.3f | confidence %.2f | order:", res.residual, res.confidence);
+      std::snprintf(buf, sizeof buf, "residual %.3f | confidence %.2f | order:", res.residual,
+                    res.confidence);
       std::string order = buf;
       for (int j : res.order) order += " " + model->links[j].name;
       hud.top.push_back({order, white});
     } else {
       std::snprintf(buf, sizeof buf, "view %.0f fps | source: %s | dropped %llu", view_rate.rate(),
-                    live ? "live, newest frame wins" : "file, every frame", static_cast<unsigned long long>(snap->drops));
+                    live ? "live, newest frame wins" : "file, every frame",
+                    static_cast<unsigned long long>(snap->drops));
       hud.top.push_back({buf, white});
     }
     if (now < flash_until) hud.top.push_back({flash, yellow});
     for (const auto& n : notices) hud.top.push_back({n, yellow});
     const cv::Vec4f help_rgba(0.8f, 0.8f, 0.8f, 1);
-    for (const char* h : phase == UiPhase::kTrack ? kTrackHelp : kInitHelp) hud.bottom.push_back({h, help_rgba});
+    for (const char* h : phase == UiPhase::kTrack ? kTrackHelp : kInitHelp)
+      hud.bottom.push_back({h, help_rgba});
 
     cv::Mat shot;
     const ui::DrawReport drawn = view.draw(scene, hud, save_next ? &shot : nullptr);
@@ -516,7 +547,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     dirty = false;
     if (report.on()) {
       if (phase_name != reported_phase) {
-        report.line("{\"event\":\"phase\",\"phase\":\"" + phase_name + "\",\"frame\":" + std::to_string(shown_index) + "}");
+        report.line("{\"event\":\"phase\",\"phase\":\"" + phase_name +
+                    "\",\"frame\":" + std::to_string(shown_index) + "}");
         reported_phase = phase_name;
       }
       std::string sig = phase_name + std::to_string(shown_index) + stateJson(*model, scene.state);
@@ -529,9 +561,11 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     if (save_next) {
       save_next = false;
       const std::string base = (std::filesystem::path(o.save_dir) /
-                                ("digiteyes-" + timeStamp() + "-" + std::to_string(++saves))).string();
+                                ("digiteyes-" + timeStamp() + "-" + std::to_string(++saves)))
+                                   .string();
       std::string saved = base + "-view.png";
-      if (!cv::imwrite(base + "-view.png", shot)) throw InputError(base + "-view.png: cannot write");
+      if (!cv::imwrite(base + "-view.png", shot))
+        throw InputError(base + "-view.png: cannot write");
       std::ofstream f(base + "-state.json");
       f << stateJson(*model, scene.state);
       if (!f) throw InputError(base + "-state.json: cannot write");
@@ -544,8 +578,9 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       }
       std::cerr << "digiteyes: saved " << saved << "\n";
       setFlash("saved " + saved);
-      report.line("{\"event\":\"saved\",\"screenshot\":\"" + jsonEscape(base + "-view.png") + "\",\"state\":\"" +
-                  jsonEscape(base + "-state.json") + "\",\"templates\":\"" + jsonEscape(tpl) + "\"}");
+      report.line("{\"event\":\"saved\",\"screenshot\":\"" + jsonEscape(base + "-view.png") +
+                  "\",\"state\":\"" + jsonEscape(base + "-state.json") + "\",\"templates\":\"" +
+                  jsonEscape(tpl) + "\"}");
     }
   }
 

@@ -37,7 +37,7 @@ struct Lighting {
 };
 
 enum class BackgroundKind {
-  Table,    // procedural wood-grain table top, colour and grain from the seed
+  Table,    // a desk surface: mottled, speckled, a faint printed grid; palette from the seed
   Clutter,  // the table with skin-coloured blobs and finger-like strips on it
   Flat,     // one colour (tests)
 };
@@ -63,9 +63,9 @@ struct RenderSettings {
   // Render only the links marked true (empty = all, with the forearm): "the link
   // rendered alone" (the forearm is left out of masked renders).
   std::vector<bool> link_mask;
-  // A keypoint is visible when the nearest surface at its pixel belongs to its
-  // link (or the neighbour sharing the joint) and lies no further in front of
-  // it than the link's radius plus this.
+  // A keypoint is visible when, at its pixel, the nearest surface lies behind it
+  // (within this), or belongs to its link or to the neighbour sharing that
+  // joint, or lies within this of its own link's surface there.
   double keypoint_depth_tolerance_mm = 2.0;
   // occluded_by lists the links that hide more than this fraction of the link.
   double occluder_min_fraction = 0.01;

@@ -14,25 +14,20 @@ namespace {
 
 constexpr double kPi = M_PI;
 constexpr double kTwoPi = 2 * M_PI;
-constexpr double kZNearMm = 1.0;           // templates are clipped to z >= this before projecting
-constexpr double kHingeToleranceMm = 1.0;  // a template may poke this far past its hinge line
-constexpr double kAxisTolerance = 1e-6;    // |cos| / |sin| for "in the plane" / "parallel"
-constexpr double kContactMm = 1e-6;        // points this close to a plane touch it
+constexpr double kZNearMm = 1.0;         // templates are clipped to z >= this before projecting
+constexpr double kAxisTolerance = 1e-6;  // |cos| / |sin| for "in the plane" / "parallel"
+constexpr double kContactMm = 1e-6;      // points this close to a plane touch it
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 using Vec2 = Eigen::Vector2d;
 using Vec3 = Eigen::Vector3d;
 
-// Does [lo, hi] (any reals) meet [r0, r1] modulo 2 pi?
+// Does [lo, hi] (any reals) meet [r0, r1] modulo 2 pi? The largest shift m with
+// lo + 2 pi m <= r1 is the only one that can work.
 bool meetsModulo(double lo, double hi, double r0, double r1) {
   if (r1 < r0 || hi < lo) return false;
-  if (hi - lo >= kTwoPi) return true;
-  const double shift = std::floor((lo - r1) / kTwoPi);
-  for (int k = 0; k < 4; ++k) {
-    double s = (-shift - 1 + k) * kTwoPi;
-    if (lo + s <= r1 && hi + s >= r0) return true;
-  }
-  return false;
+  const double m = std::floor((r1 - lo) / kTwoPi);
+  return hi + m * kTwoPi >= r0;
 }
 
 double cross2(const Vec2& o, const Vec2& a, const Vec2& b) {
@@ -676,6 +671,7 @@ std::vector<Vec2> outerSimplify(std::vector<Vec2> h, int target, const std::vect
 struct LinkStatic {
   std::vector<Vec2> hull;        // convex hull of the template boundary (u, v), CCW
   std::vector<Vec2> shape;       // outer approximation of the hull used per frame
+  Vec2 centroid = Vec2::Zero();  // of the hull's vertices, template coordinates
   std::vector<int> path_joints;  // joints from the root to this link, root first, inclusive
   int chain = -1;                // index into chains, -1 for links outside every chain (the root)
   int hinge_joint = -1;          // Eq. 5 applies with the parent through this joint
@@ -766,6 +762,10 @@ struct VisibilityAnalyzer::Impl {
                   const Pose* p);
   void prepareAlong(const Vec3& nrm, const int* joints, int count, AlongTerms& t) const;
   double sharedCameraMotion(int lca_link) const;
+  // A point inside the template (camera frame), valid even when the outline is culled.
+  Vec3 inside(int l) const {
+    return pose->camera_T_link[l] * Vec3(ls[l].centroid.x(), ls[l].centroid.y(), 0);
+  }
   double pairMargin(int a, int b) const;
   unsigned hingeRelation(int child);
   unsigned withinChain(int a, int b, bool& applicable) const;
@@ -807,6 +807,8 @@ void VisibilityAnalyzer::Impl::build() {
         protect.push_back(lc.anchor_mm.head<2>());
     }
     ls[i].shape = outerSimplify(ls[i].hull, kShapeVertices, protect);
+    for (const auto& h : ls[i].hull) ls[i].centroid += h;
+    ls[i].centroid /= double(ls[i].hull.size());
   }
   lca.assign(static_cast<size_t>(n) * n, 0);
   for (int a = 0; a < n; ++a)
@@ -1094,8 +1096,8 @@ unsigned VisibilityAnalyzer::Impl::hingeRelation(int b) {
   Vec3 da = nj.cross(lf[a].n), db = nj.cross(lf[b].n);
   if (da.norm() < 1e-9 || db.norm() < 1e-9 || oj.norm() < 1e-9) return 3;
   da.normalize(), db.normalize();
-  if (da.dot(lf[a].centroid - oj) < 0) da = -da;
-  if (db.dot(lf[b].centroid - oj) < 0) db = -db;
+  if (da.dot(inside(a) - oj) < 0) da = -da;
+  if (db.dot(inside(b) - oj) < 0) db = -db;
   // Does a template reach past the joint line, now or after its spins move?
   // The other joints of b spin A's outline (those before the hinge) or B's.
   const auto& jb = model.links[b].joints;
@@ -1141,8 +1143,8 @@ unsigned VisibilityAnalyzer::Impl::withinChain(int a, int b, bool& applicable) c
     if (nj.cross(n1).norm() > kAxisTolerance) return 3;
     const bool same_sense = nj.dot(n1) > 0;
     Vec3 da = nj.cross(lf[pm].n), db = nj.cross(lf[m].n);
-    if (da.dot(lf[pm].centroid - oj) < 0) da = -da;
-    if (db.dot(lf[m].centroid - oj) < 0) db = -db;
+    if (da.dot(inside(pm) - oj) < 0) da = -da;
+    if (db.dot(inside(m) - oj) < 0) db = -db;
     const Vec3 ahead = -da;  // A's line continued through the joint
     const double tau = std::atan2(n1.dot(ahead.cross(db)), ahead.dot(db));
     const double lo = tau - (same_sense ? dq_lo[k] : dq_hi[k]),

@@ -50,7 +50,8 @@ GlProgram::GlProgram(const char* vertex_name, const char* fragment_name) {
     glGetProgramInfoLog(id_, sizeof log, nullptr, log);
     glDeleteProgram(id_);
     id_ = 0;
-    throw std::runtime_error(std::string("shaders ") + vertex_name + " + " + fragment_name + " do not link: " + log);
+    throw std::runtime_error(std::string("shaders ") + vertex_name + " + " + fragment_name +
+                             " do not link: " + log);
   }
 }
 
@@ -68,9 +69,15 @@ GlProgram& GlProgram::operator=(GlProgram&& o) noexcept {
 
 GlName::GlName(Kind kind) : kind_(kind) {
   switch (kind_) {
-    case Kind::Texture: glGenTextures(1, &id_); break;
-    case Kind::Buffer: glGenBuffers(1, &id_); break;
-    case Kind::VertexArray: glGenVertexArrays(1, &id_); break;
+    case Kind::Texture:
+      glGenTextures(1, &id_);
+      break;
+    case Kind::Buffer:
+      glGenBuffers(1, &id_);
+      break;
+    case Kind::VertexArray:
+      glGenVertexArrays(1, &id_);
+      break;
   }
 }
 
@@ -88,9 +95,15 @@ GlName& GlName::operator=(GlName&& o) noexcept {
 void GlName::release() {
   if (!id_) return;
   switch (kind_) {
-    case Kind::Texture: glDeleteTextures(1, &id_); break;
-    case Kind::Buffer: glDeleteBuffers(1, &id_); break;
-    case Kind::VertexArray: glDeleteVertexArrays(1, &id_); break;
+    case Kind::Texture:
+      glDeleteTextures(1, &id_);
+      break;
+    case Kind::Buffer:
+      glDeleteBuffers(1, &id_);
+      break;
+    case Kind::VertexArray:
+      glDeleteVertexArrays(1, &id_);
+      break;
   }
   id_ = 0;
 }

@@ -69,8 +69,8 @@ class GlErrorMonitor {
   bool debugOutput() const { return debug_output_; }
 
  private:
-  static void GLAPIENTRY onDebug(GLenum source, GLenum type, GLuint id, GLenum severity, GLsizei length,
-                                 const GLchar* message, const void* user);
+  static void GLAPIENTRY onDebug(GLenum source, GLenum type, GLuint id, GLenum severity,
+                                 GLsizei length, const GLchar* message, const void* user);
   void add(const std::string& message, bool is_error);
 
   std::atomic<int> errors_{0};

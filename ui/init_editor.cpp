@@ -14,16 +14,22 @@ namespace digiteyes::ui {
 
 const char* dragKindName(DragKind k) {
   switch (k) {
-    case DragKind::kNone: return "none";
-    case DragKind::kMovePalm: return "palm";
-    case DragKind::kBendFinger: return "finger";
-    case DragKind::kRotate: return "rotate";
-    case DragKind::kRoll: return "roll";
+    case DragKind::kNone:
+      return "none";
+    case DragKind::kMovePalm:
+      return "palm";
+    case DragKind::kBendFinger:
+      return "finger";
+    case DragKind::kRotate:
+      return "rotate";
+    case DragKind::kRoll:
+      return "roll";
   }
   return "?";
 }
 
-InitEditor::InitEditor(const HandModel& model, const Camera& camera, const HandState& start, InitEditorConfig cfg)
+InitEditor::InitEditor(const HandModel& model, const Camera& camera, const HandState& start,
+                       InitEditorConfig cfg)
     : model_(model), camera_(camera), cfg_(cfg), state_(start), start_(start) {
   camera_.k1 = camera_.k2 = camera_.p1 = camera_.p2 = camera_.k3 = 0;
 }
@@ -74,7 +80,9 @@ Pick InitEditor::pickAt(const Eigen::Vector2d& px) const {
     bool inside = false;
     for (size_t a = 0, b = poly.size() - 1; a < poly.size(); b = a++)
       if ((poly[a].y() > px.y()) != (poly[b].y() > px.y()) &&
-          px.x() < (poly[b].x() - poly[a].x()) * (px.y() - poly[a].y()) / (poly[b].y() - poly[a].y()) + poly[a].x())
+          px.x() <
+              (poly[b].x() - poly[a].x()) * (px.y() - poly[a].y()) / (poly[b].y() - poly[a].y()) +
+                  poly[a].x())
         inside = !inside;
     if (!inside) continue;
     const Eigen::Vector2d s = warps[j].toTemplate(px);
@@ -89,7 +97,8 @@ Pick InitEditor::pickAt(const Eigen::Vector2d& px) const {
   pick.kind = DragKind::kMovePalm;
   pick.link = 0;
   pick.what = "palm";
-  const Eigen::Vector3d ray((px.x() - camera_.cx) / camera_.fx, (px.y() - camera_.cy) / camera_.fy, 1);
+  const Eigen::Vector3d ray((px.x() - camera_.cx) / camera_.fx, (px.y() - camera_.cy) / camera_.fy,
+                            1);
   const Eigen::Vector3d n = state_.camera_R_palm * Eigen::Vector3d::UnitZ();
   const double denom = n.dot(ray);
   double depth = state_.camera_t_palm_mm.z();
@@ -132,7 +141,8 @@ bool InitEditor::move(const Eigen::Vector2d& px) {
       // depth, so it lands on the cursor's pixel; every point at that depth
       // moves by the same offset.
       const double z = grab_camera_.z();
-      const Eigen::Vector3d target((px.x() - camera_.cx) / camera_.fx * z, (px.y() - camera_.cy) / camera_.fy * z, z);
+      const Eigen::Vector3d target((px.x() - camera_.cx) / camera_.fx * z,
+                                   (px.y() - camera_.cy) / camera_.fy * z, z);
       const Eigen::Vector3d t = grab_t_ + (target - grab_camera_);
       if (t == state_.camera_t_palm_mm) return false;
       state_.camera_t_palm_mm = t;
@@ -141,7 +151,8 @@ bool InitEditor::move(const Eigen::Vector2d& px) {
     case DragKind::kBendFinger: {
       if (delta.squaredNorm() == 0) return false;
       auto miss = [&](const HandState& s) {
-        const Eigen::Vector3d p = forwardKinematics(model_, s).camera_T_link[drag_.link] * drag_.p_link;
+        const Eigen::Vector3d p =
+            forwardKinematics(model_, s).camera_T_link[drag_.link] * drag_.p_link;
         return p.z() > 1 ? (camera_.project(p) - px).norm() : 1e9;
       };
       // From the current pose: small steps stay on the branch the user sees.
@@ -180,7 +191,8 @@ bool InitEditor::move(const Eigen::Vector2d& px) {
       rotateCamera(0, 0, delta.x() * k);
       return true;
     }
-    case DragKind::kNone: break;
+    case DragKind::kNone:
+      break;
   }
   return false;
 }
@@ -204,7 +216,8 @@ void InitEditor::rotateCamera(double yaw_rad, double pitch_rad, double roll_rad)
                              Eigen::AngleAxisd(pitch_rad, Eigen::Vector3d::UnitX()) *
                              Eigen::AngleAxisd(yaw_rad, Eigen::Vector3d::UnitY()))
                                 .toRotationMatrix();
-  state_.camera_R_palm = Eigen::Quaterniond(R * state_.camera_R_palm.toRotationMatrix()).normalized();
+  state_.camera_R_palm =
+      Eigen::Quaterniond(R * state_.camera_R_palm.toRotationMatrix()).normalized();
   state_.camera_t_palm_mm = c + R * (state_.camera_t_palm_mm - c);
 }
 

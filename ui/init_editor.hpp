@@ -33,23 +33,24 @@ const char* dragKindName(DragKind k);
 // What a press at a pixel would grab.
 struct Pick {
   DragKind kind = DragKind::kNone;
-  int link = -1;                       // the link carrying the grabbed point
-  Eigen::Vector3d p_link{0, 0, 0};     // the grabbed point, link frame, mm
-  int keypoint = -1;                   // model.keypointNames() index, or -1
-  std::string what;                    // "index_finger_tip", "index_middle", "palm"
+  int link = -1;                    // the link carrying the grabbed point
+  Eigen::Vector3d p_link{0, 0, 0};  // the grabbed point, link frame, mm
+  int keypoint = -1;                // model.keypointNames() index, or -1
+  std::string what;                 // "index_finger_tip", "index_middle", "palm"
 };
 
 struct InitEditorConfig {
-  double keypoint_pick_px = 10;    // a press this close to a keypoint grabs it
+  double keypoint_pick_px = 10;  // a press this close to a keypoint grabs it
   double rotate_deg_per_px = 0.5;
-  double distance_step = 0.04;     // fraction of the distance per scroll step
+  double distance_step = 0.04;  // fraction of the distance per scroll step
   double min_distance_mm = 80;
 };
 
 class InitEditor {
  public:
   // `camera` is the pinhole camera of the displayed image (distortion ignored).
-  InitEditor(const HandModel& model, const Camera& camera, const HandState& start, InitEditorConfig cfg = {});
+  InitEditor(const HandModel& model, const Camera& camera, const HandState& start,
+             InitEditorConfig cfg = {});
 
   const HandState& state() const { return state_; }
   void setState(const HandState& s);
@@ -80,7 +81,7 @@ class InitEditor {
   Eigen::Vector2d last_px_{0, 0};
   Eigen::Vector3d grab_camera_{0, 0, 0};  // palm drag: grabbed point at press, camera frame
   Eigen::Vector2d grab_px_{0, 0};
-  Eigen::Vector3d grab_t_{0, 0, 0};       // palm translation at press
+  Eigen::Vector3d grab_t_{0, 0, 0};  // palm translation at press
 };
 
 }  // namespace digiteyes::ui

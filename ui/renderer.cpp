@@ -30,25 +30,33 @@ void imageToNdc(const ViewMapping& m, float out[9]) {
 }
 
 void framebufferToNdc(const ViewMapping& m, float out[9]) {
-  const float v[9] = {2.0f / m.framebuffer_width, 0, 0, 0, -2.0f / m.framebuffer_height, 0, -1, 1, 1};
+  const float v[9] = {
+      2.0f / m.framebuffer_width, 0, 0, 0, -2.0f / m.framebuffer_height, 0, -1, 1, 1};
   std::copy(v, v + 9, out);
 }
 
-double cross2(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); }
+double cross2(const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+  return a.x() * b.y() - a.y() * b.x();
+}
 
 }  // namespace
 
 const char* pixelFormatName(PixelFormat f) {
   switch (f) {
-    case PixelFormat::kBgr: return "bgr";
-    case PixelFormat::kGrey: return "grey";
-    case PixelFormat::kYuyv: return "yuyv";
-    case PixelFormat::kNv12: return "nv12";
+    case PixelFormat::kBgr:
+      return "bgr";
+    case PixelFormat::kGrey:
+      return "grey";
+    case PixelFormat::kYuyv:
+      return "yuyv";
+    case PixelFormat::kNv12:
+      return "nv12";
   }
   return "?";
 }
 
-ViewMapping ViewMapping::fit(int fbw, int fbh, double fb_per_window, int iw, int ih, int top, int bottom) {
+ViewMapping ViewMapping::fit(int fbw, int fbh, double fb_per_window, int iw, int ih, int top,
+                             int bottom) {
   ViewMapping m;
   m.framebuffer_width = std::max(fbw, 1);
   m.framebuffer_height = std::max(fbh, 1);
@@ -123,9 +131,11 @@ SceneRenderer::SceneRenderer()
   glEnableVertexAttribArray(0);
   glVertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, stride, nullptr);
   glEnableVertexAttribArray(1);
-  glVertexAttribPointer(1, 4, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(2 * sizeof(float)));
+  glVertexAttribPointer(1, 4, GL_FLOAT, GL_FALSE, stride,
+                        reinterpret_cast<void*>(2 * sizeof(float)));
   glEnableVertexAttribArray(2);
-  glVertexAttribPointer(2, 3, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(6 * sizeof(float)));
+  glVertexAttribPointer(2, 3, GL_FLOAT, GL_FALSE, stride,
+                        reinterpret_cast<void*>(6 * sizeof(float)));
   glBindVertexArray(0);
   for (GLuint t : {plane0_.id(), plane1_.id()}) {
     glBindTexture(GL_TEXTURE_2D, t);
@@ -147,15 +157,22 @@ void SceneRenderer::uploadFrame(const FrameImage& f) {
   const int w = f.width > 0 ? f.width : f.image.cols;
   const int h = f.height > 0 ? f.height : f.image.rows;
   switch (f.format) {
-    case PixelFormat::kBgr: planes.push_back({f.image, GL_RGB8, GL_BGR, w, h, 3}); break;
-    case PixelFormat::kGrey: planes.push_back({f.image, GL_R8, GL_RED, w, h, 1}); break;
-    case PixelFormat::kYuyv: planes.push_back({f.image, GL_RGBA8, GL_RGBA, w / 2, h, 4}); break;
+    case PixelFormat::kBgr:
+      planes.push_back({f.image, GL_RGB8, GL_BGR, w, h, 3});
+      break;
+    case PixelFormat::kGrey:
+      planes.push_back({f.image, GL_R8, GL_RED, w, h, 1});
+      break;
+    case PixelFormat::kYuyv:
+      planes.push_back({f.image, GL_RGBA8, GL_RGBA, w / 2, h, 4});
+      break;
     case PixelFormat::kNv12:
       planes.push_back({f.image.rowRange(0, h), GL_R8, GL_RED, w, h, 1});
       planes.push_back({f.image.rowRange(h, h + h / 2), GL_RG8, GL_RG, w / 2, h / 2, 2});
       break;
   }
-  const bool realloc = w != frame_w_ || h != frame_h_ || f.format != frame_format_ || frame_id_ == -2;
+  const bool realloc =
+      w != frame_w_ || h != frame_h_ || f.format != frame_format_ || frame_id_ == -2;
   const bool yuv = f.format == PixelFormat::kYuyv || f.format == PixelFormat::kNv12;
   glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
   for (size_t i = 0; i < planes.size(); ++i) {
@@ -165,12 +182,14 @@ void SceneRenderer::uploadFrame(const FrameImage& f) {
     glBindTexture(GL_TEXTURE_2D, i == 0 ? plane0_.id() : plane1_.id());
     glPixelStorei(GL_UNPACK_ROW_LENGTH, GLint(m.step[0] / p.bytes_per_texel));
     if (realloc) {
-      glTexImage2D(GL_TEXTURE_2D, 0, p.internal, p.width, p.height, 0, p.format, GL_UNSIGNED_BYTE, m.data);
+      glTexImage2D(GL_TEXTURE_2D, 0, p.internal, p.width, p.height, 0, p.format, GL_UNSIGNED_BYTE,
+                   m.data);
       const GLint filter = yuv ? GL_NEAREST : GL_LINEAR;
       glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, filter);
       glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, filter);
     } else {
-      glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, p.width, p.height, p.format, GL_UNSIGNED_BYTE, m.data);
+      glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, p.width, p.height, p.format, GL_UNSIGNED_BYTE,
+                      m.data);
     }
   }
   glPixelStorei(GL_UNPACK_ROW_LENGTH, 0);
@@ -206,8 +225,10 @@ void SceneRenderer::uploadTemplates(const TemplateSet& t) {
     for (const auto& v : t.levels[0].views[j]) {
       TemplateTexture tt;
       cv::Mat valid;
-      if (v.valid.empty()) valid = cv::Mat::ones(v.value.size(), CV_32F);
-      else v.valid.convertTo(valid, CV_32F);
+      if (v.valid.empty())
+        valid = cv::Mat::ones(v.value.size(), CV_32F);
+      else
+        v.valid.convertTo(valid, CV_32F);
       cv::Mat rg;
       cv::Mat parts[2] = {v.value, valid};
       cv::merge(parts, 2, rg);
@@ -255,8 +276,10 @@ void SceneRenderer::drawFrame(const Scene& s, const float image_to_ndc[9]) {
   glUniform1i(frame_program_.uniform("u_plane0"), 0);
   glUniform1i(frame_program_.uniform("u_plane1"), 1);
   glUniform1i(frame_program_.uniform("u_undistort"), undistort ? 1 : 0);
-  glUniform4f(frame_program_.uniform("u_fxfycxcy"), float(c.fx), float(c.fy), float(c.cx), float(c.cy));
-  glUniform4f(frame_program_.uniform("u_k1k2p1p2"), float(c.k1), float(c.k2), float(c.p1), float(c.p2));
+  glUniform4f(frame_program_.uniform("u_fxfycxcy"), float(c.fx), float(c.fy), float(c.cx),
+              float(c.cy));
+  glUniform4f(frame_program_.uniform("u_k1k2p1p2"), float(c.k1), float(c.k2), float(c.p1),
+              float(c.p2));
   glUniform1f(frame_program_.uniform("u_k3"), float(c.k3));
   glUniform1f(frame_program_.uniform("u_brightness"), s.frame_brightness);
   glActiveTexture(GL_TEXTURE0);
@@ -269,8 +292,9 @@ void SceneRenderer::drawFrame(const Scene& s, const float image_to_ndc[9]) {
   glBindVertexArray(0);
 }
 
-void SceneRenderer::drawWindows(const Scene& s, const std::vector<LinkWarp>& warps, const std::vector<int>& order,
-                                const float image_to_ndc[9], DrawReport& report) {
+void SceneRenderer::drawWindows(const Scene& s, const std::vector<LinkWarp>& warps,
+                                const std::vector<int>& order, const float image_to_ndc[9],
+                                DrawReport& report) {
   const HandModel& model = *s.model;
   if (mesh_model_ != &model || meshes_.size() != model.links.size()) buildMeshes(model);
   const bool with_templates = s.show_templates && s.templates && !s.templates->levels.empty();
@@ -303,14 +327,15 @@ void SceneRenderer::drawWindows(const Scene& s, const std::vector<LinkWarp>& war
     } else {
       H = w.H.cast<float>();
     }
-    glUniformMatrix3fv(window_program_.uniform("u_H"), 1, GL_FALSE, H.data());  // Eigen is column-major
+    glUniformMatrix3fv(window_program_.uniform("u_H"), 1, GL_FALSE,
+                       H.data());  // Eigen is column-major
     const Eigen::Vector3f tint = chainRgb(model.links[j].chain);
     const float tint_a = s.show_tint ? kTintAlpha : 0.0f;
     glUniform4f(window_program_.uniform("u_tint"), tint.x(), tint.y(), tint.z(), tint_a);
     bool has_template = false;
     if (with_templates && j < int(template_textures_.size()) && !template_textures_[j].empty()) {
-      const Eigen::Vector3d dir =
-          pose.camera_T_link[j].linear().transpose() * pose.camera_T_link[j].translation().normalized();
+      const Eigen::Vector3d dir = pose.camera_T_link[j].linear().transpose() *
+                                  pose.camera_T_link[j].translation().normalized();
       int view = s.templates->bestView(0, j, dir);
       view = std::clamp(view, 0, int(template_textures_[j].size()) - 1);
       const TemplateTexture& tt = template_textures_[j][view];
@@ -318,7 +343,8 @@ void SceneRenderer::drawWindows(const Scene& s, const std::vector<LinkWarp>& war
         has_template = true;
         glActiveTexture(GL_TEXTURE0);
         glBindTexture(GL_TEXTURE_2D, tt.texture.id());
-        glUniform2f(window_program_.uniform("u_tpl_origin_uv"), float(tt.origin_uv.x()), float(tt.origin_uv.y()));
+        glUniform2f(window_program_.uniform("u_tpl_origin_uv"), float(tt.origin_uv.x()),
+                    float(tt.origin_uv.y()));
         glUniform1f(window_program_.uniform("u_texel_mm"), float(tt.texel_mm));
         glUniform2f(window_program_.uniform("u_tpl_size"), float(tt.cols), float(tt.rows));
       }
@@ -337,7 +363,8 @@ void SceneRenderer::drawWindows(const Scene& s, const std::vector<LinkWarp>& war
   glDisable(GL_STENCIL_TEST);
 }
 
-void SceneRenderer::line(const Eigen::Vector2d& a, const Eigen::Vector2d& b, float width, const Eigen::Vector4f& c) {
+void SceneRenderer::line(const Eigen::Vector2d& a, const Eigen::Vector2d& b, float width,
+                         const Eigen::Vector4f& c) {
   Eigen::Vector2d d = b - a;
   const double len = d.norm();
   if (!(len > 1e-9) || !std::isfinite(len)) return;
@@ -345,14 +372,17 @@ void SceneRenderer::line(const Eigen::Vector2d& a, const Eigen::Vector2d& b, flo
   const Eigen::Vector2d n(-d.y(), d.x());
   const double h = width / 2.0;
   // Square caps (extended by half the width) close the corners of polylines.
-  const Eigen::Vector2d p[4] = {a - d * h + n * h, a - d * h - n * h, b + d * h - n * h, b + d * h + n * h};
+  const Eigen::Vector2d p[4] = {a - d * h + n * h, a - d * h - n * h, b + d * h - n * h,
+                                b + d * h + n * h};
   for (int i : {0, 1, 2, 0, 2, 3})
-    shape_.insert(shape_.end(), {float(p[i].x()), float(p[i].y()), c[0], c[1], c[2], c[3], 0, 0, 0});
+    shape_.insert(shape_.end(),
+                  {float(p[i].x()), float(p[i].y()), c[0], c[1], c[2], c[3], 0, 0, 0});
 }
 
 void SceneRenderer::rect(float x0, float y0, float x1, float y1, const Eigen::Vector4f& c) {
   const float p[4][2] = {{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}};
-  for (int i : {0, 1, 2, 0, 2, 3}) shape_.insert(shape_.end(), {p[i][0], p[i][1], c[0], c[1], c[2], c[3], 0, 0, 0});
+  for (int i : {0, 1, 2, 0, 2, 3})
+    shape_.insert(shape_.end(), {p[i][0], p[i][1], c[0], c[1], c[2], c[3], 0, 0, 0});
 }
 
 void SceneRenderer::disc(const Eigen::Vector2d& ctr, float radius, const Eigen::Vector4f& c) {
@@ -360,8 +390,9 @@ void SceneRenderer::disc(const Eigen::Vector2d& ctr, float radius, const Eigen::
   const float k = 1.25f;
   const float l[4][2] = {{-k, -k}, {k, -k}, {k, k}, {-k, k}};
   for (int i : {0, 1, 2, 0, 2, 3})
-    shape_.insert(shape_.end(), {float(ctr.x() + l[i][0] * radius), float(ctr.y() + l[i][1] * radius), c[0], c[1],
-                                 c[2], c[3], l[i][0], l[i][1], 1});
+    shape_.insert(shape_.end(),
+                  {float(ctr.x() + l[i][0] * radius), float(ctr.y() + l[i][1] * radius), c[0], c[1],
+                   c[2], c[3], l[i][0], l[i][1], 1});
 }
 
 void SceneRenderer::flushShapes(const float to_ndc[9]) {
@@ -370,7 +401,8 @@ void SceneRenderer::flushShapes(const float to_ndc[9]) {
   glUniformMatrix3fv(shape_program_.uniform("u_to_ndc"), 1, GL_FALSE, to_ndc);
   glBindVertexArray(shape_vao_.id());
   glBindBuffer(GL_ARRAY_BUFFER, shape_vbo_.id());
-  glBufferData(GL_ARRAY_BUFFER, GLsizeiptr(shape_.size() * sizeof(float)), shape_.data(), GL_STREAM_DRAW);
+  glBufferData(GL_ARRAY_BUFFER, GLsizeiptr(shape_.size() * sizeof(float)), shape_.data(),
+               GL_STREAM_DRAW);
   glDrawArrays(GL_TRIANGLES, 0, GLsizei(shape_.size() / kShapeFloats));
   glBindVertexArray(0);
   shape_.clear();
@@ -428,9 +460,11 @@ DrawReport SceneRenderer::draw(const Scene& s, const Hud& hud, const ViewMapping
         const auto& poly = (*warps)[j].poly;
         const Eigen::Vector3f c = rankRgb(model.links[j].chain, rank[j], int(order.size()));
         const bool hl = j == s.highlight_link;
-        const Eigen::Vector4f rgba = hl ? Eigen::Vector4f(1.0f, 0.9f, 0.2f, 1.0f) : Eigen::Vector4f(c.x(), c.y(), c.z(), 1);
+        const Eigen::Vector4f rgba =
+            hl ? Eigen::Vector4f(1.0f, 0.9f, 0.2f, 1.0f) : Eigen::Vector4f(c.x(), c.y(), c.z(), 1);
         for (size_t k = 0; k < poly.size(); ++k)
-          line(poly[k], poly[(k + 1) % poly.size()], (hl ? 1.6f : 1.0f) * kBoundaryWidthPx * px, rgba);
+          line(poly[k], poly[(k + 1) % poly.size()], (hl ? 1.6f : 1.0f) * kBoundaryWidthPx * px,
+               rgba);
       }
     }
     if (s.show_skeleton) {
@@ -456,10 +490,13 @@ DrawReport SceneRenderer::draw(const Scene& s, const Hud& hud, const ViewMapping
         Eigen::Vector2d a;
         if (!proj(kp[k], a)) continue;
         report.keypoints.emplace_back(names[k], a);
-        const bool vis = s.keypoint_visible.empty() || (k < s.keypoint_visible.size() && s.keypoint_visible[k]);
-        if (int(k) == s.highlight_keypoint) disc(a, 7.5f * px, Eigen::Vector4f(1.0f, 0.9f, 0.2f, 1));
+        const bool vis =
+            s.keypoint_visible.empty() || (k < s.keypoint_visible.size() && s.keypoint_visible[k]);
+        if (int(k) == s.highlight_keypoint)
+          disc(a, 7.5f * px, Eigen::Vector4f(1.0f, 0.9f, 0.2f, 1));
         disc(a, 4.0f * px, Eigen::Vector4f(0, 0, 0, 1));
-        disc(a, 2.8f * px, vis ? Eigen::Vector4f(1, 1, 1, 1) : Eigen::Vector4f(0.55f, 0.55f, 0.55f, 1));
+        disc(a, 2.8f * px,
+             vis ? Eigen::Vector4f(1, 1, 1, 1) : Eigen::Vector4f(0.55f, 0.55f, 0.55f, 1));
       }
     }
     flushShapes(img_ndc);
@@ -486,7 +523,8 @@ DrawReport SceneRenderer::draw(const Scene& s, const Hud& hud, const ViewMapping
         }
         size_t cut = std::string::npos;
         for (size_t i = rest.size(); i-- > 1;) {
-          const bool sep = rest.compare(i, 3, " | ") == 0 || (rest[i] == ' ' && cut == std::string::npos);
+          const bool sep =
+              rest.compare(i, 3, " | ") == 0 || (rest[i] == ' ' && cut == std::string::npos);
           if (!sep || text_->width(rest.substr(0, i)) > max_w) continue;
           if (rest.compare(i, 3, " | ") == 0) {
             cut = i;
@@ -508,7 +546,8 @@ DrawReport SceneRenderer::draw(const Scene& s, const Hud& hud, const ViewMapping
   const size_t top_fit = size_t(std::max(0.0f, (kTopBarPx - 2) / lh));
   const size_t bottom_fit = size_t(std::max(0.0f, (kBottomBarPx - 2) / lh));
   float y = 2;
-  for (size_t i = 0; i < top.size() && i < top_fit; ++i, y += lh) text_->add(6, y, top[i].text, top[i].rgba);
+  for (size_t i = 0; i < top.size() && i < top_fit; ++i, y += lh)
+    text_->add(6, y, top[i].text, top[i].rgba);
   const size_t nb = std::min(bottom.size(), bottom_fit);
   y = Hh - kBottomBarPx + (kBottomBarPx - nb * lh) / 2;
   for (size_t i = 0; i < nb; ++i, y += lh) text_->add(6, y, bottom[i].text, bottom[i].rgba);

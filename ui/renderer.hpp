@@ -29,13 +29,13 @@ namespace digiteyes::ui {
 struct DrawReport {
   struct LinkDrawn {
     std::string name;
-    int rank = -1;                        // in the visibility order
-    std::vector<Eigen::Vector2d> poly;    // boundary as drawn
+    int rank = -1;                      // in the visibility order
+    std::vector<Eigen::Vector2d> poly;  // boundary as drawn
     Eigen::Vector3f boundary_rgb{0, 0, 0};
     Eigen::Vector4f tint_rgba{0, 0, 0, 0};
     bool template_drawn = false;
   };
-  std::vector<LinkDrawn> links;           // model order; invalid (behind camera) links are absent
+  std::vector<LinkDrawn> links;  // model order; invalid (behind camera) links are absent
   std::vector<std::pair<std::string, Eigen::Vector2d>> keypoints;  // image pixels
   float frame_brightness = 1;
 };
@@ -64,10 +64,11 @@ class SceneRenderer {
   void uploadTemplates(const TemplateSet& t);
   void buildMeshes(const HandModel& model);
   void drawFrame(const Scene& s, const float image_to_ndc[9]);
-  void drawWindows(const Scene& s, const std::vector<LinkWarp>& warps, const std::vector<int>& order,
-                   const float image_to_ndc[9], DrawReport& report);
+  void drawWindows(const Scene& s, const std::vector<LinkWarp>& warps,
+                   const std::vector<int>& order, const float image_to_ndc[9], DrawReport& report);
   // Shape batches: thick lines, rectangles and discs into `shape_`.
-  void line(const Eigen::Vector2d& a, const Eigen::Vector2d& b, float width, const Eigen::Vector4f& rgba);
+  void line(const Eigen::Vector2d& a, const Eigen::Vector2d& b, float width,
+            const Eigen::Vector4f& rgba);
   void rect(float x0, float y0, float x1, float y1, const Eigen::Vector4f& rgba);
   void disc(const Eigen::Vector2d& c, float radius, const Eigen::Vector4f& rgba);
   void flushShapes(const float to_ndc[9]);
@@ -86,7 +87,8 @@ class SceneRenderer {
   PixelFormat frame_format_ = PixelFormat::kBgr;
 
   const TemplateSet* templates_ = nullptr;
-  std::shared_ptr<const TemplateSet> templates_hold_;  // keeps the uploaded set alive for the identity check
+  std::shared_ptr<const TemplateSet>
+      templates_hold_;  // keeps the uploaded set alive for the identity check
   std::vector<std::vector<TemplateTexture>> template_textures_;  // [link][view]
   float template_gain_ = 1;
 

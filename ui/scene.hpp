@@ -41,21 +41,21 @@ struct FrameImage {
 
 struct Scene {
   FrameImage frame;
-  float frame_brightness = 1.0f;  // < 1 dims the frame (frozen during initialisation)
+  float frame_brightness = 1.0f;     // < 1 dims the frame (frozen during initialisation)
   const HandModel* model = nullptr;  // nullptr: no hand drawn
-  Camera camera;                  // as calibrated; everything is drawn with its pinhole part
-  bool undistort = true;          // show the undistorted frame when the camera has distortion
+  Camera camera;                     // as calibrated; everything is drawn with its pinhole part
+  bool undistort = true;             // show the undistorted frame when the camera has distortion
   HandState state;
-  std::vector<int> order;         // visibility order, most visible first (empty: depth order)
-  std::vector<LinkWarp> warps;    // windows at `state` (empty: computed by the view)
+  std::vector<int> order;              // visibility order, most visible first (empty: depth order)
+  std::vector<LinkWarp> warps;         // windows at `state` (empty: computed by the view)
   std::vector<bool> keypoint_visible;  // model.keypointNames() order; empty: all visible
   std::shared_ptr<const TemplateSet> templates;  // nullptr: none captured yet
   bool show_templates = true;
   bool show_tint = true;
   bool show_boundaries = true;
   bool show_skeleton = true;
-  int highlight_link = -1;        // the link a drag would move (initialisation)
-  int highlight_keypoint = -1;    // index into model.keypointNames()
+  int highlight_link = -1;      // the link a drag would move (initialisation)
+  int highlight_keypoint = -1;  // index into model.keypointNames()
 };
 
 struct HudLine {
@@ -82,8 +82,9 @@ struct ViewMapping {
   int image_width = 0, image_height = 0;
 
   // The image fitted (aspect kept, centred) into the area between the HUD bars.
-  static ViewMapping fit(int framebuffer_width, int framebuffer_height, double framebuffer_per_window,
-                         int image_width, int image_height, int top_bar_px, int bottom_bar_px);
+  static ViewMapping fit(int framebuffer_width, int framebuffer_height,
+                         double framebuffer_per_window, int image_width, int image_height,
+                         int top_bar_px, int bottom_bar_px);
   Eigen::Vector2d imageToFramebuffer(const Eigen::Vector2d& image_px) const {
     return offset + scale * (image_px.array() + 0.5).matrix();
   }
@@ -104,10 +105,10 @@ struct ViewMapping {
 Eigen::Vector3f chainRgb(const std::string& chain);
 // A boundary's colour by its rank in the visibility order: most visible brightest.
 Eigen::Vector3f rankRgb(const std::string& chain, int rank, int count);
-inline constexpr float kTintAlpha = 0.22f;      // segmentation tint over the frame
-inline constexpr float kTemplateAlpha = 0.55f;  // template image over the frame
-inline constexpr float kBoundaryWidthPx = 2.5f; // framebuffer pixels
-inline constexpr int kTopBarPx = 80;     // four HUD lines
-inline constexpr int kBottomBarPx = 42;  // two help lines
+inline constexpr float kTintAlpha = 0.22f;       // segmentation tint over the frame
+inline constexpr float kTemplateAlpha = 0.55f;   // template image over the frame
+inline constexpr float kBoundaryWidthPx = 2.5f;  // framebuffer pixels
+inline constexpr int kTopBarPx = 80;             // four HUD lines
+inline constexpr int kBottomBarPx = 42;          // two help lines
 
 }  // namespace digiteyes::ui

@@ -40,7 +40,8 @@ TextRenderer::TextRenderer() : program_("text.vert", "text.frag") {
   glBindTexture(GL_TEXTURE_2D, texture_.id());
   glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
   glPixelStorei(GL_UNPACK_ROW_LENGTH, 0);
-  glTexImage2D(GL_TEXTURE_2D, 0, GL_R8, atlas.cols, atlas.rows, 0, GL_RED, GL_UNSIGNED_BYTE, atlas.data);
+  glTexImage2D(GL_TEXTURE_2D, 0, GL_R8, atlas.cols, atlas.rows, 0, GL_RED, GL_UNSIGNED_BYTE,
+               atlas.data);
   glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
   glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
   glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
@@ -52,9 +53,11 @@ TextRenderer::TextRenderer() : program_("text.vert", "text.frag") {
   glEnableVertexAttribArray(0);
   glVertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, stride, nullptr);
   glEnableVertexAttribArray(1);
-  glVertexAttribPointer(1, 2, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(2 * sizeof(float)));
+  glVertexAttribPointer(1, 2, GL_FLOAT, GL_FALSE, stride,
+                        reinterpret_cast<void*>(2 * sizeof(float)));
   glEnableVertexAttribArray(2);
-  glVertexAttribPointer(2, 4, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(4 * sizeof(float)));
+  glVertexAttribPointer(2, 4, GL_FLOAT, GL_FALSE, stride,
+                        reinterpret_cast<void*>(4 * sizeof(float)));
   glBindVertexArray(0);
 }
 
@@ -73,7 +76,8 @@ float TextRenderer::add(float x, float y, const std::string& text, const cv::Vec
       const float quad[6][4] = {{x0, y0, s0, t0}, {x1, y0, s1, t0}, {x1, y1, s1, t1},
                                 {x0, y0, s0, t0}, {x1, y1, s1, t1}, {x0, y1, s0, t1}};
       for (const auto& v : quad) {
-        vertices_.insert(vertices_.end(), {v[0], v[1], v[2], v[3], rgba[0], rgba[1], rgba[2], rgba[3]});
+        vertices_.insert(vertices_.end(),
+                         {v[0], v[1], v[2], v[3], rgba[0], rgba[1], rgba[2], rgba[3]});
       }
     }
     x += g.advance;
@@ -85,13 +89,15 @@ void TextRenderer::draw(const float to_ndc[9]) {
   if (vertices_.empty()) return;
   program_.use();
   glUniformMatrix3fv(program_.uniform("u_to_ndc"), 1, GL_FALSE, to_ndc);
-  glUniform2f(program_.uniform("u_atlas_size"), float(atlas_size_.width), float(atlas_size_.height));
+  glUniform2f(program_.uniform("u_atlas_size"), float(atlas_size_.width),
+              float(atlas_size_.height));
   glUniform1i(program_.uniform("u_atlas"), 0);
   glActiveTexture(GL_TEXTURE0);
   glBindTexture(GL_TEXTURE_2D, texture_.id());
   glBindVertexArray(vao_.id());
   glBindBuffer(GL_ARRAY_BUFFER, vbo_.id());
-  glBufferData(GL_ARRAY_BUFFER, GLsizeiptr(vertices_.size() * sizeof(float)), vertices_.data(), GL_STREAM_DRAW);
+  glBufferData(GL_ARRAY_BUFFER, GLsizeiptr(vertices_.size() * sizeof(float)), vertices_.data(),
+               GL_STREAM_DRAW);
   glDrawArrays(GL_TRIANGLES, 0, GLsizei(vertices_.size() / kFloatsPerVertex));
   glBindVertexArray(0);
   vertices_.clear();

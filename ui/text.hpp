@@ -26,7 +26,7 @@ class TextRenderer {
 
  private:
   struct Glyph {
-    int x = 0, y = 0;   // cell's top-left in the atlas
+    int x = 0, y = 0;  // cell's top-left in the atlas
     int advance = 0;
   };
   std::array<Glyph, 128> glyphs_{};

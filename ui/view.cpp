@@ -19,7 +19,8 @@ std::string g_last_glfw_error;  // guarded by g_error_mutex
 
 void onGlfwError(int code, const char* description) {
   std::lock_guard<std::mutex> lock(g_error_mutex);
-  g_last_glfw_error = std::string(description ? description : "?") + " (GLFW error " + std::to_string(code) + ")";
+  g_last_glfw_error =
+      std::string(description ? description : "?") + " (GLFW error " + std::to_string(code) + ")";
 }
 
 std::string lastGlfwError() {
@@ -35,7 +36,8 @@ View::View(const ViewConfig& config) : config_(config) {
   glfwSetErrorCallback(onGlfwError);
   if (!glfwInit())
     throw InputError("cannot open the live view: " + lastGlfwError() +
-                     "; is DISPLAY set (an X server, or Xvfb for a headless machine)? `digiteyes track` runs without one");
+                     "; is DISPLAY set (an X server, or Xvfb for a headless machine)? `digiteyes "
+                     "track` runs without one");
   glfwWindowHint(GLFW_CONTEXT_VERSION_MAJOR, 3);
   glfwWindowHint(GLFW_CONTEXT_VERSION_MINOR, 3);
   glfwWindowHint(GLFW_OPENGL_PROFILE, GLFW_OPENGL_CORE_PROFILE);
@@ -59,7 +61,8 @@ View::View(const ViewConfig& config) : config_(config) {
   }
   glfwSetWindowUserPointer(window_, this);
   if (config_.x >= 0 && config_.y >= 0) glfwSetWindowPos(window_, config_.x, config_.y);
-  glfwSetWindowSizeLimits(window_, 160, 120 + kTopBarPx + kBottomBarPx, GLFW_DONT_CARE, GLFW_DONT_CARE);
+  glfwSetWindowSizeLimits(window_, 160, 120 + kTopBarPx + kBottomBarPx, GLFW_DONT_CARE,
+                          GLFW_DONT_CARE);
   glfwMakeContextCurrent(window_);
   glfwSwapInterval(1);
   errors_.install(config_.test_mode);
@@ -84,8 +87,10 @@ View::~View() {
 }
 
 std::vector<InputEvent> View::poll(double wait_s) {
-  if (wait_s > 0) glfwWaitEventsTimeout(wait_s);
-  else glfwPollEvents();
+  if (wait_s > 0)
+    glfwWaitEventsTimeout(wait_s);
+  else
+    glfwPollEvents();
   std::vector<InputEvent> out;
   out.swap(events_);
   return out;
@@ -100,7 +105,8 @@ ViewMapping View::mapping() const {
   glfwGetFramebufferSize(window_, &fw, &fh);
   glfwGetWindowSize(window_, &ww, &wh);
   const double ratio = ww > 0 ? double(fw) / ww : 1.0;
-  return ViewMapping::fit(fw, fh, ratio, config_.image_width, config_.image_height, kTopBarPx, kBottomBarPx);
+  return ViewMapping::fit(fw, fh, ratio, config_.image_width, config_.image_height, kTopBarPx,
+                          kBottomBarPx);
 }
 
 Eigen::Vector2i View::windowPosition() const {

@@ -37,9 +37,9 @@ struct ViewConfig {
 struct InputEvent {
   enum class Type { kMouseDown, kMouseUp, kMouseMove, kScroll, kKey, kResize };
   Type type = Type::kMouseMove;
-  int button = 0;  // 0 left, 1 right, 2 middle
-  int key = 0;     // GLFW key code (kKey: presses and repeats)
-  int mods = 0;    // GLFW modifier bits
+  int button = 0;                // 0 left, 1 right, 2 middle
+  int key = 0;                   // GLFW key code (kKey: presses and repeats)
+  int mods = 0;                  // GLFW modifier bits
   Eigen::Vector2d cursor{0, 0};  // window coordinates at the event
   double scroll = 0;             // vertical wheel steps, + = away from the user
 };

@@ -57,9 +57,9 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 const std::vector<std::string> kChecks = {
-    "ui_gl_context",     "ui_fingertip_drag",  "ui_reset_pose",   "ui_palm_drag",         "ui_screenshot_init",
-    "ui_screenshot_track", "ui_save_files",    "ui_no_gl_errors", "ui_record_replay",     "ui_accuracy_vs_track",
-    "ui_accuracy_bars"};
+    "ui_gl_context",      "ui_fingertip_drag",    "ui_reset_pose",   "ui_palm_drag",
+    "ui_screenshot_init", "ui_screenshot_track",  "ui_save_files",   "ui_no_gl_errors",
+    "ui_record_replay",   "ui_accuracy_vs_track", "ui_accuracy_bars"};
 
 std::string g_results;
 std::map<std::string, bool> g_written;
@@ -97,7 +97,8 @@ struct Child {
   int status = -1;
   bool exited = false;
 
-  static Child spawn(const std::vector<std::string>& argv, const std::string& stderr_path, int extra_fd = -1) {
+  static Child spawn(const std::vector<std::string>& argv, const std::string& stderr_path,
+                     int extra_fd = -1) {
     Child c;
     int fds[2];
     if (pipe(fds) != 0) return c;
@@ -137,7 +138,8 @@ struct Child {
       if (poll(&p, 1, int(std::ceil(left * 1000))) <= 0) continue;
       char buf[65536];
       ssize_t n = read(out_fd, buf, sizeof buf);
-      if (n > 0) buffer.append(buf, size_t(n));
+      if (n > 0)
+        buffer.append(buf, size_t(n));
       else if (n == 0) {
         close(out_fd);
         out_fd = -1;
@@ -214,13 +216,15 @@ struct Live {
   Eigen::Vector2d toWindow(const Eigen::Vector2d& img) const {
     const double s = ready["scale"], r = ready["framebuffer_per_window"];
     const Eigen::Vector2d off(ready["offset"][0].get<double>(), ready["offset"][1].get<double>());
-    const Eigen::Vector2d pos(ready["window_pos"][0].get<double>(), ready["window_pos"][1].get<double>());
+    const Eigen::Vector2d pos(ready["window_pos"][0].get<double>(),
+                              ready["window_pos"][1].get<double>());
     return pos + ((s * (img.array() + 0.5)).matrix() + off) / r - Eigen::Vector2d(0.5, 0.5);
   }
   Eigen::Vector2d toImage(const Eigen::Vector2i& screen) const {
     const double s = ready["scale"], r = ready["framebuffer_per_window"];
     const Eigen::Vector2d off(ready["offset"][0].get<double>(), ready["offset"][1].get<double>());
-    const Eigen::Vector2d pos(ready["window_pos"][0].get<double>(), ready["window_pos"][1].get<double>());
+    const Eigen::Vector2d pos(ready["window_pos"][0].get<double>(),
+                              ready["window_pos"][1].get<double>());
     const Eigen::Vector2d win = screen.cast<double>() - pos;
     return (((win.array() + 0.5) * r).matrix() - off) / s - Eigen::Vector2d(0.5, 0.5);
   }
@@ -230,7 +234,9 @@ struct Live {
   }
 };
 
-Eigen::Vector2i screenPx(const Eigen::Vector2d& p) { return {int(std::lround(p.x())), int(std::lround(p.y()))}; }
+Eigen::Vector2i screenPx(const Eigen::Vector2d& p) {
+  return {int(std::lround(p.x())), int(std::lround(p.y()))};
+}
 
 // A left- (1) or right- (3) button drag with real X events, in small steps.
 void drag(const Eigen::Vector2i& a, const Eigen::Vector2i& b, int button = 1, int steps = 10) {
@@ -240,16 +246,15 @@ void drag(const Eigen::Vector2i& a, const Eigen::Vector2i& b, int button = 1, in
   std::this_thread::sleep_for(std::chrono::milliseconds(80));
   for (int i = 1; i <= steps; ++i) {
     const Eigen::Vector2d p = a.cast<double>() + (b - a).cast<double>() * (double(i) / steps);
-    sh("xdotool mousemove " + std::to_string(int(std::lround(p.x()))) + " " + std::to_string(int(std::lround(p.y()))));
+    sh("xdotool mousemove " + std::to_string(int(std::lround(p.x()))) + " " +
+       std::to_string(int(std::lround(p.y()))));
     std::this_thread::sleep_for(std::chrono::milliseconds(40));
   }
   std::this_thread::sleep_for(std::chrono::milliseconds(80));
   sh("xdotool mouseup " + std::to_string(button));
 }
 
-void key(const std::string& k) {
-  sh("xdotool key " + k);
-}
+void key(const std::string& k) { sh("xdotool key " + k); }
 
 // The last "phase": "init" line of the live --out file.
 std::optional<digiteyes::FrameRecord> lastInitLine(const std::string& path) {
@@ -288,13 +293,14 @@ bool insidePoly(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d&
   bool in = false;
   for (size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++)
     if ((poly[i].y() > p.y()) != (poly[j].y() > p.y()) &&
-        p.x() < (poly[j].x() - poly[i].x()) * (p.y() - poly[i].y()) / (poly[j].y() - poly[i].y()) + poly[i].x())
+        p.x() < (poly[j].x() - poly[i].x()) * (p.y() - poly[i].y()) / (poly[j].y() - poly[i].y()) +
+                    poly[i].x())
       in = !in;
   return in;
 }
 
-PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& drawn, const cv::Mat& frame,
-                           bool check_frame) {
+PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& drawn,
+                           const cv::Mat& frame, bool check_frame) {
   PixelCheck pc;
   std::vector<std::vector<Eigen::Vector2d>> polys;
   std::vector<Eigen::Vector3d> rgbs;
@@ -303,7 +309,8 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
     std::vector<Eigen::Vector2d> poly;
     for (const auto& v : (*it)["poly"]) poly.emplace_back(v[0].get<double>(), v[1].get<double>());
     polys.push_back(poly);
-    rgbs.emplace_back((*it)["rgb"][0].get<double>(), (*it)["rgb"][1].get<double>(), (*it)["rgb"][2].get<double>());
+    rgbs.emplace_back((*it)["rgb"][0].get<double>(), (*it)["rgb"][1].get<double>(),
+                      (*it)["rgb"][2].get<double>());
     names.push_back(it.key());
   }
   std::vector<Eigen::Vector2d> kps;
@@ -329,7 +336,8 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
     return true;
   };
   auto close = [](const cv::Vec3b& bgr, const Eigen::Vector3d& rgb, double tol) {
-    return std::abs(bgr[2] - rgb.x()) <= tol && std::abs(bgr[1] - rgb.y()) <= tol && std::abs(bgr[0] - rgb.z()) <= tol;
+    return std::abs(bgr[2] - rgb.x()) <= tol && std::abs(bgr[1] - rgb.y()) <= tol &&
+           std::abs(bgr[0] - rgb.z()) <= tol;
   };
   // Boundaries: the midpoint of every edge longer than 8 px, where no other
   // boundary passes close by; and a control 7 px off the edge, inside and
@@ -344,7 +352,8 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
       for (size_t j = 0; j < polys.size() && !crowded; ++j) {
         if (j == i) continue;
         for (size_t q = 0; q < polys[j].size(); ++q)
-          if (distToSegment(m, polys[j][q], polys[j][(q + 1) % polys[j].size()]) < 5) crowded = true;
+          if (distToSegment(m, polys[j][q], polys[j][(q + 1) % polys[j].size()]) < 5)
+            crowded = true;
       }
       for (const auto& kp : kps)
         if ((kp - m).norm() < 9) crowded = true;
@@ -385,12 +394,14 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
       if (names[i] != "palm") continue;
       const json& l = drawn["links"]["palm"];
       const double a = l["tint"][3].get<double>();
-      const Eigen::Vector3d tint(l["tint"][0].get<double>(), l["tint"][1].get<double>(), l["tint"][2].get<double>());
+      const Eigen::Vector3d tint(l["tint"][0].get<double>(), l["tint"][1].get<double>(),
+                                 l["tint"][2].get<double>());
       for (int tries = 0; tries < 3000 && pc.tint_n < 150; ++tries) {
         const Eigen::Vector2d p(rng.uniform(4, frame.cols - 4), rng.uniform(4, frame.rows - 4));
         if (!insidePoly(polys[i], p) || nearOverlay(p, 6)) continue;
         bool in_other = false;
-        for (size_t j = 0; j < polys.size(); ++j) in_other = in_other || (j != i && insidePoly(polys[j], p));
+        for (size_t j = 0; j < polys.size(); ++j)
+          in_other = in_other || (j != i && insidePoly(polys[j], p));
         if (in_other) continue;
         cv::Vec3b s;
         if (!pixelAt(p, s)) continue;
@@ -420,7 +431,8 @@ struct DofErrors {
   int frames = 0, lost = 0;
 };
 
-DofErrors compare(const std::vector<digiteyes::FrameRecord>& track, const std::vector<digiteyes::FrameRecord>& truth,
+DofErrors compare(const std::vector<digiteyes::FrameRecord>& track,
+                  const std::vector<digiteyes::FrameRecord>& truth,
                   const std::vector<std::string>& dofs) {
   DofErrors e;
   std::map<int64_t, const digiteyes::FrameRecord*> by_frame;
@@ -451,7 +463,8 @@ std::vector<digiteyes::FrameRecord> trackLines(const std::string& path) {
 int runSession(const std::string& bin, const std::string& data, const std::string& work) {
   for (const char* tool : {"Xvfb", "xdotool", "import"})
     if (!have(tool)) {
-      finishAll("SKIP", std::string(tool) + " is not installed (scripts/packages.txt: xvfb, xdotool, imagemagick)");
+      finishAll("SKIP", std::string(tool) +
+                            " is not installed (scripts/packages.txt: xvfb, xdotool, imagemagick)");
       return 0;
     }
   fs::remove_all(work);
@@ -463,8 +476,9 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     finishAll("SKIP", "cannot make a pipe for Xvfb");
     return 0;
   }
-  Child xvfb = Child::spawn({"Xvfb", "-displayfd", "3", "-screen", "0", "1024x768x24", "-nolisten", "tcp", "-noreset"},
-                            work + "/xvfb.log", dfd[1]);
+  Child xvfb = Child::spawn(
+      {"Xvfb", "-displayfd", "3", "-screen", "0", "1024x768x24", "-nolisten", "tcp", "-noreset"},
+      work + "/xvfb.log", dfd[1]);
   close(dfd[1]);
   std::string display;
   {
@@ -491,7 +505,8 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
 
   // ---- the sequence: seed-curl with its truth ----
   const std::string seq = work + "/seed-curl";
-  if (sh("'" + bin + "' synth --scenario seed-curl --out '" + seq + "' > '" + work + "/synth.log' 2>&1") != 0) {
+  if (sh("'" + bin + "' synth --scenario seed-curl --out '" + seq + "' > '" + work +
+         "/synth.log' 2>&1") != 0) {
     finishAll("FAIL", "digiteyes synth --scenario seed-curl failed (see " + work + "/synth.log)");
     return 0;
   }
@@ -519,10 +534,10 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
   // ---- launch live ----
   const std::string out = work + "/live.jsonl", rec = work + "/rec", saved = work + "/saved";
   Live live;
-  live.child = Child::spawn({bin, "live", "--source", seq, "--model", model_path, "--init", work + "/start.json",
-                             "--out", out, "--record", rec, "--save-dir", saved, "--test-mode", "--window-pos", "0",
-                             "0"},
-                            work + "/live.stderr");
+  live.child = Child::spawn(
+      {bin, "live", "--source", seq, "--model", model_path, "--init", work + "/start.json", "--out",
+       out, "--record", rec, "--save-dir", saved, "--test-mode", "--window-pos", "0", "0"},
+      work + "/live.stderr");
   struct KillLive {
     Child* c;
     ~KillLive() { c->kill(); }
@@ -536,8 +551,8 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     const std::string r = live.ready.value("gl_renderer", "");
     const bool debug = live.ready.value("debug_output", false);
     result("ui_gl_context", !r.empty() ? "PASS" : "FAIL",
-           "renderer '" + r + "', version '" + live.ready.value("gl_version", "") + "', debug output " +
-               (debug ? "on" : "off (glGetError only)"));
+           "renderer '" + r + "', version '" + live.ready.value("gl_version", "") +
+               "', debug output " + (debug ? "on" : "off (glGetError only)"));
   }
   if (!live.event("drawn", 30)) {
     finishAll("FAIL", "live drew nothing");
@@ -551,7 +566,8 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     const Eigen::Vector2d tip = live.keypoint("middle_finger_tip");
     // A reachable target: the start pose with the middle finger bent (the
     // view's camera is the folder's camera.yaml, as here).
-    digiteyes::HandState bent = digiteyes::stateFromNamed(model, named, digiteyes::HandState::rest(model), "start");
+    digiteyes::HandState bent =
+        digiteyes::stateFromNamed(model, named, digiteyes::HandState::rest(model), "start");
     bent.joints_rad[model.jointIndex("middle_mcp")] += 0.35;
     bent.joints_rad[model.jointIndex("middle_pip")] += 0.45;
     bent.joints_rad[model.jointIndex("middle_dip")] += 0.25;
@@ -572,12 +588,14 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     const double err = (got - target).norm();
     const double err_out = got_out ? (*got_out - target).norm() : 1e9;
     const bool moved = (got - tip).norm() > 15;
-    const bool ok = released && press_kind == "finger middle_finger_tip" && err <= 3 && err_out <= 3 && moved;
+    const bool ok =
+        released && press_kind == "finger middle_finger_tip" && err <= 3 && err_out <= 3 && moved;
     result("ui_fingertip_drag", ok ? "PASS" : "FAIL",
-           "grabbed '" + press_kind + "'; tip " + fmt("(%.1f, %.1f)", tip.x(), tip.y()) + " dragged to " +
-               fmt("(%.1f, %.1f)", target.x(), target.y()) + "; view shows it at " +
-               fmt("(%.2f, %.2f), %.2f px off;", got.x(), got.y(), err) +
-               (got_out ? fmt(" --out says %.2f px off (bar 3 px)", err_out) : std::string(" no --out init line")));
+           "grabbed '" + press_kind + "'; tip " + fmt("(%.1f, %.1f)", tip.x(), tip.y()) +
+               " dragged to " + fmt("(%.1f, %.1f)", target.x(), target.y()) +
+               "; view shows it at " + fmt("(%.2f, %.2f), %.2f px off;", got.x(), got.y(), err) +
+               (got_out ? fmt(" --out says %.2f px off (bar 3 px)", err_out)
+                        : std::string(" no --out init line")));
   }
 
   // ---- r in initialisation: back to the start pose ----
@@ -590,18 +608,21 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       worst = std::max(worst, (live.keypoint(it.key()) - a).norm());
     }
     result("ui_reset_pose", worst < 0.05 ? "PASS" : "FAIL",
-           fmt("after r every keypoint is back within %.3f px of the start pose (bar 0.05 px)", worst));
+           fmt("after r every keypoint is back within %.3f px of the start pose (bar 0.05 px)",
+               worst));
   }
 
   // ---- palm drag: grab the wrist, drop it on the hand's wrist in the frame ----
   {
     const Eigen::Vector2d wrist0 = live.keypoint("wrist");
     const Eigen::Vector2d* truth_wrist = truth[0].keypoint2d("wrist");
-    const Eigen::Vector2i a = screenPx(live.toWindow(wrist0)), b = screenPx(live.toWindow(*truth_wrist));
+    const Eigen::Vector2i a = screenPx(live.toWindow(wrist0)),
+                          b = screenPx(live.toWindow(*truth_wrist));
     drag(a, b);
     live.event("release", 10);
     live.settle();
-    const Eigen::Vector2d offset = (live.toImage(b) - live.toImage(a));  // the mouse's offset, image pixels
+    const Eigen::Vector2d offset =
+        (live.toImage(b) - live.toImage(a));  // the mouse's offset, image pixels
     const Eigen::Vector2d wrist1 = live.keypoint("wrist");
     auto line = lastInitLine(out);
     const Eigen::Vector2d* out_wrist = line ? line->keypoint2d("wrist") : nullptr;
@@ -609,12 +630,15 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     const double err_out = out_wrist ? (*out_wrist - wrist0 - offset).norm() : 1e9;
     // After the drag the model should lie on the hand: every keypoint near the truth.
     double worst = 0;
-    for (const auto& [name, p] : truth[0].keypoints2d) worst = std::max(worst, (live.keypoint(name) - p).norm());
+    for (const auto& [name, p] : truth[0].keypoints2d)
+      worst = std::max(worst, (live.keypoint(name) - p).norm());
     const bool ok = err <= 2 && err_out <= 2 && offset.norm() > 20 && worst < 2.5;
     result("ui_palm_drag", ok ? "PASS" : "FAIL",
-           fmt("mouse moved the wrist by (%.1f, %.1f) px; the model moved by it to within %.2f px in the view, ",
+           fmt("mouse moved the wrist by (%.1f, %.1f) px; the model moved by it to within %.2f px "
+               "in the view, ",
                offset.x(), offset.y(), err) +
-               fmt("%.2f px in --out (bar 2 px); now every keypoint is within %.2f px of the truth", err_out, worst));
+               fmt("%.2f px in --out (bar 2 px); now every keypoint is within %.2f px of the truth",
+                   err_out, worst));
   }
 
   // ---- screenshot of initialisation ----
@@ -628,15 +652,17 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     } else {
       PixelCheck pc = checkScreenshot(shot, live, live.last_drawn, frame0, true);
       const bool ok = pc.boundary_n >= 12 && pc.boundary_ok >= 0.85 * pc.boundary_n &&
-                      pc.control_ok <= 0.1 * pc.control_n && pc.frame_n >= 100 && pc.frame_ok >= 0.97 * pc.frame_n &&
-                      pc.tint_n >= 50 && pc.tint_ok >= 0.95 * pc.tint_n;
+                      pc.control_ok <= 0.1 * pc.control_n && pc.frame_n >= 100 &&
+                      pc.frame_ok >= 0.97 * pc.frame_n && pc.tint_n >= 50 &&
+                      pc.tint_ok >= 0.95 * pc.tint_n;
       result("ui_screenshot_init", ok ? "PASS" : "FAIL", pc.detail + " (" + path + ")");
     }
   }
 
   // ---- space: capture and track to the end ----
   key("space");
-  const bool tracking = live.until([](const json& e) { return e["event"] == "phase" && e["phase"] == "track"; }, 20);
+  const bool tracking =
+      live.until([](const json& e) { return e["event"] == "phase" && e["phase"] == "track"; }, 20);
   const bool ended = tracking && live.event("end_of_stream", 150);
   live.settle(0.8);
 
@@ -647,13 +673,15 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     sh("import -window root '" + path + "'");
     cv::Mat shot = cv::imread(path, cv::IMREAD_COLOR);
     if (!ended || shot.empty()) {
-      result("ui_screenshot_track", "FAIL", ended ? "import wrote no screenshot" : "tracking did not reach the end");
+      result("ui_screenshot_track", "FAIL",
+             ended ? "import wrote no screenshot" : "tracking did not reach the end");
     } else {
       PixelCheck pc = checkScreenshot(shot, live, track_drawn, cv::Mat(), false);
       int with_template = 0;
       for (const auto& l : track_drawn["links"]) with_template += l["template"].get<bool>() ? 1 : 0;
       const bool ok = track_drawn["phase"] == "track" && pc.boundary_n >= 12 &&
-                      pc.boundary_ok >= 0.85 * pc.boundary_n && pc.control_ok <= 0.1 * pc.control_n &&
+                      pc.boundary_ok >= 0.85 * pc.boundary_n &&
+                      pc.control_ok <= 0.1 * pc.control_n &&
                       with_template == int(model.links.size());
       result("ui_screenshot_track", ok ? "PASS" : "FAIL",
              pc.detail + "; template images drawn for " + std::to_string(with_template) + "/" +
@@ -679,9 +707,9 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
         const double saved_mcp = spec.state.at("index_mcp");
         const double shown_mcp = track_drawn["state"]["index_mcp"].get<double>();
         ok = ok && std::abs(saved_mcp - shown_mcp) < 1e-3;
-        detail = png + " (" + std::to_string(view.cols) + "x" + std::to_string(view.rows) + "), " + tpl + " (" +
-                 std::to_string(t.levels.empty() ? 0 : t.levels[0].views.size()) + " links), " + st +
-                 fmt(" (index_mcp %.4f, shown %.4f)", saved_mcp, shown_mcp);
+        detail = png + " (" + std::to_string(view.cols) + "x" + std::to_string(view.rows) + "), " +
+                 tpl + " (" + std::to_string(t.levels.empty() ? 0 : t.levels[0].views.size()) +
+                 " links), " + st + fmt(" (index_mcp %.4f, shown %.4f)", saved_mcp, shown_mcp);
       } catch (const std::exception& ex) {
         ok = false;
         detail = std::string("saved files do not load: ") + ex.what();
@@ -702,12 +730,13 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     std::string err((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
     const bool ok = live.child.exited && live.child.status == 0 && gl_errors == 0;
     result("ui_no_gl_errors", ok ? "PASS" : "FAIL",
-           "exit status " + std::to_string(live.child.status) + ", GL errors " + std::to_string(gl_errors) +
-               (ok ? "" : "; stderr: " + err.substr(0, 600)));
+           "exit status " + std::to_string(live.child.status) + ", GL errors " +
+               std::to_string(gl_errors) + (ok ? "" : "; stderr: " + err.substr(0, 600)));
   }
 
   // ---- tracking: against the truth, against `track` from the truth, and the replay ----
-  const std::vector<std::string> dofs = {"index_mcp", "index_pip", "index_dip", "middle_mcp", "middle_pip", "middle_dip"};
+  const std::vector<std::string> dofs = {"index_mcp",  "index_pip",  "index_dip",
+                                         "middle_mcp", "middle_pip", "middle_dip"};
   std::vector<digiteyes::FrameRecord> live_track;
   try {
     live_track = trackLines(out);
@@ -717,14 +746,16 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
   if (!ended || live_track.size() < truth.size()) {
     const std::string why = "live tracked " + std::to_string(live_track.size()) + " of " +
                             std::to_string(truth.size()) + " frames";
-    for (const char* c : {"ui_record_replay", "ui_accuracy_vs_track", "ui_accuracy_bars"}) result(c, "FAIL", why);
+    for (const char* c : {"ui_record_replay", "ui_accuracy_vs_track", "ui_accuracy_bars"})
+      result(c, "FAIL", why);
     return 0;
   }
   {
     // Replay of the recording, headless: the same tracker on the same pixels from the same pose.
     const std::string replay = work + "/replay.jsonl";
-    const int st = sh("'" + bin + "' track --source '" + rec + "' --init '" + rec + "/init.json' --model '" +
-                      model_path + "' --out '" + replay + "' --quiet > '" + work + "/replay.log' 2>&1");
+    const int st =
+        sh("'" + bin + "' track --source '" + rec + "' --init '" + rec + "/init.json' --model '" +
+           model_path + "' --out '" + replay + "' --quiet > '" + work + "/replay.log' 2>&1");
     std::string detail;
     bool ok = st == 0;
     if (ok) {
@@ -733,7 +764,8 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       double worst = 0;
       ok = rep.size() == recorded.size() && rep.size() == live_track.size();
       for (size_t i = 0; i < std::min(rep.size(), recorded.size()); ++i)
-        for (const auto& [name, v] : recorded[i].state) worst = std::max(worst, std::abs(rep[i].stateValue(name) - v));
+        for (const auto& [name, v] : recorded[i].state)
+          worst = std::max(worst, std::abs(rep[i].stateValue(name) - v));
       ok = ok && worst < 1e-6;
       detail = std::to_string(recorded.size()) + " recorded frames, " + std::to_string(rep.size()) +
                " replayed; largest state difference " + fmt("%.2e (bar 1e-6)", worst);
@@ -746,16 +778,17 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
   {
     // `track` from the exact truth pose: what the tracker does without a human in the loop.
     const std::string ref = work + "/track-from-truth.jsonl";
-    const int st = sh("'" + bin + "' track --source '" + seq + "' --model '" + model_path + "' --out '" + ref +
-                      "' --quiet > '" + work + "/track.log' 2>&1");
+    const int st = sh("'" + bin + "' track --source '" + seq + "' --model '" + model_path +
+                      "' --out '" + ref + "' --quiet > '" + work + "/track.log' 2>&1");
     std::ostringstream d;
     bool ok = st == 0;
     if (ok) {
       const DofErrors ref_err = compare(trackLines(ref), truth, dofs);
       d << "RMS (max) rad, live from the dragged pose vs track from the truth:";
       for (const auto& n : dofs) {
-        d << " " << n << " " << fmt("%.3f (%.3f) vs %.3f (%.3f);", live_err.rms.at(n), live_err.max.at(n),
-                                    ref_err.rms.at(n), ref_err.max.at(n));
+        d << " " << n << " "
+          << fmt("%.3f (%.3f) vs %.3f (%.3f);", live_err.rms.at(n), live_err.max.at(n),
+                 ref_err.rms.at(n), ref_err.max.at(n));
         ok = ok && live_err.rms.at(n) <= 1.15 * ref_err.rms.at(n) + 0.03;
       }
       // RMS, not max: the tracker's worst frames switch branch on tiny
@@ -778,7 +811,8 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       const double v = middle ? live_err.max.at(n) : live_err.rms.at(n);
       const double bar = 0.1;
       ok = ok && v <= bar;
-      d << " " << n << (middle ? " max " : " RMS ") << fmt("%.3f", v) << (v <= bar ? "" : " (over 0.1)") << ";";
+      d << " " << n << (middle ? " max " : " RMS ") << fmt("%.3f", v)
+        << (v <= bar ? "" : " (over 0.1)") << ";";
     }
     result("ui_accuracy_bars", ok ? "PASS" : "FAIL", d.str());
   }
@@ -802,6 +836,7 @@ int main(int argc, char** argv) {
     finishAll("FAIL", std::string("driver error: ") + e.what());
   }
   finishAll("FAIL", "not reached (an earlier step failed)");
-  std::cerr << "session took " << std::chrono::duration<double>(Clock::now() - t0).count() << " s\n";
+  std::cerr << "session took " << std::chrono::duration<double>(Clock::now() - t0).count()
+            << " s\n";
   return 0;
 }

@@ -14,7 +14,8 @@ namespace {
 
 std::string data(const std::string& rel) { return std::string(DIGITEYES_DATA_DIR) + "/" + rel; }
 
-Eigen::Vector2d kp(const HandModel& m, const Camera& c, const HandState& s, const std::string& name) {
+Eigen::Vector2d kp(const HandModel& m, const Camera& c, const HandState& s,
+                   const std::string& name) {
   auto names = m.keypointNames();
   auto k = keypoints3d(m, forwardKinematics(m, s));
   for (size_t i = 0; i < names.size(); ++i)
@@ -60,13 +61,16 @@ TEST_F(Fixture, PalmDragElsewhereKeepsTheGrabbedPalmPointUnderTheCursor) {
   EXPECT_LT((cam.project(pose0.camera_T_link[0] * p.p_link) - at).norm(), 1e-6);
   ed.move(at + Eigen::Vector2d(-60, 25));
   const Pose pose1 = forwardKinematics(full, ed.state());
-  EXPECT_LT((cam.project(pose1.camera_T_link[0] * p.p_link) - (at + Eigen::Vector2d(-60, 25))).norm(), 1e-6);
+  EXPECT_LT(
+      (cam.project(pose1.camera_T_link[0] * p.p_link) - (at + Eigen::Vector2d(-60, 25))).norm(),
+      1e-6);
 }
 
 TEST_F(Fixture, FingertipDragBendsOnlyThatFingerWithinLimits) {
   HandState s0 = HandState::rest(full);
   ui::InitEditor ed(full, cam, s0);
-  const Eigen::Vector2d tip = kp(full, cam, s0, "index_finger_tip"), mcp = kp(full, cam, s0, "index_finger_mcp");
+  const Eigen::Vector2d tip = kp(full, cam, s0, "index_finger_tip"),
+                        mcp = kp(full, cam, s0, "index_finger_mcp");
   ui::Pick p = ed.press(0, tip, false);
   ASSERT_EQ(p.kind, ui::DragKind::kBendFinger);
   EXPECT_EQ(p.what, "index_finger_tip");
@@ -87,16 +91,19 @@ TEST_F(Fixture, FingertipDragBendsOnlyThatFingerWithinLimits) {
   }
   double bent = 0;
   for (size_t j = 0; j < full.joints.size(); ++j)
-    if (full.links[full.joints[j].link].chain == "index") bent += std::abs(s1.joints_rad[j] - s0.joints_rad[j]);
+    if (full.links[full.joints[j].link].chain == "index")
+      bent += std::abs(s1.joints_rad[j] - s0.joints_rad[j]);
   EXPECT_GT(bent, 0.2);
 }
 
 TEST_F(Fixture, DraggingPastReachStopsAtTheJointLimits) {
   HandState s0 = HandState::rest(two);
   ui::InitEditor ed(two, cam, s0);
-  const Eigen::Vector2d tip = kp(two, cam, s0, "index_finger_tip"), mcp = kp(two, cam, s0, "index_finger_mcp");
+  const Eigen::Vector2d tip = kp(two, cam, s0, "index_finger_tip"),
+                        mcp = kp(two, cam, s0, "index_finger_mcp");
   ASSERT_EQ(ed.press(0, tip, false).kind, ui::DragKind::kBendFinger);
-  for (int i = 1; i <= 20; ++i) ed.move(tip + (mcp - tip) * (i / 20.0) * 3.0);  // far past the knuckle
+  for (int i = 1; i <= 20; ++i)
+    ed.move(tip + (mcp - tip) * (i / 20.0) * 3.0);  // far past the knuckle
   for (size_t j = 0; j < two.joints.size(); ++j) {
     EXPECT_GE(ed.state().joints_rad[j], two.joints[j].min_rad - 1e-9);
     EXPECT_LE(ed.state().joints_rad[j], two.joints[j].max_rad + 1e-9);
@@ -122,10 +129,12 @@ TEST_F(Fixture, ScrollChangesTheDistanceKeepingThePalmCentrePixel) {
   Eigen::Vector2d c(0, 0);
   for (const auto& v : b) c += v;
   c /= double(b.size());
-  const Eigen::Vector3d c0 = s0.camera_t_palm_mm + s0.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
+  const Eigen::Vector3d c0 =
+      s0.camera_t_palm_mm + s0.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
   ASSERT_TRUE(ed.scroll(2));
   const HandState& s1 = ed.state();
-  const Eigen::Vector3d c1 = s1.camera_t_palm_mm + s1.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
+  const Eigen::Vector3d c1 =
+      s1.camera_t_palm_mm + s1.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
   EXPECT_LT((cam.project(c1) - cam.project(c0)).norm(), 1e-9);
   EXPECT_NEAR(c1.z() / c0.z(), std::pow(0.96, 2), 1e-9);  // closer: the wheel away from the user
   ed.scroll(-2);
@@ -139,12 +148,14 @@ TEST_F(Fixture, RightDragRotatesAboutThePalmCentre) {
   Eigen::Vector2d c(0, 0);
   for (const auto& v : b) c += v;
   c /= double(b.size());
-  const Eigen::Vector3d c0 = s0.camera_t_palm_mm + s0.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
+  const Eigen::Vector3d c0 =
+      s0.camera_t_palm_mm + s0.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
   ASSERT_EQ(ed.press(1, {300, 200}, false).kind, ui::DragKind::kRotate);
   ed.move({320, 200});  // 20 px at 0.5 deg/px: 10 degrees about the image's vertical axis
   ed.release();
   const HandState s1 = ed.state();
-  const Eigen::Vector3d c1 = s1.camera_t_palm_mm + s1.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
+  const Eigen::Vector3d c1 =
+      s1.camera_t_palm_mm + s1.camera_R_palm * Eigen::Vector3d(c.x(), c.y(), 0);
   EXPECT_LT((c1 - c0).norm(), 1e-9);
   const Eigen::AngleAxisd d(s1.camera_R_palm * s0.camera_R_palm.inverse());
   EXPECT_NEAR(d.angle(), 10 * M_PI / 180, 1e-9);
@@ -178,8 +189,8 @@ double polygonArea(const std::vector<Eigen::Vector2d>& p) {
 
 TEST(Triangulate, CoversConcaveAndModelPolygonsExactly) {
   std::vector<std::vector<Eigen::Vector2d>> polys = {
-      {{0, 0}, {4, 0}, {4, 1}, {1, 1}, {1, 3}, {0, 3}},            // an L, counter-clockwise
-      {{0, 3}, {1, 3}, {1, 1}, {4, 1}, {4, 0}, {0, 0}},            // the same, clockwise
+      {{0, 0}, {4, 0}, {4, 1}, {1, 1}, {1, 3}, {0, 3}},                   // an L, counter-clockwise
+      {{0, 3}, {1, 3}, {1, 1}, {4, 1}, {4, 0}, {0, 0}},                   // the same, clockwise
       {{0, 0}, {2, 1}, {4, 0}, {3, 2}, {4, 4}, {2, 3}, {0, 4}, {1, 2}}};  // a star
   for (const char* f : {"models/full-hand.yaml", "models/two-finger.yaml"})
     for (const auto& l : loadModel(data(f)).links) polys.push_back(l.boundary);
@@ -188,7 +199,8 @@ TEST(Triangulate, CoversConcaveAndModelPolygonsExactly) {
     ASSERT_EQ(tri.size() % 3, 0u);
     EXPECT_EQ(tri.size(), 3 * (p.size() - 2));
     double sum = 0;
-    for (size_t t = 0; t < tri.size(); t += 3) sum += polygonArea({p[tri[t]], p[tri[t + 1]], p[tri[t + 2]]});
+    for (size_t t = 0; t < tri.size(); t += 3)
+      sum += polygonArea({p[tri[t]], p[tri[t + 1]], p[tri[t + 2]]});
     EXPECT_NEAR(sum, polygonArea(p), 1e-9 * std::max(1.0, polygonArea(p)));
   }
 }
@@ -196,13 +208,15 @@ TEST(Triangulate, CoversConcaveAndModelPolygonsExactly) {
 TEST(ViewMapping, WindowAndImagePixelsRoundTrip) {
   auto m = ui::ViewMapping::fit(1280, 1000, 2.0, 640, 480, ui::kTopBarPx, ui::kBottomBarPx);
   EXPECT_GT(m.scale, 1.5);
-  for (const Eigen::Vector2d& p : {Eigen::Vector2d(0, 0), Eigen::Vector2d(639, 479), Eigen::Vector2d(320.25, 17.5)})
+  for (const Eigen::Vector2d& p :
+       {Eigen::Vector2d(0, 0), Eigen::Vector2d(639, 479), Eigen::Vector2d(320.25, 17.5)})
     EXPECT_LT((m.windowToImage(m.imageToWindow(p)) - p).norm(), 1e-9);
-  auto one = ui::ViewMapping::fit(640, 480 + ui::kTopBarPx + ui::kBottomBarPx, 1.0, 640, 480, ui::kTopBarPx,
-                                  ui::kBottomBarPx);
+  auto one = ui::ViewMapping::fit(640, 480 + ui::kTopBarPx + ui::kBottomBarPx, 1.0, 640, 480,
+                                  ui::kTopBarPx, ui::kBottomBarPx);
   EXPECT_EQ(one.scale, 1.0);
   // At 1:1 a cursor on window pixel (x, y + top bar) is over image pixel (x, y).
-  EXPECT_LT((one.windowToImage({100, 50.0 + ui::kTopBarPx}) - Eigen::Vector2d(100, 50)).norm(), 1e-12);
+  EXPECT_LT((one.windowToImage({100, 50.0 + ui::kTopBarPx}) - Eigen::Vector2d(100, 50)).norm(),
+            1e-12);
 }
 
 }  // namespace

@@ -67,7 +67,8 @@ class GlTest : public ::testing::Test {
 };
 
 // Fraction of pixels whose channels all differ by at most `tol`.
-double fractionWithin(const cv::Mat& a, const cv::Mat& b, int tol, const cv::Mat& mask = cv::Mat()) {
+double fractionWithin(const cv::Mat& a, const cv::Mat& b, int tol,
+                      const cv::Mat& mask = cv::Mat()) {
   cv::Mat d;
   cv::absdiff(a, b, d);
   cv::Mat worst;
@@ -121,15 +122,18 @@ TEST_F(GlTest, UndistortsLikeRemap) {
   cv::Mat frame(kH, kW, CV_8UC3);
   for (int y = 0; y < kH; ++y)
     for (int x = 0; x < kW; ++x)
-      frame.at<cv::Vec3b>(y, x) = cv::Vec3b(uchar(128 + 100 * std::sin(x * 0.11)), uchar(128 + 100 * std::cos(y * 0.09)),
-                                             uchar((x + y) % 256 / 2 + 60));
+      frame.at<cv::Vec3b>(y, x) =
+          cv::Vec3b(uchar(128 + 100 * std::sin(x * 0.11)), uchar(128 + 100 * std::cos(y * 0.09)),
+                    uchar((x + y) % 256 / 2 + 60));
   cv::Mat mx(kH, kW, CV_32F), my(kH, kW, CV_32F), inside(kH, kW, CV_8U, cv::Scalar(0));
   for (int y = 0; y < kH; ++y)
     for (int x = 0; x < kW; ++x) {
-      Eigen::Vector2d d = cam.project(Eigen::Vector3d((x - cam.cx) / cam.fx, (y - cam.cy) / cam.fy, 1));
+      Eigen::Vector2d d =
+          cam.project(Eigen::Vector3d((x - cam.cx) / cam.fx, (y - cam.cy) / cam.fy, 1));
       mx.at<float>(y, x) = float(d.x());
       my.at<float>(y, x) = float(d.y());
-      inside.at<uchar>(y, x) = d.x() >= 1 && d.y() >= 1 && d.x() <= kW - 2 && d.y() <= kH - 2 ? 255 : 0;
+      inside.at<uchar>(y, x) =
+          d.x() >= 1 && d.y() >= 1 && d.x() <= kW - 2 && d.y() <= kH - 2 ? 255 : 0;
     }
   cv::Mat expect;
   cv::remap(frame, expect, mx, my, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
@@ -166,10 +170,12 @@ TEST_F(GlTest, TemplatesLandWhereTheWarpPutsThem) {
     t.link = int(j);
     t.texel_mm = 0.5;
     t.origin_uv = lo - Eigen::Vector2d(2, 2);
-    const int cols = int((hi.x() - lo.x() + 4) / t.texel_mm) + 1, rows = int((hi.y() - lo.y() + 4) / t.texel_mm) + 1;
+    const int cols = int((hi.x() - lo.x() + 4) / t.texel_mm) + 1,
+              rows = int((hi.y() - lo.y() + 4) / t.texel_mm) + 1;
     t.value.create(rows, cols, CV_32F);
     for (int r = 0; r < rows; ++r)
-      for (int c = 0; c < cols; ++c) t.value.at<float>(r, c) = float(t.origin_uv.x() + c * t.texel_mm);
+      for (int c = 0; c < cols; ++c)
+        t.value.at<float>(r, c) = float(t.origin_uv.x() + c * t.texel_mm);
     t.valid = cv::Mat(rows, cols, CV_8U, cv::Scalar(1));
     tpl->levels[0].views[j].push_back(t);
   }
@@ -206,7 +212,8 @@ TEST_F(GlTest, TemplatesLandWhereTheWarpPutsThem) {
   // Least squares grey = a + b u.
   double su = 0, sg = 0, suu = 0, sug = 0;
   const double n = double(us.size());
-  for (size_t i = 0; i < us.size(); ++i) su += us[i], sg += greys[i], suu += us[i] * us[i], sug += us[i] * greys[i];
+  for (size_t i = 0; i < us.size(); ++i)
+    su += us[i], sg += greys[i], suu += us[i] * us[i], sug += us[i] * greys[i];
   const double b = (n * sug - su * sg) / (n * suu - su * su), a = (sg - b * su) / n;
   double sse = 0, umin = 1e9, umax = -1e9;
   for (size_t i = 0; i < us.size(); ++i) {
@@ -264,10 +271,14 @@ TEST_F(GlTest, WindowsLayerInVisibilityOrder) {
     for (int y = 0; y < kH; ++y)
       for (int x = 0; x < kW; ++x) {
         const Eigen::Vector2d p(x, y);
-        if (signedDistance(warps[palm].poly, p).d < 1.5 || signedDistance(warps[prox].poly, p).d < 1.5) continue;
+        if (signedDistance(warps[palm].poly, p).d < 1.5 ||
+            signedDistance(warps[prox].poly, p).d < 1.5)
+          continue;
         ++n;
         const cv::Vec3b c = got.at<cv::Vec3b>(y, x);
-        if (std::abs(c[2] - top.x()) <= 2 && std::abs(c[1] - top.y()) <= 2 && std::abs(c[0] - top.z()) <= 2) ++ok;
+        if (std::abs(c[2] - top.x()) <= 2 && std::abs(c[1] - top.y()) <= 2 &&
+            std::abs(c[0] - top.z()) <= 2)
+          ++ok;
       }
     ASSERT_GT(n, 20);
     EXPECT_EQ(ok, n) << model.links[order[0]].name << " first, over " << model.links[order[1]].name;
