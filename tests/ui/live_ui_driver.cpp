@@ -339,35 +339,55 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
     return std::abs(bgr[2] - rgb.x()) <= tol && std::abs(bgr[1] - rgb.y()) <= tol &&
            std::abs(bgr[0] - rgb.z()) <= tol;
   };
-  // Boundaries: the midpoint of every edge longer than 8 px, where no other
-  // boundary passes close by; and a control 7 px off the edge, inside and
-  // outside, which must not all look like the boundary.
+  // The skeleton's bones: consecutive keypoints of a finger, and the wrist to
+  // each finger's base.
+  std::vector<std::pair<Eigen::Vector2d, Eigen::Vector2d>> bones;
+  {
+    std::vector<std::pair<std::string, Eigen::Vector2d>> named;
+    for (auto it = drawn["keypoints"].begin(); it != drawn["keypoints"].end(); ++it)
+      named.emplace_back(it.key(), Eigen::Vector2d((*it)[0].get<double>(), (*it)[1].get<double>()));
+    auto finger = [](const std::string& n) { return n.substr(0, n.rfind('_')); };
+    for (size_t k = 0; k + 1 < named.size(); ++k)
+      if (finger(named[k].first) == finger(named[k + 1].first) && named[k].first != "wrist")
+        bones.emplace_back(named[k].second, named[k + 1].second);
+    for (const auto& [n, p] : named)
+      if (n.find("_mcp") != std::string::npos || n == "thumb_cmc") bones.emplace_back(kps[0], p);
+  }
+  // Boundaries: points every 4 px along each boundary, where no other
+  // boundary, bone or keypoint is close; and controls 7 px off the boundary,
+  // inside and outside, which must not look like it.
   for (size_t i = 0; i < polys.size(); ++i) {
     const auto& poly = polys[i];
     for (size_t k = 0; k < poly.size(); ++k) {
       const Eigen::Vector2d a = poly[k], b = poly[(k + 1) % poly.size()];
-      if ((b - a).norm() < 8) continue;
-      const Eigen::Vector2d m = (a + b) / 2;
-      bool crowded = false;
-      for (size_t j = 0; j < polys.size() && !crowded; ++j) {
-        if (j == i) continue;
-        for (size_t q = 0; q < polys[j].size(); ++q)
-          if (distToSegment(m, polys[j][q], polys[j][(q + 1) % polys[j].size()]) < 5)
-            crowded = true;
-      }
-      for (const auto& kp : kps)
-        if ((kp - m).norm() < 9) crowded = true;
-      if (crowded) continue;
-      cv::Vec3b px;
-      if (!pixelAt(m, px)) continue;
-      ++pc.boundary_n;
-      if (close(px, rgbs[i], 14)) ++pc.boundary_ok;
-      const Eigen::Vector2d n = Eigen::Vector2d(-(b - a).y(), (b - a).x()).normalized();
-      for (double off : {-7.0, 7.0}) {
-        cv::Vec3b c;
-        if (!pixelAt(m + off * n, c)) continue;
-        ++pc.control_n;
-        if (close(c, rgbs[i], 14)) ++pc.control_ok;
+      const double len = (b - a).norm();
+      if (len < 1e-6) continue;
+      const Eigen::Vector2d n = Eigen::Vector2d(-(b - a).y(), (b - a).x()) / len;
+      for (double t = 2; t < len - 2; t += 4) {
+        const Eigen::Vector2d m = a + (b - a) * (t / len);
+        bool crowded = false;
+        for (size_t j = 0; j < polys.size() && !crowded; ++j) {
+          if (j == i) continue;
+          for (size_t q = 0; q < polys[j].size(); ++q)
+            if (distToSegment(m, polys[j][q], polys[j][(q + 1) % polys[j].size()]) < 5) crowded = true;
+        }
+        for (const auto& kp : kps)
+          if ((kp - m).norm() < 9) crowded = true;
+        for (const auto& [u, v] : bones)
+          if (distToSegment(m, u, v) < 4) crowded = true;
+        // A corner of this polygon within 3 px: the line's caps overlap there.
+        if (t < 3 || len - t < 3) crowded = true;
+        if (crowded) continue;
+        cv::Vec3b px;
+        if (!pixelAt(m, px)) continue;
+        ++pc.boundary_n;
+        if (close(px, rgbs[i], 14)) ++pc.boundary_ok;
+        for (double off : {-7.0, 7.0}) {
+          cv::Vec3b c;
+          if (!pixelAt(m + off * n, c)) continue;
+          ++pc.control_n;
+          if (close(c, rgbs[i], 14)) ++pc.control_ok;
+        }
       }
     }
   }
@@ -417,7 +437,7 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
     }
   }
   std::ostringstream o;
-  o << "boundary midpoints with the boundary colour: " << pc.boundary_ok << "/" << pc.boundary_n
+  o << "points on the boundaries with its colour: " << pc.boundary_ok << "/" << pc.boundary_n
     << "; 7 px off the boundary: " << pc.control_ok << "/" << pc.control_n;
   if (check_frame)
     o << "; frame pixels as the source (x brightness): " << pc.frame_ok << "/" << pc.frame_n
@@ -651,7 +671,7 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       result("ui_screenshot_init", "FAIL", "import wrote no screenshot");
     } else {
       PixelCheck pc = checkScreenshot(shot, live, live.last_drawn, frame0, true);
-      const bool ok = pc.boundary_n >= 12 && pc.boundary_ok >= 0.85 * pc.boundary_n &&
+      const bool ok = pc.boundary_n >= 40 && pc.boundary_ok >= 0.85 * pc.boundary_n &&
                       pc.control_ok <= 0.1 * pc.control_n && pc.frame_n >= 100 &&
                       pc.frame_ok >= 0.97 * pc.frame_n && pc.tint_n >= 50 &&
                       pc.tint_ok >= 0.95 * pc.tint_n;
@@ -679,7 +699,7 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       PixelCheck pc = checkScreenshot(shot, live, track_drawn, cv::Mat(), false);
       int with_template = 0;
       for (const auto& l : track_drawn["links"]) with_template += l["template"].get<bool>() ? 1 : 0;
-      const bool ok = track_drawn["phase"] == "track" && pc.boundary_n >= 12 &&
+      const bool ok = track_drawn["phase"] == "track" && pc.boundary_n >= 30 &&
                       pc.boundary_ok >= 0.85 * pc.boundary_n &&
                       pc.control_ok <= 0.1 * pc.control_n &&
                       with_template == int(model.links.size());
