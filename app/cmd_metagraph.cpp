@@ -165,7 +165,7 @@ void addMetagraphCommand(CLI::App& app, Run& run) {
       };
 
       const int P = 540, left = 80, top = 50, bottom = 70, legend_w = 470;
-      const int legend_h = 60 + 16 * static_cast<int>(sigs.size()) + 90;
+      const int legend_h = 60 + 16 * static_cast<int>(sigs.size()) + 110;
       cv::Mat img(std::max(top + P + bottom, legend_h), left + P + 20 + legend_w, CV_8UC3,
                   cv::Scalar(255, 255, 255));
       cv::Mat up;
@@ -278,6 +278,24 @@ void addMetagraphCommand(CLI::App& app, Run& run) {
       swatch(-1, {200, 200, 200}, true, y);
       text("hatched: an occlusion ambiguity in the graph", {lx + 28, y});
       y += 26;
+      // Only the relations that differ between regions are listed per region.
+      const size_t npairs = sigs.front().size();
+      std::vector<bool> varies(npairs, false);
+      for (size_t k = 0; k < npairs; ++k)
+        for (const auto& sg : sigs) varies[k] = varies[k] || sg[k] != sigs.front()[k];
+      const size_t kMaxChars = static_cast<size_t>(legend_w / 6.2) - 6;
+      auto clip = [&](std::string t) {
+        return t.size() > kMaxChars ? t.substr(0, kMaxChars - 3) + "..." : t;
+      };
+      int same = 0;
+      for (size_t k = 0; k < npairs; ++k)
+        same += !varies[k] && sigs.front()[k] != static_cast<uint8_t>(Relation::Disjoint);
+      if (same > 0) {
+        text(clip(std::to_string(same) +
+                  " non-disjoint relations hold in every region (not listed)"),
+             {lx, y}, 0.4);
+        y += 16;
+      }
       text("regions of constant occlusion graph (% of the square):", {lx, y}, 0.45);
       y += 18;
       for (int id : rank) {
@@ -289,11 +307,12 @@ void addMetagraphCommand(CLI::App& app, Run& run) {
         bool any = false;
         for (int a = 0; a < n; ++a)
           for (int b = a + 1; b < n; ++b, ++k) {
+            if (!varies[k]) continue;
             const std::string t = relationText(model, a, b, static_cast<Relation>(sigs[id][k]));
             if (!t.empty()) line << (any ? ", " : "") << t, any = true;
           }
-        if (!any) line << "all disjoint";
-        text(line.str(), {lx + 28, y}, 0.4);
+        if (!any) line << (same ? "no other relation" : "all disjoint");
+        text(clip(line.str()), {lx + 28, y}, 0.4);
         y += 16;
       }
       if (!cv::imwrite(o->out, img)) throw InputError(o->out + ": cannot write image");

@@ -86,6 +86,7 @@ Camera loadCamera(const std::string& path) {
   cv::FileNode dn = fs["distortion_coefficients"];
   if (!dn.empty()) {
     cv::Mat D = readMatrix(dn, o + "distortion_coefficients");
+    if (D.empty()) D = cv::Mat::zeros(1, 5, CV_64F);  // rows or cols 0: no coefficients (found by tests/fuzz)
     if (D.channels() != 1 || D.total() > 14)
       throw InputError(o + "distortion_coefficients: expected at most 14 numbers (OpenCV's model)");
     D.convertTo(D, CV_64F);

@@ -1,4 +1,5 @@
 // The list-priority reference pass (see pass.hpp). Plain, not fast.
+#include <algorithm>
 #include <cmath>
 
 #include "core/pass.hpp"
@@ -6,7 +7,12 @@
 namespace digiteyes {
 
 double Segmentation::confidence() const {
-  if (sum_ii <= 0 || sum_cc <= 0) return 0;
+  // Energies at rounding-noise level carry no signal (the LoG of a flat frame,
+  // templates captured from one: ~1e-10 per pixel, real texture 0.1..100), and
+  // their normalised correlation is anything in [-1, 1] (tests/test_guards.cpp).
+  constexpr double kMinEnergyPerPixel = 1e-4;  // LoG units squared
+  const double floor = kMinEnergyPerPixel * static_cast<double>(std::max<long>(modelled_pixels, 1));
+  if (sum_ii <= floor || sum_cc <= floor) return 0;
   return sum_ic / std::sqrt(sum_ii * sum_cc);
 }
 

@@ -79,8 +79,13 @@ std::vector<int> Tracker::orderFor(const HandState& s, const Eigen::VectorXd& ve
 }
 
 void Tracker::setState(const HandState& s) {
+  // A non-finite state (an IK that diverged) would make every later output
+  // NaN; joints outside their limits would start the solver outside its
+  // feasible set (tests/test_guards.cpp).
+  if (!s.allFinite()) throw InputError("tracker: the initial state is not finite");
   state_ = s;
-  last_good_ = s;
+  clampToLimits(model_, state_);
+  last_good_ = state_;
   have_prev_ = false;
   lost_ = false;
 }

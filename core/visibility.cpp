@@ -672,6 +672,7 @@ struct LinkStatic {
   std::vector<Vec2> hull;        // convex hull of the template boundary (u, v), CCW
   std::vector<Vec2> shape;       // outer approximation of the hull used per frame
   Vec2 centroid = Vec2::Zero();  // of the hull's vertices, template coordinates
+  double z = 0;                  // the template plane's offset along the link's z axis, mm
   std::vector<int> path_joints;  // joints from the root to this link, root first, inclusive
   int chain = -1;                // index into chains, -1 for links outside every chain (the root)
   int hinge_joint = -1;          // Eq. 5 applies with the parent through this joint
@@ -764,7 +765,7 @@ struct VisibilityAnalyzer::Impl {
   double sharedCameraMotion(int lca_link) const;
   // A point inside the template (camera frame), valid even when the outline is culled.
   Vec3 inside(int l) const {
-    return pose->camera_T_link[l] * Vec3(ls[l].centroid.x(), ls[l].centroid.y(), 0);
+    return pose->camera_T_link[l] * Vec3(ls[l].centroid.x(), ls[l].centroid.y(), ls[l].z);
   }
   double pairMargin(int a, int b) const;
   unsigned hingeRelation(int child);
@@ -852,6 +853,17 @@ void VisibilityAnalyzer::Impl::build() {
       if (c.normal_joint >= 0) break;
     }
   }
+  if (!cfg.plane_z_mm.empty()) {
+    if (static_cast<int>(cfg.plane_z_mm.size()) != n)
+      throw InputError("visibility config: plane_z_mm has " +
+                       std::to_string(cfg.plane_z_mm.size()) + " entries, the model '" +
+                       model.name + "' has " + std::to_string(n) + " links");
+    for (int i = 0; i < n; ++i) {
+      if (!std::isfinite(cfg.plane_z_mm[i]))
+        throw InputError("visibility config: plane_z_mm[" + std::to_string(i) + "] is not finite");
+      ls[i].z = cfg.plane_z_mm[i];
+    }
+  }
   checkHinges();
   lf.assign(n, {});
   cf.assign(chains.size(), {});
@@ -873,6 +885,8 @@ void VisibilityAnalyzer::Impl::checkHinges() {
     const Link& lb = model.links[b];
     if (lb.parent < 0 || lb.joints.empty()) continue;
     const int a = lb.parent;
+    // A template moved off its link's plane no longer contains the joint line.
+    if (ls[a].z != 0 || ls[b].z != 0) continue;
     for (size_t hk = 0; hk < lb.joints.size(); ++hk) {
       const int k = lb.joints[hk];
       std::vector<int> others;
@@ -986,7 +1000,7 @@ void VisibilityAnalyzer::Impl::beginFrame(const Camera& camera, const HandState&
     f.v.clear();
     bool behind = false;
     for (const auto& h : ls[l].shape) {
-      f.v.push_back(T * Vec3(h.x(), h.y(), 0));
+      f.v.push_back(T * Vec3(h.x(), h.y(), ls[l].z));
       behind = behind || f.v.back().z() < kZNearMm;
     }
     if (behind) {
@@ -996,7 +1010,7 @@ void VisibilityAnalyzer::Impl::beginFrame(const Camera& camera, const HandState&
       f.v = clip3;
     }
     f.n = T.linear().col(2);
-    f.origin = T.translation();
+    f.origin = T * Vec3(0, 0, ls[l].z);  // a point of the template plane
     f.visible = !f.v.empty();
     if (!f.visible) continue;
     f.centroid = Vec3::Zero();
@@ -1220,7 +1234,7 @@ unsigned VisibilityAnalyzer::Impl::chainPairBits(int c1, int c2) {
       for (int l : chains[near_c].links) pts.insert(pts.end(), lf[l].v.begin(), lf[l].v.end());
       for (int l : chains[far_c].links) line.push_back(pose->camera_T_link[l].translation());
       const int tip = chains[far_c].tip_link;
-      line.push_back(pose->camera_T_link[tip] * Vec3(0, model.links[tip].length_mm, 0));
+      line.push_back(pose->camera_T_link[tip] * Vec3(0, model.links[tip].length_mm, ls[tip].z));
       const Relation d = fig7dRule(cf[near_c].normal, pts, line);
       info.fig7d = first_near ? d : swapRelation(d);
     }
@@ -1262,7 +1276,7 @@ unsigned VisibilityAnalyzer::Impl::palmChainBits(int c) {
     bits = front ? 2u : 3u;
     if (behind) bits &= 1u;
     const int tip = chains[c].tip_link;
-    const Vec3 tp = pose->camera_T_link[tip] * Vec3(0, model.links[tip].length_mm, 0);
+    const Vec3 tp = pose->camera_T_link[tip] * Vec3(0, model.links[tip].length_mm, ls[tip].z);
     if (sg * (n0.dot(tp) - s0) < 0 && tp.z() > kZNearMm) {
       palm_hull2 = convexHull(P.w);
       info.tip_in_swept_volume = pointInConvex(palm_hull2, Vec2(tp.x() / tp.z(), tp.y() / tp.z()));

@@ -71,6 +71,11 @@ struct VisibilityConfig {
   bool kinematic_rules = true;
   // Links whose motion image lies outside the image are left out of the graph.
   bool cull_outside_image = true;
+  // Per link (or empty = 0): where the tracker puts the template plane, as an
+  // offset along the link's z axis in mm (Tracker's surface_offset moves them
+  // onto the skin). Eq. 5 and Eq. 6 need templates whose planes contain their
+  // joint lines, so pairs with a moved template use the general template test.
+  std::vector<double> plane_z_mm;
 };
 
 // --- Eq. 4 / Eq. 5: two links sharing a revolute joint -----------------------

@@ -42,8 +42,11 @@ struct TemplateRaster {
 
 // Undistorted pinhole rays (the camera's distortion is ignored: the tests use
 // cameras without it). `step` > 1 samples every step-th pixel.
+// `plane_z_mm` (optional, per link) moves each template plane along its link's z.
 inline TemplateRaster rasterTemplates(const HandModel& m, const Camera& cam, const Pose& pose,
-                                      double depth_tol_mm = 0.05, int step = 1) {
+                                      double depth_tol_mm = 0.05, int step = 1,
+                                      const std::vector<double>* plane_z_mm = nullptr) {
+  auto zOf = [&](int l) { return plane_z_mm ? (*plane_z_mm)[l] : 0.0; };
   TemplateRaster r;
   r.n = static_cast<int>(m.links.size());
   r.occludes.assign(static_cast<size_t>(r.n) * r.n, 0);
@@ -58,7 +61,7 @@ inline TemplateRaster rasterTemplates(const HandModel& m, const Camera& cam, con
     double x0 = 1e18, y0 = 1e18, x1 = -1e18, y1 = -1e18;
     bool ok = true;
     for (const auto& b : m.links[l].boundary) {
-      Eigen::Vector3d p = pose.camera_T_link[l] * Eigen::Vector3d(b.x(), b.y(), 0);
+      Eigen::Vector3d p = pose.camera_T_link[l] * Eigen::Vector3d(b.x(), b.y(), zOf(l));
       if (p.z() < 1) ok = false;
       double u = cam.fx * p.x() / p.z() + cam.cx, v = cam.fy * p.y() / p.z() + cam.cy;
       x0 = std::min(x0, u), y0 = std::min(y0, v), x1 = std::max(x1, u), y1 = std::max(y1, v);
@@ -78,7 +81,7 @@ inline TemplateRaster rasterTemplates(const HandModel& m, const Camera& cam, con
         const Eigen::Vector3d nrm = T.linear().col(2);
         const double den = nrm.dot(ray);
         if (std::abs(den) < 1e-12) continue;
-        const double t = nrm.dot(T.translation()) / den;
+        const double t = nrm.dot(T * Eigen::Vector3d(0, 0, zOf(l))) / den;
         if (t <= 0) continue;
         const Eigen::Vector3d pl = T.inverse() * (t * ray);
         if (insidePolygon(m.links[l].boundary, Eigen::Vector2d(pl.x(), pl.y())))

@@ -53,7 +53,7 @@ void compareAt(const std::string& model_file, Deformation mode, bool windows, bo
     std::vector<int> order = depthOrder(m, q);
     PassOutput ref = tr.evaluate(q, 0, true, &order);
     // Same inputs through the one-pass kernel.
-    auto warps = computeWarps(m, cam, q, mode, cfg.pass_config.ramp_px);
+    auto warps = computeWarps(m, cam, q, mode, cfg.pass_config.ramp_px, &tr.planeOffsets());
     PassInput in;
     in.image = &tr.filtered(0);
     in.roi = tr.roi(0);

@@ -221,6 +221,16 @@ TEST(LoaderMessages, CameraNumbersOutOfRange) {
             std::string::npos);
 }
 
+// A zero-size distortion matrix made reshape() throw cv::Exception: now it means no distortion.
+TEST(LoaderMessages, EmptyDistortionMatrixIsNoDistortion) {
+  TempFile f("emptyd.yaml", kCameraHead +
+                                "distortion_coefficients: !!opencv-matrix\n   rows: 8\n   cols: 0\n   dt: d\n"
+                                "   data: []\n");
+  Camera c = loadCamera(f.path.string());
+  EXPECT_FALSE(c.hasDistortion());
+  EXPECT_DOUBLE_EQ(c.fx, 554.2);
+}
+
 // nlohmann::json throws out_of_range (not parse_error) for 1e400.
 TEST(LoaderMessages, JsonNumberOverflowIsInputError) {
   std::string m = messageOf([] { parseInit("{\"state\": {\"palm_tz\": 1e400}}", "i.json"); });

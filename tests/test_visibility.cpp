@@ -704,6 +704,34 @@ TEST(DepthRender, GeneralAlgorithmAloneAlsoHolds) {
       randomPoses(loadModel(test::data("models/full-hand.yaml")), 80, 15, cfg, true).violations, 0);
 }
 
+TEST(DepthRender, TemplatePlanesMovedOntoTheSkin) {
+  // The tracker's surface_offset moves each template plane by half the link's
+  // thickness along its z axis; with the same offsets the order stays right.
+  const HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  const Camera cam = Camera::fromFov(60, 320, 240);
+  std::mt19937 rng(16);
+  VisibilityConfig cfg;
+  for (const auto& l : m.links) cfg.plane_z_mm.push_back((rng() % 2 ? 0.5 : -0.5) * l.thickness_mm);
+  VisibilityAnalyzer an(m, cfg);
+  EXPECT_FALSE(an.revoluteApplies(m.linkIndex("index_middle")));  // the joint line left the planes
+  int violations = 0, skipped = 0;
+  for (int i = 0; i < 80; ++i) {
+    HandState s = test::randomState(m, rng);
+    if (i % 2) s.camera_R_palm = Eigen::Quaterniond::UnitRandom();
+    const Pose pose = forwardKinematics(m, s);
+    const VisibilityOrder v = an.compute(cam, s, Eigen::VectorXd(), &pose);
+    const auto r = test::rasterTemplates(m, cam, pose, 0.05, 1, &cfg.plane_z_mm);
+    const auto bad = test::orderViolations(v, r, 1, &skipped);
+    EXPECT_TRUE(bad.empty()) << "pose " << i << ": " << names(m, bad);
+    violations += static_cast<int>(bad.size());
+  }
+  std::cout << "full-hand, planes on the skin: 80 random poses, " << violations
+            << " order violations, " << skipped
+            << " occluding pairs skipped as flagged ambiguous\n";
+  cfg.plane_z_mm.resize(3);
+  EXPECT_THROW(VisibilityAnalyzer(m, cfg), InputError);
+}
+
 TEST(DepthRender, AnOrderThatIgnoresTheGraphIsCaught) {
   // The check can fail: reversing a correct order on overlapping poses is seen.
   const HandModel m = loadModel(test::data("models/full-hand.yaml"));
