@@ -1,9 +1,27 @@
 // digiteyes track: the tracker headless on any source, one JSON line per frame.
+//
+// Every source goes through the app pipeline (app/pipeline.hpp), the same path
+// as `digiteyes live`: a capture thread reads the source into the ring (files:
+// blocking, every frame; cameras and synth:: latest-wins, drops counted), the
+// tracker thread sets the tracker up on the first frame, tracks each frame and
+// writes its line (with `latency_ms`, capture timestamp -> result published);
+// main only waits, and on SIGINT/SIGTERM, --max-frames or a source error runs
+// the pipeline's ordered shutdown, so the output ends with complete lines.
+#include <algorithm>
 #include <atomic>
 #include <csignal>
+#include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <iostream>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
 #include <random>
+#include <string>
+#include <vector>
+
 #include <unistd.h>
 
 #include <opencv2/imgcodecs.hpp>
@@ -11,6 +29,8 @@
 
 #include "app/commands.hpp"
 #include "app/common.hpp"
+#include "app/pipeline.hpp"
+#include "app/source_schemes.hpp"
 #include "app/tracking_options.hpp"
 #include "capture/source.hpp"
 #include "core/draw.hpp"
@@ -25,35 +45,13 @@ namespace digiteyes::app {
 namespace {
 
 struct TrackOpts {
-  std::string source, camera, model, hand, init, out, overlay_dir, templates_in, templates_out;
-  double fov = 0;
+  std::string source, camera, model, hand, init, out, overlay_dir, templates_in, templates_out, size;
+  double fov = 0, fps = 0;
   int max_frames = 0;
   bool fit_shape = false;
   bool quiet = false;
   bool loop = false;
   TrackingOptions tracking;
-};
-
-// SIGINT/SIGTERM end the run after the current frame's line, so the output
-// holds complete lines only and the summary is printed; SA_RESETHAND lets a
-// second signal kill the default way.
-std::atomic<int> g_stop_signal{0};
-void onStopSignal(int sig) { g_stop_signal.store(sig, std::memory_order_relaxed); }
-struct StopOnSignals {
-  struct sigaction old_int {}, old_term {};
-  StopOnSignals() {
-    g_stop_signal.store(0);
-    struct sigaction sa {};
-    sa.sa_handler = onStopSignal;
-    sigemptyset(&sa.sa_mask);
-    sa.sa_flags = SA_RESTART | SA_RESETHAND;
-    sigaction(SIGINT, &sa, &old_int);
-    sigaction(SIGTERM, &sa, &old_term);
-  }
-  ~StopOnSignals() {
-    sigaction(SIGINT, &old_int, nullptr);
-    sigaction(SIGTERM, &old_term, nullptr);
-  }
 };
 
 // Folder sequences made by `digiteyes synth` carry camera.yaml and truth.jsonl.
@@ -63,176 +61,377 @@ std::string siblingFile(const std::string& source, const std::string& name) {
   return "";
 }
 
-void progress(int done, int total, double fps) {
+void progress(int64_t done, int total, double fps) {
   if (!isatty(STDERR_FILENO)) return;
   const int width = 30;
-  int filled = total > 0 ? std::min(width, done * width / total) : (done / 4) % (width + 1);
-  std::fprintf(stderr, "\r[%-*s] %d%s%s  %.1f frames/s ", width, std::string(filled, '#').c_str(), done,
-               total > 0 ? "/" : "", total > 0 ? std::to_string(total).c_str() : "", fps);
+  const int filled = total > 0 ? static_cast<int>(std::min<int64_t>(width, done * width / total))
+                               : static_cast<int>((done / 4) % (width + 1));
+  std::fprintf(stderr, "\r[%-*s] %lld%s%s  %.1f frames/s ", width, std::string(filled, '#').c_str(),
+               static_cast<long long>(done), total > 0 ? "/" : "", total > 0 ? std::to_string(total).c_str() : "",
+               fps);
   std::fflush(stderr);
 }
 
-int runTrack(const TrackOpts& o) {
-  TrackerConfig cfg = o.tracking.config();
-  StopOnSignals stop_on_signals;
-  SourceOptions so;
-  auto source = openSource(o.source, so);
-  source->start();
-  Frame frame;
-  // In 100 ms slices, so a signal is noticed promptly while a live source
-  // waits; a source that gives nothing for 5 s has stalled.
-  auto readNext = [&]() {
-    for (int waited_ms = 100;; waited_ms += 100) {
-      const ReadStatus st = source->read(frame, std::chrono::milliseconds(100));
-      if (st != ReadStatus::kTimeout || g_stop_signal.load() != 0 || waited_ms >= 5000) return st;
-    }
-  };
-  auto status = readNext();
-  if (status == ReadStatus::kEnd) throw InputError(o.source + ": the source has no frames");
-  if (status == ReadStatus::kError) throw InputError(source->error());
-  if (status == ReadStatus::kTimeout) throw InputError(o.source + ": no frame within 5 s");
-  // A skipped frame's image holds no pixels of its own: never initialise on it.
-  if (frame.skipped || frame.image.empty())
-    throw InputError(o.source + ": first frame is unreadable (" + frame.note + ")");
-
-  std::string cam_path = o.camera.empty() ? siblingFile(o.source, "camera.yaml") : o.camera;
-  if (cam_path.empty() && !(o.fov > 0))
-    throw InputError("no camera: pass --camera FILE (OpenCV calibration YAML; `digiteyes calibrate` makes one) or --fov DEG");
-  Camera cam = cam_path.empty() || o.fov > 0 ? cameraFromOptions("", o.fov, frame.image.cols, frame.image.rows)
-                                             : loadCamera(cam_path);
-  HandModel model = loadModelForHand(o.model.empty() ? defaultModelPath() : o.model, o.hand);
-
-  // Initial state: --init, or the first truth line of a synthetic sequence.
-  HandState init_state;
-  std::string init_path = o.init;
-  if (init_path.empty()) {
-    std::string truth = siblingFile(o.source, "truth.jsonl");
-    if (truth.empty()) throw InputError("no initial pose: pass --init FILE (state or keypoints JSON)");
-    auto rec = readJsonLines(truth);
-    if (rec.empty()) throw InputError(truth + ": no lines");
-    std::map<std::string, double> named(rec[0].state.begin(), rec[0].state.end());
-    init_state = stateFromNamed(model, named, HandState::rest(model), truth + ":1");
-  } else {
-    IkOptions ik;
-    ik.fit_shape = o.fit_shape;
-    IkResult r = initialState(model, cam, loadInit(init_path), o.hand.empty(), ik);
-    model = r.model;
-    init_state = r.state;
-    if (!r.ok) throw InputError(init_path + ": the model could not be fitted to the keypoints");
-    if (!o.quiet && !loadInit(init_path).hasState())
-      std::cerr << "digiteyes: fitted " << (model.side == Side::Left ? "left" : "right") << " hand to "
-                << init_path << ", rms " << r.rms << (loadInit(init_path).keypoints3d.empty() ? " px" : " mm") << "\n";
-  }
-
-  o.tracking.applyOrder(cfg, model);
-  Tracker tracker(model, cam, cfg);
-  if (!o.templates_in.empty()) {
-    tracker.setState(init_state);
-    TemplateSet loaded = loadTemplates(o.templates_in);
-    checkTemplatesFit(loaded, static_cast<int>(model.links.size()), cam.width, cam.height,
-                      std::clamp(cfg.pyramid_levels, 1, 5), o.templates_in);
-    tracker.setTemplates(std::move(loaded));
-  } else {
-    tracker.initialise(frame.image, init_state);
-  }
-  if (!o.templates_out.empty()) saveTemplates(tracker.templates(), o.templates_out);
-
-  std::unique_ptr<JsonLinesWriter> writer;
-  if (!o.out.empty()) writer = std::make_unique<JsonLinesWriter>(o.out);
-  if (!o.overlay_dir.empty()) std::filesystem::create_directories(o.overlay_dir);
-  const int total = o.max_frames;
-  int count = 0, lost = 0, skipped = 0;
-  double ms_sum = 0;
-  // Tracker times for the median: a uniform sample of fixed size (exact up to
-  // kTimeSample frames), so memory stays flat on endless runs.
-  constexpr size_t kTimeSample = 1 << 16;
-  std::vector<double> ms_all;
-  int64_t timed = 0;
-  std::mt19937_64 sample_rng(1);
-  auto addTime = [&](double ms) {
-    ms_sum += ms;
-    ++timed;
-    if (ms_all.size() < kTimeSample) {
-      ms_all.push_back(ms);
+// A fixed-size uniform sample of a series (exact up to kSize values), so
+// memory stays flat on endless runs; mean over all values.
+class Sample {
+ public:
+  void add(double v) {
+    sum_ += v;
+    max_ = std::max(max_, v);
+    ++n_;
+    if (v_.size() < kSize) {
+      v_.push_back(v);
     } else {
-      const auto k = std::uniform_int_distribution<int64_t>(0, timed - 1)(sample_rng);
-      if (k < static_cast<int64_t>(kTimeSample)) ms_all[static_cast<size_t>(k)] = ms;
+      const auto k = std::uniform_int_distribution<int64_t>(0, n_ - 1)(rng_);
+      if (k < static_cast<int64_t>(kSize)) v_[static_cast<size_t>(k)] = v;
     }
-  };
-  // --loop: frame numbers and times continue across passes over the source.
-  int64_t frame_offset = 0, t_offset_ns = 0, last_index = -1, last_t_ns = 0;
-  auto t0 = std::chrono::steady_clock::now();
-  while (true) {
-    FrameRecord rec;
+  }
+  int64_t count() const { return n_; }
+  double mean() const { return n_ ? sum_ / static_cast<double>(n_) : 0; }
+  double max() const { return max_; }
+  double quantile(double q) {
+    if (v_.empty()) return 0;
+    std::sort(v_.begin(), v_.end());
+    return v_[std::min(v_.size() - 1, static_cast<size_t>(q * static_cast<double>(v_.size())))];
+  }
+
+ private:
+  static constexpr size_t kSize = 1 << 16;
+  std::vector<double> v_;
+  double sum_ = 0, max_ = 0;
+  int64_t n_ = 0;
+  std::mt19937_64 rng_{1};
+};
+
+// --loop: plays a file source again from the start at its end; frame numbers
+// and times continue across the passes. Runs on the capture thread, so a
+// failure to reopen becomes a read error, never an exception.
+class LoopingSource final : public FrameSource {
+ public:
+  using Reopen = std::function<std::unique_ptr<FrameSource>()>;
+  LoopingSource(std::unique_ptr<FrameSource> first, Reopen reopen)
+      : inner_(std::move(first)), reopen_(std::move(reopen)) {}
+  void open() override {}
+  void start() override { inner_->start(); }
+  void stop() override { inner_->stop(); }
+  ReadStatus read(Frame& out, std::chrono::milliseconds timeout) override {
+    ReadStatus st = inner_->read(out, timeout);
+    if (st == ReadStatus::kEnd && served_this_pass_ > 0) {
+      inner_->stop();
+      const int64_t period_ns = last_index_ > 0 ? last_t_ns_ / last_index_ : 33'333'333;
+      frame_offset_ += last_index_ + 1;
+      t_offset_ns_ += last_t_ns_ + period_ns;
+      served_this_pass_ = 0;
+      try {
+        inner_ = reopen_();
+        inner_->start();
+      } catch (const InputError& e) {
+        error_ = std::string("--loop: reopening failed: ") + e.what();
+        return ReadStatus::kError;
+      }
+      st = inner_->read(out, timeout);
+    }
+    if (st == ReadStatus::kError) error_ = inner_->error();
+    if (st == ReadStatus::kFrame) {
+      ++served_this_pass_;
+      last_index_ = out.index;
+      last_t_ns_ = out.t_ns;
+      out.index += frame_offset_;
+      out.sequence += static_cast<uint64_t>(frame_offset_);
+      out.t_ns += t_offset_ns_;
+    }
+    return st;
+  }
+  bool isLive() const override { return inner_->isLive(); }
+  bool monotonicTimestamps() const override { return false; }
+  std::string description() const override { return inner_->description() + ", looped"; }
+  int width() const override { return inner_->width(); }
+  int height() const override { return inner_->height(); }
+
+ private:
+  std::unique_ptr<FrameSource> inner_;
+  Reopen reopen_;
+  int64_t served_this_pass_ = 0, last_index_ = 0, last_t_ns_ = 0, frame_offset_ = 0, t_offset_ns_ = 0;
+};
+
+// One frame's outcome on the tracker thread; `have` is false for frames past
+// --max-frames (still in the ring when the stop came), which write nothing.
+struct TrackStep {
+  bool have = false;
+  FrameRecord rec;
+};
+
+// The tracker side: set up at the first frame, then one record per frame.
+// Runs on the pipeline's tracker thread only (process and sink), apart from
+// the constructor and finish(), which run on main.
+class TrackSession {
+ public:
+  TrackSession(const TrackOpts& o, bool live) : o_(o), live_(live), cfg_(o.tracking.config()) {}
+
+  // What can be decided before the source streams (the model, the camera
+  // file, the initial pose's file): errors come before a device is started.
+  void prepare(const SyntheticSequence* synth) {
+    const std::string model_path =
+        !o_.model.empty() ? o_.model : synth ? synth->modelPath() : defaultModelPath();
+    model_ = loadModelForHand(model_path, o_.hand);
+    cam_path_ = o_.camera.empty() ? siblingFile(o_.source, "camera.yaml") : o_.camera;
+    if (synth && o_.camera.empty() && !(o_.fov > 0)) synth_camera_ = synth->camera();
+    if (cam_path_.empty() && !synth_camera_ && !(o_.fov > 0))
+      throw InputError(
+          "no camera: pass --camera FILE (OpenCV calibration YAML; `digiteyes calibrate` makes one) or --fov DEG");
+    if (!cam_path_.empty() && !(o_.fov > 0)) file_camera_ = loadCamera(cam_path_);
+    if (!o_.init.empty()) {
+      init_spec_ = loadInit(o_.init);
+    } else if (synth) {
+      // A synth: source starts from its own first pose (as its folder's truth.jsonl would).
+      const auto named = stateToNamed(synth->model(), synth->frame(0).state);
+      init_named_ = std::map<std::string, double>(named.begin(), named.end());
+      init_origin_ = o_.source + " frame 0";
+    } else {
+      std::string truth = siblingFile(o_.source, "truth.jsonl");
+      if (truth.empty()) throw InputError("no initial pose: pass --init FILE (state or keypoints JSON)");
+      auto rec = readJsonLines(truth);
+      if (rec.empty()) throw InputError(truth + ": no lines");
+      init_named_ = std::map<std::string, double>(rec[0].state.begin(), rec[0].state.end());
+      init_origin_ = truth + ":1";
+    }
+    if (std::filesystem::is_directory(o_.source)) folder_files_ = listImageFolder(o_.source);
+    if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
+    if (!o_.overlay_dir.empty()) std::filesystem::create_directories(o_.overlay_dir);
+  }
+
+  // Tracker thread.
+  TrackStep process(const Frame& frame) {
+    TrackStep step;
+    if (stopping_) return step;
+    if (!tracker_) setUp(frame);
+    step.have = true;
     if (frame.skipped || frame.image.empty()) {
       // An unreadable frame: say so in its line, keep the state.
       std::cerr << "\ndigiteyes: warning: frame " << frame.index << " skipped: " << frame.note << "\n";
       TrackOutput held_out;
-      held_out.state = tracker.state();
-      rec = tracker.record(held_out, frame.index + frame_offset, (frame.t_ns + t_offset_ns) * 1e-9);
-      rec.skipped = true;
-      rec.links.clear();
-      rec.keypoints_visible.clear();
-      ++skipped;
+      held_out.state = tracker_->state();
+      step.rec = tracker_->record(held_out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+      step.rec.skipped = true;
+      step.rec.links.clear();
+      step.rec.keypoints_visible.clear();
+      ++skipped_;
+      return step;
+    }
+    if (frame.image.cols != cam_.width || frame.image.rows != cam_.height) {
+      const size_t i = static_cast<size_t>(frame.index);
+      const std::string file = i < folder_files_.size() ? " (" + folder_files_[i] + ")" : "";
+      throw InputError(o_.source + ": frame " + std::to_string(frame.index) + file + " is " +
+                       std::to_string(frame.image.cols) + "x" + std::to_string(frame.image.rows) +
+                       ", but the camera is " + std::to_string(cam_.width) + "x" + std::to_string(cam_.height) +
+                       ": every frame must have the camera's size");
+    }
+    try {
+      TrackOutput out = tracker_->track(frame.image);
+      step.rec = tracker_->record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+      tracker_ms_.add(out.timings.total_ms);
+      if (out.lost) ++lost_;
+      if (!o_.overlay_dir.empty()) writeOverlay(frame, out);
+    } catch (const InputError& e) {
+      throw InputError(o_.source + ": frame " + std::to_string(frame.index) + ": " + e.what());
+    }
+    return step;
+  }
+
+  // Tracker thread, after the result is published. Returns true when
+  // --max-frames lines are written (the caller stops the pipeline).
+  bool sink(const Snapshot<TrackStep>& s) {
+    if (!s.result.have) return false;
+    FrameRecord rec = s.result.rec;
+    rec.extra["latency_ms"] = s.latency_ms;
+    if (live_) rec.extra["dropped"] = static_cast<double>(s.drops);
+    if (writer_) writer_->write(rec);
+    latency_ms_.add(s.latency_ms);
+    ++count_;
+    if (!o_.quiet) progress(count_, o_.max_frames, static_cast<double>(count_) / std::max(elapsed(), 1e-9));
+    if (o_.max_frames > 0 && count_ >= o_.max_frames) {
+      stopping_ = true;
+      return true;
+    }
+    return false;
+  }
+
+  // Main thread, after the tracker thread has ended.
+  void flush() {
+    if (writer_) writer_->close();
+  }
+  int64_t count() const { return count_; }
+  std::string summary(const PipelineSummary& ps) {
+    char buf[512];
+    std::snprintf(buf, sizeof buf,
+                  "digiteyes: %lld frames, %d lost, %d skipped; tracker %.2f ms/frame mean, %.2f median; %.1f "
+                  "frames/s\n",
+                  static_cast<long long>(count_), lost_, skipped_, tracker_ms_.mean(), tracker_ms_.quantile(0.5),
+                  static_cast<double>(count_) / std::max(ps.wall_s, 1e-9));
+    std::string s = buf;
+    if (latency_ms_.count() > 0) {
+      std::snprintf(buf, sizeof buf,
+                    "digiteyes: latency capture->result: mean %.2f ms, median %.2f, p95 %.2f, max %.2f; "
+                    "%llu dropped by the ring (%s)\n",
+                    latency_ms_.mean(), latency_ms_.quantile(0.5), latency_ms_.quantile(0.95), latency_ms_.max(),
+                    static_cast<unsigned long long>(ps.dropped), ps.policy.c_str());
+      s += buf;
+    }
+    return s;
+  }
+
+ private:
+  double elapsed() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+  }
+
+  void setUp(const Frame& frame) {
+    // A skipped frame's image holds no pixels of its own: never initialise on it.
+    if (frame.skipped || frame.image.empty())
+      throw InputError(o_.source + ": first frame is unreadable (" + frame.note + ")");
+    if (file_camera_)
+      cam_ = *file_camera_;
+    else if (synth_camera_)
+      cam_ = *synth_camera_;
+    else
+      cam_ = cameraFromOptions("", o_.fov, frame.image.cols, frame.image.rows);  // --fov wins over a folder's file
+    HandState init_state;
+    if (init_spec_) {
+      IkOptions ik;
+      ik.fit_shape = o_.fit_shape;
+      IkResult r = initialState(model_, cam_, *init_spec_, o_.hand.empty(), ik);
+      model_ = r.model;
+      init_state = r.state;
+      if (!r.ok) throw InputError(o_.init + ": the model could not be fitted to the keypoints");
+      if (!o_.quiet && !init_spec_->hasState())
+        std::cerr << "digiteyes: fitted " << (model_.side == Side::Left ? "left" : "right") << " hand to " << o_.init
+                  << ", rms " << r.rms << (init_spec_->keypoints3d.empty() ? " px" : " mm") << "\n";
+    } else {
+      init_state = stateFromNamed(model_, init_named_, HandState::rest(model_), init_origin_);
+    }
+    o_.tracking.applyOrder(cfg_, model_);
+    tracker_ = std::make_unique<Tracker>(model_, cam_, cfg_);
+    if (!o_.templates_in.empty()) {
+      tracker_->setState(init_state);
+      TemplateSet loaded = loadTemplates(o_.templates_in);
+      checkTemplatesFit(loaded, static_cast<int>(model_.links.size()), cam_.width, cam_.height,
+                        std::clamp(cfg_.pyramid_levels, 1, 5), o_.templates_in);
+      tracker_->setTemplates(std::move(loaded));
     } else {
       try {
-        TrackOutput out = tracker.track(frame.image);
-        rec = tracker.record(out, frame.index + frame_offset, (frame.t_ns + t_offset_ns) * 1e-9);
-        addTime(out.timings.total_ms);
-        if (out.lost) ++lost;
-        if (!o.overlay_dir.empty()) {
-          cv::Mat ov = frame.image.channels() == 3 ? frame.image.clone() : cv::Mat();
-          if (ov.empty()) cv::cvtColor(frame.image, ov, cv::COLOR_GRAY2BGR);
-          char status_line[160];
-          std::snprintf(status_line, sizeof status_line, "frame %lld  %s  residual %.2f  conf %.2f  %d it  %.1f ms",
-                        (long long)frame.index, out.lost ? "LOST" : "tracking", out.residual, out.confidence,
-                        out.iterations, out.timings.total_ms);
-          drawTrackOverlay(ov, model, cam, out.state, out.order, out.lost, status_line);
-          char name[64];
-          std::snprintf(name, sizeof name, "/%06lld.png", (long long)frame.index);
-          if (!cv::imwrite(o.overlay_dir + name, ov)) throw InputError(o.overlay_dir + name + ": cannot write overlay");
-        }
+        tracker_->initialise(frame.image, init_state);
       } catch (const InputError& e) {
-        throw InputError(o.source + ": frame " + std::to_string(frame.index) + ": " + e.what());
+        throw InputError(o_.source + ": frame " + std::to_string(frame.index) + ": " + e.what());
       }
     }
-    if (writer) writer->write(rec);
-    ++count;
-    last_index = frame.index;
-    last_t_ns = frame.t_ns;
-    double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    if (!o.quiet) progress(count, total, count / std::max(el, 1e-9));
-    if (g_stop_signal.load() != 0) break;
-    if (o.max_frames > 0 && count >= o.max_frames) break;
-    status = readNext();
-    if (status == ReadStatus::kEnd && o.loop && !source->isLive()) {
-      source->stop();
-      source = openSource(o.source, so);
-      source->start();
-      const int64_t period_ns = last_index > 0 ? last_t_ns / last_index : 33'333'333;
-      frame_offset += last_index + 1;
-      t_offset_ns += last_t_ns + period_ns;
-      status = readNext();
-    }
-    if (g_stop_signal.load() != 0 && status != ReadStatus::kFrame) break;
-    if (status == ReadStatus::kEnd) break;
-    if (status == ReadStatus::kError) throw InputError(source->error());
-    if (status == ReadStatus::kTimeout) throw InputError(o.source + ": no frame for 5 s (stalled source)");
+    if (!o_.templates_out.empty()) saveTemplates(tracker_->templates(), o_.templates_out);
+    t0_ = std::chrono::steady_clock::now();
   }
-  source->stop();
-  if (writer) writer->close();
-  std::sort(ms_all.begin(), ms_all.end());
-  double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  void writeOverlay(const Frame& frame, const TrackOutput& out) {
+    cv::Mat ov = frame.image.channels() == 3 ? frame.image.clone() : cv::Mat();
+    if (ov.empty()) cv::cvtColor(frame.image, ov, cv::COLOR_GRAY2BGR);
+    char status_line[160];
+    std::snprintf(status_line, sizeof status_line, "frame %lld  %s  residual %.2f  conf %.2f  %d it  %.1f ms",
+                  static_cast<long long>(frame.index), out.lost ? "LOST" : "tracking", out.residual, out.confidence,
+                  out.iterations, out.timings.total_ms);
+    drawTrackOverlay(ov, model_, cam_, out.state, out.order, out.lost, status_line);
+    char name[64];
+    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
+    if (!cv::imwrite(o_.overlay_dir + name, ov)) throw InputError(o_.overlay_dir + name + ": cannot write overlay");
+  }
+
+  const TrackOpts& o_;
+  const bool live_;
+  TrackerConfig cfg_;
+  HandModel model_;
+  std::string cam_path_;
+  std::optional<Camera> file_camera_;
+  std::optional<Camera> synth_camera_;
+  std::optional<InitSpec> init_spec_;
+  std::map<std::string, double> init_named_;
+  std::string init_origin_;
+  std::vector<std::string> folder_files_;
+  std::unique_ptr<JsonLinesWriter> writer_;
+  // Tracker thread.
+  Camera cam_;
+  std::unique_ptr<Tracker> tracker_;
+  bool stopping_ = false;
+  int64_t count_ = 0;
+  int lost_ = 0, skipped_ = 0;
+  Sample tracker_ms_, latency_ms_;
+  std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
+};
+
+// The progress bar is on the terminal: a message must start on a new line.
+bool progressShown(const TrackOpts& o) { return !o.quiet && isatty(STDERR_FILENO); }
+
+int runTrack(const TrackOpts& o) {
+  SourceOptions so;
+  if (!o.size.empty()) {
+    int w = 0, h = 0;
+    char tail = 0;
+    if (std::sscanf(o.size.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 1 || h < 1 || w > 65536 || h > 65536)
+      throw InputError("--size: expected WIDTHxHEIGHT in pixels, e.g. 640x480, got '" + o.size + "'");
+    so.width = w;
+    so.height = h;
+  }
+  if (o.fps < 0) throw InputError("--fps: expected a positive rate");
+  so.fps = o.fps;
+  const std::string data_dir = dataPath("");
+  const auto synth = synthSequenceFor(o.source, so, data_dir);
+  std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
+  const bool live = source->isLive();
+  if (o.loop && !live)
+    source = std::make_unique<LoopingSource>(std::move(source),
+                                             [uri = o.source, so, data_dir] { return openAppSource(uri, so, data_dir); });
+
+  TrackSession session(o, live);
+  session.prepare(synth.get());
+
+  PipelineConfig pc;
+  pc.handle_signals = true;    // SIGINT/SIGTERM: ordered shutdown, complete lines, summary
+  pc.snapshot_image = false;   // no view: the sink needs the result only
+  std::atomic<bool> told{false};
+  std::mutex err_mutex;
+  pc.on_source_error = [&](const std::string& e) {
+    // At once, not after the frame the tracker is on (device removal: the bound is a second).
+    std::lock_guard<std::mutex> lock(err_mutex);
+    std::cerr << (progressShown(o) ? "\n" : "") << "digiteyes: error: " << e << std::endl;
+    told.store(true);
+  };
+  Pipeline<TrackStep>* self = nullptr;
+  Pipeline<TrackStep> pipeline(
+      std::move(source), pc, [&session](const Frame& f) { return session.process(f); },
+      [&session, &self](const Snapshot<TrackStep>& s) {
+        if (session.sink(s) && self) self->stop();
+      },
+      [&session] { session.flush(); });
+  self = &pipeline;
+  pipeline.start();  // throws InputError when the device cannot stream
+  PipelineSummary summary = pipeline.wait();  // rethrows a tracker-thread failure (bad frame, disk full)
+
+  if (session.count() == 0 && summary.error.empty() && summary.signal == 0)
+    throw InputError(o.source + ": the source has no frames");
+  if (!summary.error.empty() && !told.load()) {
+    std::lock_guard<std::mutex> lock(err_mutex);
+    std::cerr << (progressShown(o) ? "\n" : "") << "digiteyes: error: " << summary.error << "\n";
+  }
   if (!o.quiet) {
-    if (isatty(STDERR_FILENO)) std::fprintf(stderr, "\n");
-    std::fprintf(stderr, "digiteyes: %d frames, %d lost, %d skipped; tracker %.2f ms/frame mean, %.2f median; %.1f frames/s\n",
-                 count, lost, skipped, timed ? ms_sum / static_cast<double>(timed) : 0,
-                 ms_all.empty() ? 0 : ms_all[ms_all.size() / 2], count / std::max(el, 1e-9));
+    if (isatty(STDERR_FILENO) && summary.error.empty()) std::fprintf(stderr, "\n");
+    std::cerr << session.summary(summary);
   }
-  if (const int sig = g_stop_signal.load()) {
+  if (!summary.error.empty()) {
+    std::fprintf(stderr, "digiteyes: %s ended after %lld frames; every frame up to there is in the output\n",
+                 o.source.c_str(), static_cast<long long>(session.count()));
+    return 2;
+  }
+  if (const int sig = summary.signal) {
     // Said even with --quiet: the run did not reach the end of the source.
-    std::fprintf(stderr, "digiteyes: interrupted by %s after %d frames; every frame up to there is in the output\n",
-                 sig == SIGINT ? "SIGINT" : sig == SIGTERM ? "SIGTERM" : "a signal", count);
+    std::fprintf(stderr, "digiteyes: interrupted by %s after %lld frames; every frame up to there is in the output\n",
+                 sig == SIGINT ? "SIGINT" : sig == SIGTERM ? "SIGTERM" : "a signal",
+                 static_cast<long long>(session.count()));
     return 128 + sig;
   }
   return 0;
@@ -250,9 +449,11 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_option("--hand", o->hand, "left or right (default: as fitted, or as in the model)");
   c->add_option("--init", o->init, "Initial pose JSON: state, keypoints3d or keypoints2d (default: the folder's truth.jsonl frame 0)");
   c->add_flag("--fit-shape", o->fit_shape, "With keypoints3d: fit the link lengths too");
-  c->add_option("--out", o->out, "JSON lines output, one per frame");
+  c->add_option("--out", o->out, "JSON lines output, one per frame (with latency_ms: capture -> result)");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the segmentation, templates and skeleton");
   c->add_option("--max-frames", o->max_frames, "Stop after N frames");
+  c->add_option("--size", o->size, "Cameras and synth:: capture size WIDTHxHEIGHT (default: 640x480 when offered)");
+  c->add_option("--fps", o->fps, "Cameras: requested frame rate; synth:: its rate; folders: timestamps (default 30)");
   c->add_option("--templates-in", o->templates_in, "Load templates instead of capturing them from the first frame");
   c->add_option("--templates-out", o->templates_out, "Save the captured templates");
   c->add_flag("--quiet", o->quiet, "No progress or summary on stderr");

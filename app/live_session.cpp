@@ -243,8 +243,9 @@ LiveResult LiveSession::resultFor(const TrackOutput* out) const {
     r.tracker_ms = out->timings.total_ms;
     Camera pinhole = camera_;
     pinhole.k1 = pinhole.k2 = pinhole.p1 = pinhole.p2 = pinhole.k3 = 0;
+    // The outlines where the tracker has its template planes (on the skin).
     r.warps = computeWarps(*model_, pinhole, out->state, cfg_.tracker->deformation,
-                           cfg_.tracker->pass_config.ramp_px);
+                           cfg_.tracker->pass_config.ramp_px, tracker_ ? &tracker_->planeOffsets() : nullptr);
   }
   return r;
 }

@@ -16,10 +16,10 @@
 // tracker thread has ended); process() and sink() on the tracker thread;
 // commands() is thread-safe.
 //
-// This header does not include core/tracker.hpp: core's CaptureConfig (template
-// capture) and capture's CaptureConfig (the capture thread) share a name, so
-// one translation unit cannot see both the tracker and the pipeline. The
-// session's .cpp holds the tracker; live_view.cpp holds the pipeline.
+// This header does not include core/tracker.hpp (forward declarations keep it
+// light): the session's .cpp holds the tracker; live_view.cpp holds the
+// pipeline. (The capture thread's settings are CaptureThreadConfig, distinct
+// from core's template CaptureConfig, so one file may include both.)
 #pragma once
 
 #include <chrono>

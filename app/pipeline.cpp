@@ -105,6 +105,15 @@ void PipelineBase::trackerLoop() {
       ring_->pop();
       break;
     }
+    if (ring_->policy() == RingPolicy::kLatestWins && capture_->finished() && !capture_->error().empty()) {
+      // The device failed: the frames still waiting predate the failure, and
+      // latest-wins frames may be dropped. Skipping them ends the run now
+      // instead of up to `capacity` tracker frames later (seconds on a slow
+      // machine). A blocking ring keeps its promise: every frame processed.
+      ++discarded_;
+      ring_->pop();
+      continue;
+    }
     try {
       step_(*cf);
     } catch (...) {
@@ -132,8 +141,20 @@ PipelineSummary PipelineBase::wait() {
   // Until the stream ends by itself, stop() is called, or a signal arrives
   // (polled: a signal handler cannot notify a condition variable).
   {
+    bool told = false;
     std::unique_lock<std::mutex> lock(done_mutex_);
-    while (!done()) done_cv_.wait_for(lock, std::chrono::milliseconds(20));
+    while (!done()) {
+      done_cv_.wait_for(lock, std::chrono::milliseconds(20));
+      if (!told && config_.on_source_error && capture_->finished()) {
+        told = true;
+        const std::string e = capture_->error();
+        if (!e.empty()) {
+          lock.unlock();
+          config_.on_source_error(e);
+          lock.lock();
+        }
+      }
+    }
   }
   s.signal = signals_installed_ ? g_signal.load() : 0;
   s.interrupted = !tracker_done_.load(std::memory_order_acquire) || s.signal != 0;
@@ -167,6 +188,7 @@ PipelineSummary PipelineBase::wait() {
   s.skipped = cs.skipped;
   s.dropped = cs.drops;
   s.processed = processed_;
+  s.discarded = discarded_;
   s.error = capture_->error();
   if (!latencies_ms_.empty()) {
     std::vector<float> v = latencies_ms_;
@@ -193,6 +215,10 @@ std::string PipelineSummary::text() const {
   o << buf;
   if (wall_s > 0) {
     std::snprintf(buf, sizeof buf, " (%.1f fps processed)", static_cast<double>(processed) / wall_s);
+    o << buf;
+  }
+  if (discarded > 0) {
+    std::snprintf(buf, sizeof buf, ", %lld skipped after the source failed", static_cast<long long>(discarded));
     o << buf;
   }
   o << "\n";

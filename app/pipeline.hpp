@@ -32,7 +32,9 @@
 //                       publishes the end-of-stream marker (on end of file, a
 //                       device error or stall it has done so already);
 //   2. drain          - the tracker thread processes what is still in the ring,
-//                       up to that marker, and publishes each result;
+//                       up to that marker, and publishes each result (after a
+//                       source error a latest-wins ring's frames are skipped
+//                       instead: they predate the failure, the run ends now);
 //   3. tracker stop   - the tracker thread ends and is joined;
 //   4. sinks flush    - `flush` is called once; no sink call comes after it.
 // SIGINT/SIGTERM (with handle_signals) and stop() start step 1; a second signal
@@ -67,9 +69,13 @@ namespace digiteyes::app {
 struct PipelineConfig {
   std::size_t ring_capacity = 0;     // frames that may wait; 0 = 2 for live sources, 4 for files
   std::optional<RingPolicy> policy;  // default: latest-wins for live sources, blocking for files
-  CaptureConfig capture;             // poll interval, stall timeout
+  CaptureThreadConfig capture;       // poll interval, stall timeout
   bool handle_signals = true;        // SIGINT/SIGTERM start the ordered shutdown
   bool snapshot_image = true;        // snapshots carry their own copy of the frame image (for the view)
+  // Called once, on the thread in wait(), as soon as the capture thread has
+  // ended with a source error (device vanished, stall): before the tracker
+  // thread has finished the frame in hand, so the error can be told at once.
+  std::function<void(const std::string&)> on_source_error;
 };
 
 // What the tracker thread publishes for one frame; immutable once published.
@@ -94,6 +100,7 @@ struct PipelineSummary {
   int64_t processed = 0;     // frames the tracker thread processed
   int64_t skipped = 0;       // captured frames the source could not decode
   uint64_t dropped = 0;      // frames the ring dropped (latest-wins)
+  int64_t discarded = 0;     // latest-wins: frames still waiting when the source failed, not processed
   LatencySummary latency;
   double wall_s = 0;         // start() to the end of wait()
   bool interrupted = false;  // ended by SIGINT/SIGTERM or stop()
@@ -146,6 +153,7 @@ class PipelineBase {
 
   // Tracker-thread data, read by wait() after the join.
   int64_t processed_ = 0;
+  int64_t discarded_ = 0;
   std::vector<float> latencies_ms_;
   std::exception_ptr failure_;
 };

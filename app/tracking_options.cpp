@@ -11,6 +11,8 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--pyramid", pyramid, "Pyramid levels, coarse to fine (1 = none)")->capture_default_str();
   c.add_option("--deformation", deformation, "affine (the report's) or perspective")->capture_default_str();
   c.add_option("--pass", pass, "reference (list-priority) or onepass (scan-line)")->capture_default_str();
+  c.add_option("--threads", threads, "Threads of the one-pass kernel's row bands (results do not depend on it)")
+      ->capture_default_str();
   c.add_flag("--no-boundary", no_boundary, "Drop the occlusion-boundary term (ablation)");
   c.add_flag("--no-windows", no_windows, "No window functions: every template fully visible (ablation)");
   c.add_option("--huber", huber, "Huber threshold on residuals, LoG units (0 = plain SSD)");
@@ -20,7 +22,13 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_flag("--background", background, "Capture a background template from the first frame");
   c.add_flag("--no-views", no_views, "One template view per link (no views captured while tracking)");
   c.add_option("--prior", prior, "Temporal prior weight (fraction of the image curvature; 0 = off)")->capture_default_str();
+  c.add_option("--coupling", coupling,
+               "Weight of the model's joint couplings (e.g. DIP ~ 2/3 PIP; 0 = off)")->capture_default_str();
   c.add_option("--order", order, "Visibility order: kinematic or depth")->capture_default_str();
+  c.add_option("--ambiguity", ambiguity,
+               "Occlusion ambiguities (kinematic order): error (evaluate both orders, keep the lower error) or "
+               "graph (the graph's tie-break)")
+      ->capture_default_str();
 }
 
 TrackerConfig TrackingOptions::config() const {
@@ -36,6 +44,8 @@ TrackerConfig TrackingOptions::config() const {
   if (pass == "reference") cfg.pass = PassKind::Reference;
   else if (pass == "onepass") cfg.pass = PassKind::OnePass;
   else throw InputError("--pass: expected reference or onepass, got '" + pass + "'");
+  if (threads < 1 || threads > 64) throw InputError("--threads: expected 1..64");
+  cfg.threads = threads;
   cfg.pass_config.boundary_term = !no_boundary;
   cfg.pass_config.windows = !no_windows;
   if (huber < 0) throw InputError("--huber: must be >= 0");
@@ -50,14 +60,22 @@ TrackerConfig TrackingOptions::config() const {
   cfg.template_views = !no_views;
   if (prior < 0 || prior > 10) throw InputError("--prior: expected 0..10");
   cfg.temporal_prior = prior;
+  if (!(coupling >= 0 && coupling <= 100)) throw InputError("--coupling: expected 0..100");
+  cfg.coupling_prior = coupling;
   if (order != "kinematic" && order != "depth") throw InputError("--order: expected kinematic or depth");
+  if (ambiguity != "error" && ambiguity != "graph")
+    throw InputError("--ambiguity: expected error or graph, got '" + ambiguity + "'");
+  cfg.resolve_ambiguities = ambiguity == "error";
   return cfg;
 }
 
 void TrackingOptions::applyOrder(TrackerConfig& cfg, const HandModel& model) const {
   // kinematic: the visibility order derived from the kinematics (core/visibility);
   // depth: link template centres sorted by depth (the simple order).
-  if (order == "kinematic") cfg.order_fn = makeVisibilityOrderFn(model);
+  // The tracker builds the kinematic order itself at initialise(), with its
+  // template plane offsets (TrackerConfig::order).
+  (void)model;
+  cfg.order = order == "depth" ? OrderKind::Depth : OrderKind::Kinematic;
 }
 
 }  // namespace digiteyes::app

@@ -16,6 +16,7 @@ struct TrackingOptions {
   int pyramid = 1;
   std::string deformation = "perspective";
   std::string pass = "onepass";
+  int threads = 1;  // one-pass kernel row bands (TrackerConfig::threads)
   bool no_boundary = false;
   bool no_windows = false;
   double huber = 0;
@@ -24,8 +25,10 @@ struct TrackingOptions {
   double gd_step = 0.5;
   bool background = false;
   std::string order = "kinematic";
+  std::string ambiguity = "error";
   bool no_views = false;
   double prior = 0.02;
+  double coupling = 1.0;
 
   void add(CLI::App& c);
   TrackerConfig config() const;  // throws InputError on bad values

@@ -6,7 +6,7 @@
 
 namespace digiteyes {
 
-CaptureThread::CaptureThread(std::unique_ptr<FrameSource> source, FrameRing& ring, CaptureConfig config)
+CaptureThread::CaptureThread(std::unique_ptr<FrameSource> source, FrameRing& ring, CaptureThreadConfig config)
     : source_(std::move(source)), ring_(ring), config_(config) {}
 
 CaptureThread::~CaptureThread() { stop(); }

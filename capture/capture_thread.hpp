@@ -1,6 +1,7 @@
 // The capture thread: owns one FrameSource and is the ring's only producer.
-// Threads: start/stop/finished/error/stats are called from the owning thread
-// (app's pipeline); the loop runs on the thread this object starts.
+// Threads: start/stop are called from the owning thread (app's pipeline);
+// finished/error/stats are safe from any thread (the pipeline's tracker thread
+// asks too); the loop runs on the thread this object starts.
 //
 // The loop reads into the ring's producer slot in place (no copy, no
 // allocation once buffers have their size), stamps the arrival time and
@@ -38,7 +39,7 @@ inline int64_t steadyNowNs() {
       .count();
 }
 
-struct CaptureConfig {
+struct CaptureThreadConfig {
   std::chrono::milliseconds poll{100};  // longest wait inside the source; bounds stop() latency
   double stall_timeout_s = 5;           // live: no frame for this long ends the stream with an error
 };
@@ -51,7 +52,7 @@ struct CaptureStats {
 
 class CaptureThread {
  public:
-  CaptureThread(std::unique_ptr<FrameSource> source, FrameRing& ring, CaptureConfig config);
+  CaptureThread(std::unique_ptr<FrameSource> source, FrameRing& ring, CaptureThreadConfig config);
   ~CaptureThread();
   CaptureThread(const CaptureThread&) = delete;
   CaptureThread& operator=(const CaptureThread&) = delete;
@@ -76,7 +77,7 @@ class CaptureThread {
 
   std::unique_ptr<FrameSource> source_;
   FrameRing& ring_;
-  CaptureConfig config_;
+  CaptureThreadConfig config_;
   std::thread thread_;
   std::atomic<bool> stop_requested_{false};
   std::atomic<bool> finished_{false};

@@ -263,6 +263,27 @@ HandModel parseModel(const std::string& text, const std::string& origin) {
     }
     m.links.push_back(std::move(l));
   }
+  cv::FileNode cs = fs["couplings"];
+  if (!cs.empty()) {
+    if (!cs.isSeq()) throw InputError(o + "couplings: expected a list");
+    for (int k = 0; k < static_cast<int>(cs.size()); ++k) {
+      const std::string w = o + "couplings[" + std::to_string(k) + "]";
+      if (!cs[k].isMap()) throw InputError(w + ": expected a mapping {joint, follows, ratio, sigma_deg}");
+      JointCoupling c;
+      const std::string a = readString(cs[k]["joint"], w + ".joint");
+      const std::string b = readString(cs[k]["follows"], w + ".follows");
+      c.joint = m.jointIndex(a);
+      c.follows = m.jointIndex(b);
+      if (c.joint < 0) throw InputError(w + ".joint: no joint named '" + a + "' in the model");
+      if (c.follows < 0) throw InputError(w + ".follows: no joint named '" + b + "' in the model");
+      if (c.joint == c.follows) throw InputError(w + ": a joint cannot follow itself");
+      c.ratio = readNumber(cs[k]["ratio"], w + ".ratio");
+      if (!(std::abs(c.ratio) <= 10)) throw InputError(w + ".ratio: expected a number in -10..10");
+      c.sigma_rad = readNumber(cs[k]["sigma_deg"], w + ".sigma_deg") * kDeg;
+      if (!(c.sigma_rad > 0 && c.sigma_rad < 10)) throw InputError(w + ".sigma_deg: expected a positive angle");
+      m.couplings.push_back(c);
+    }
+  }
   return m;
 }
 

@@ -45,6 +45,15 @@ struct Link {
   std::vector<Keypoint> keypoints;
 };
 
+// A soft anatomical coupling between two joints (the tracker's prior): the
+// angle of `joint` stays near `ratio` times the angle of `follows`, within about
+// `sigma_rad` (e.g. a finger's DIP flexes with its PIP, DIP ~ 2/3 PIP).
+struct JointCoupling {
+  int joint = -1, follows = -1;  // indices into HandModel::joints
+  double ratio = 0;
+  double sigma_rad = 0;
+};
+
 class HandModel {
  public:
   std::string name;
@@ -54,6 +63,7 @@ class HandModel {
   bool palm_translation_free = true;
   std::vector<Link> links;         // parents come before children
   std::vector<Joint> joints;       // in DOF order
+  std::vector<JointCoupling> couplings;  // optional (couplings: in the file)
   // Default palm pose (camera frame) used when an init does not give one.
   Eigen::Quaterniond default_camera_R_palm = Eigen::Quaterniond::Identity();
   Eigen::Vector3d default_camera_t_palm_mm{0, 0, 400};

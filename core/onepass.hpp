@@ -11,9 +11,12 @@
 // (perspective) and Phi_i fixed per link and pass, restricted to the DOFs of
 // the link's own chain. Pixels add psi psi^T into a small per-link moment
 // matrix (cross-link blocks only where windows overlap on edges), and H, b are
-// assembled once at the end. Row bands run on several threads with per-band
-// accumulators merged in band order, so results do not depend on the thread
-// count. It must equal referencePass (pass.hpp); tests hold the two equal.
+// assembled once at the end. The per-pixel psi are buffered per link in small
+// float blocks (structure of arrays) and summed block-wise with 4-wide SIMD
+// into double moments, so float rounding stays bounded by the block size.
+// Row bands run on a persistent pool of threads with per-band accumulators
+// merged in band order, so results do not depend on the thread count. It must
+// equal referencePass (pass.hpp); tests/test_onepass.cpp holds the two equal.
 #pragma once
 
 #include <memory>
@@ -32,6 +35,16 @@ class OnePassKernel {
   // Same contract as referencePass. Falls back to it for a link polygon that
   // is not convex.
   PassOutput run(const PassInput& in, const PassConfig& cfg, bool want_jacobian);
+
+  // Residual-only mode: E and the pixel count over the same composited pixels
+  // as run(), nothing else (no Jacobian, no segmentation): the floor of a
+  // pass, and all a line search needs.
+  struct Residual {
+    double E = 0;
+    long pixels = 0;
+  };
+  Residual residual(const PassInput& in, const PassConfig& cfg);
+
   int threads() const;
 
  private:

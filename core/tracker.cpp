@@ -1,5 +1,6 @@
 #include "core/tracker.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -73,9 +74,70 @@ Tracker::Tracker(HandModel model, Camera camera, TrackerConfig cfg)
   state_ = HandState::rest(model_);
 }
 
+Tracker::~Tracker() = default;
+Tracker::Tracker(Tracker&&) noexcept = default;
+Tracker& Tracker::operator=(Tracker&&) noexcept = default;
+
 std::vector<int> Tracker::orderFor(const HandState& s, const Eigen::VectorXd& velocity) const {
   if (cfg_.order_fn) return cfg_.order_fn(model_, pinhole_, s, velocity);
+  if (vis_) {
+    const VisibilityOrder* prev = vis_->current().order.empty() ? nullptr : &vis_->current();
+    return vis_->analyzer().compute(pinhole_, s, velocity, nullptr, prev).order;
+  }
   return depthOrder(model_, s);
+}
+
+std::vector<int> Tracker::frameOrder(const HandState& start, const Eigen::VectorXd& velocity, TrackOutput& out) {
+  if (!vis_) {
+    std::vector<int> order = orderFor(start, velocity);
+    if (!prev_order_.empty() && order != prev_order_) {
+      std::string e = "visibility order changed:";
+      for (int j : order) e += " " + model_.links[j].name;
+      out.events.push_back(e);
+    }
+    return order;
+  }
+  const VisibilityOrder& vo = vis_->update(pinhole_, start, velocity);
+  std::vector<int> order = vo.order;
+  if (cfg_.resolve_ambiguities && !vo.ambiguities.empty()) {
+    // The ambiguity policy (TrackerConfig): both outcomes of each overlapping
+    // ambiguous pair evaluated at the prediction; the lower error wins.
+    std::vector<OcclusionAmbiguity> amb;
+    for (const auto& a : vo.ambiguities)
+      if (a.overlap_px >= cfg_.ambiguity_min_overlap_px) amb.push_back(a);
+    std::sort(amb.begin(), amb.end(), [](const auto& x, const auto& y) { return x.overlap_px > y.overlap_px; });
+    if (static_cast<int>(amb.size()) > cfg_.max_ambiguity_trials) amb.resize(cfg_.max_ambiguity_trials);
+    if (!amb.empty()) {
+      auto warps = computeWarps(model_, level_cams_[0], start, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
+      auto energy = [&](const std::vector<int>& o) {
+        const double e = passEnergy(passInput(warps, 0, o, start));
+        out.passes++;
+        return e;
+      };
+      double best = energy(order);
+      int chosen = -1;
+      std::vector<int> best_order = order;
+      for (size_t k = 0; k < amb.size(); ++k) {
+        auto alt = alternativeOrder(vo, amb[k].a, amb[k].b);
+        if (!alt || *alt == order) continue;
+        const double e = energy(*alt);
+        if (std::isfinite(e) && e < best * (1 - 1e-6)) best = e, best_order = *alt, chosen = static_cast<int>(k);
+      }
+      if (chosen >= 0) {
+        const auto& a = amb[chosen];
+        const auto pos = [&](int l) { return std::find(best_order.begin(), best_order.end(), l) - best_order.begin(); };
+        const bool a_first = pos(a.a) < pos(a.b);
+        out.events.push_back("ambiguity " + model_.links[a.a].name + "~" + model_.links[a.b].name +
+                             " resolved by the lower error: " + model_.links[a_first ? a.a : a.b].name +
+                             " in front");
+        vis_->choose(best_order);
+        order = best_order;
+      }
+    }
+  }
+  const auto& ev = vis_->lastEvent();
+  if (!ev.description.empty()) out.events.push_back(ev.description);
+  return order;
 }
 
 void Tracker::setState(const HandState& s) {
@@ -88,6 +150,7 @@ void Tracker::setState(const HandState& s) {
   last_good_ = state_;
   have_prev_ = false;
   lost_ = false;
+  if (vis_) vis_->reset();
 }
 
 void Tracker::filterFrame(const cv::Mat& image, const HandState& around) {
@@ -136,6 +199,12 @@ void Tracker::initialise(const cv::Mat& image, const HandState& state) {
       plane_z_[j] = side * cfg_.surface_offset * 0.5 * model_.links[j].thickness_mm;
     }
   }
+  vis_.reset();
+  if (!cfg_.order_fn && cfg_.order == OrderKind::Kinematic) {
+    VisibilityConfig vc;
+    vc.plane_z_mm = plane_z_;
+    vis_ = std::make_unique<VisibilitySequence>(model_, vc);
+  }
   // Capture over the whole image so that every texel sees real filtered pixels.
   const int saved_margin = cfg_.roi_margin_px;
   cfg_.roi_margin_px = std::max(saved_margin, 64);
@@ -146,7 +215,9 @@ void Tracker::initialise(const cv::Mat& image, const HandState& state) {
   templates_.image_width = camera_.width;
   templates_.image_height = camera_.height;
   templates_.levels.resize(pyr_.size());
-  const std::vector<int> order = orderFor(state, Eigen::VectorXd::Zero(model_.numDofs()));
+  const std::vector<int> order =
+      vis_ ? vis_->update(pinhole_, state, Eigen::VectorXd::Zero(model_.numDofs())).order
+           : orderFor(state, Eigen::VectorXd::Zero(model_.numDofs()));
   for (size_t l = 0; l < pyr_.size(); ++l) {
     captureLevel(model_, level_cams_[l], state, cfg_.deformation, log_[l], order, cfg_.pass_config.ramp_px,
                  cfg_.capture, templates_.levels[l], nullptr, &plane_z_);
@@ -183,6 +254,14 @@ PassOutput Tracker::runPass(const PassInput& in, bool jacobian) const {
   return referencePass(in, cfg_.pass_config, jacobian);
 }
 
+double Tracker::passEnergy(const PassInput& in) const {
+  if (cfg_.pass == PassKind::OnePass) {
+    if (!onepass_) onepass_ = std::make_unique<OnePassKernel>(cfg_.threads);
+    return onepass_->residual(in, cfg_.pass_config).E;
+  }
+  return referencePass(in, cfg_.pass_config, false).ne.E;
+}
+
 void Tracker::prepare(const cv::Mat& image, const HandState& around) { filterFrame(image, around); }
 
 PassOutput Tracker::evaluate(const HandState& s, int level, bool jacobian,
@@ -198,9 +277,16 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
   const int jo = model_.jointOffset();
   double lambda = cfg_.lm_lambda;
   Eigen::VectorXd prior_w;  // fixed per level so energies stay comparable
+  std::vector<double> coupling_w(model_.couplings.size(), 0.0);
+  auto couplingResidual = [&](const HandState& st, size_t c) {
+    const JointCoupling& jc = model_.couplings[c];
+    return st.joints_rad[jc.joint] - jc.ratio * st.joints_rad[jc.follows];
+  };
   auto priorEnergy = [&](const HandState& st) {
     Eigen::VectorXd d = stateDifference(model_, prior_state_, st);
-    return 0.5 * (prior_w.array() * d.array().square()).sum();
+    double e = 0.5 * (prior_w.array() * d.array().square()).sum();
+    for (size_t c = 0; c < coupling_w.size(); ++c) e += 0.5 * coupling_w[c] * std::pow(couplingResidual(st, c), 2);
+    return e;
   };
   for (int it = 0; it < iterations; ++it) {
     auto t0 = Clock::now();
@@ -226,12 +312,26 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
       if (model_.palm_translation_free) prior_w.segment<3>(model_.translationOffset()).setConstant(cfg_.temporal_prior * classMean(model_.translationOffset(), 3));
       const int nj = static_cast<int>(model_.joints.size());
       prior_w.segment(jo, nj).setConstant(cfg_.temporal_prior * classMean(jo, nj));
+      for (size_t c = 0; c < coupling_w.size(); ++c)
+        coupling_w[c] = cfg_.coupling_prior * classMean(jo, nj) * std::pow(0.1 / model_.couplings[c].sigma_rad, 2);
     }
     const double E_now = po.ne.E + priorEnergy(s);
     {
       Eigen::VectorXd d = stateDifference(model_, prior_state_, s);
       H.diagonal() += prior_w;
       b += (prior_w.array() * d.array()).matrix();
+      for (size_t c = 0; c < coupling_w.size(); ++c) {
+        const JointCoupling& jc = model_.couplings[c];
+        const int a = jo + jc.joint, f = jo + jc.follows;
+        const double r = couplingResidual(s, c), w = coupling_w[c];
+        // r = q_a - ratio q_f: gradient w r (1, -ratio), curvature w (1, -ratio)(1, -ratio)^T.
+        b[a] += w * r;
+        b[f] -= w * jc.ratio * r;
+        H(a, a) += w;
+        H(f, f) += w * jc.ratio * jc.ratio;
+        H(a, f) -= w * jc.ratio;
+        H(f, a) -= w * jc.ratio;
+      }
     }
     // Joint limits: a joint at a limit that the gradient pushes further out is
     // held (active set); the step of the others is then clamped by applyUpdate.
@@ -282,10 +382,10 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
         HandState trial = applyUpdate(model_, s, d);
         auto t2 = Clock::now();
         auto tw = computeWarps(model_, level_cams_[level], trial, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-        PassOutput pt = runPass(passInput(tw, level, order, trial), false);
+        const double E_trial = passEnergy(passInput(tw, level, order, trial));
         out.passes++;
         out.timings.pass_ms += msSince(t2);
-        if (pt.ne.E + priorEnergy(trial) < E_now) {
+        if (E_trial + priorEnergy(trial) < E_now) {
           next = trial;
           accepted = true;
           lambda = std::max(lambda / 3, 1e-6);
@@ -320,13 +420,8 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   filterFrame(image, start);
   out.timings.filter_ms = msSince(t0);
   t0 = Clock::now();
-  out.order = orderFor(start, velocity);
+  out.order = frameOrder(start, velocity, out);
   out.timings.order_ms = msSince(t0);
-  if (!prev_order_.empty() && out.order != prev_order_) {
-    std::string e = "visibility order changed:";
-    for (int j : out.order) e += " " + model_.links[j].name;
-    out.events.push_back(e);
-  }
   prev_order_ = out.order;
 
   prior_state_ = start;
@@ -356,6 +451,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     out.lost = true;
     state_ = last_good_;
     have_prev_ = false;
+    if (vis_) vis_->reset();  // the tie-breaks of a lost track mean nothing
   } else {
     if (lost_) out.events.push_back("regained");
     if (cfg_.template_views) maybeAddViews(s, out);

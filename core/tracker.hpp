@@ -25,12 +25,15 @@
 #include "core/record.hpp"
 #include "core/state.hpp"
 #include "core/templates.hpp"
+#include "core/visibility.hpp"
 #include "core/warp.hpp"
 
 namespace digiteyes {
 
 enum class Optimizer { GradientDescent, GaussNewton, LevenbergMarquardt };
 enum class PassKind { Reference, OnePass };
+
+enum class OrderKind { Kinematic, Depth };
 
 struct TrackerConfig {
   Optimizer optimizer = Optimizer::LevenbergMarquardt;
@@ -45,6 +48,10 @@ struct TrackerConfig {
   // curvature. Keeps DOFs the image barely sees (hidden links) where the
   // motion model puts them instead of letting them wander.
   double temporal_prior = 0.02;
+  // The model's joint couplings (HandModel::couplings): residual
+  // (q_joint - ratio q_follows) / sigma, weighted by this fraction of the joints'
+  // mean image curvature times (0.1 rad)^2; 0 = off.
+  double coupling_prior = 1.0;
   // Template planes on the skin the camera sees: each link's plane is moved
   // along its z axis by this fraction of half its thickness, toward the camera
   // at initialisation (0 = planes through the bone axes, as in the report).
@@ -72,8 +79,19 @@ struct TrackerConfig {
   double lost_confidence = 0.25;
   double lost_visible_fraction = 0.15;
   double regain_confidence = 0.35;
-  // Per-frame visibility order; default: the simple depth order of link
-  // template centres. (Set by the visibility module.)
+  // Per-frame visibility order (method.md §6). Kinematic: the occlusion graph
+  // of core/visibility, built at initialise() with the template planes where
+  // the tracker put them; Depth: link template centres sorted by depth (the
+  // simple order). A set order_fn overrides both (tests, experiments).
+  OrderKind order = OrderKind::Kinematic;
+  // Ambiguity policy (kinematic order): for the occlusion ambiguities whose
+  // outlines overlap by at least ambiguity_min_overlap_px (level 0 pixels),
+  // most overlapping first, up to max_ambiguity_trials, the alternative order
+  // is evaluated at the predicted state and the order with the lower error is
+  // kept (VisibilitySequence::choose) and used for the frame.
+  bool resolve_ambiguities = true;
+  int max_ambiguity_trials = 3;
+  double ambiguity_min_overlap_px = 4;
   std::function<std::vector<int>(const HandModel&, const Camera&, const HandState&,
                                  const Eigen::VectorXd& velocity)>
       order_fn;
@@ -100,6 +118,9 @@ struct TrackOutput {
 class Tracker {
  public:
   Tracker(HandModel model, Camera camera, TrackerConfig cfg);
+  ~Tracker();
+  Tracker(Tracker&&) noexcept;
+  Tracker& operator=(Tracker&&) noexcept;
 
   // Sets the state and captures templates from `image` at it.
   void initialise(const cv::Mat& image, const HandState& state);
@@ -126,16 +147,22 @@ class Tracker {
   void prepare(const cv::Mat& image, const HandState& around);
   PassOutput evaluate(const HandState& state, int level, bool jacobian,
                       const std::vector<int>* order = nullptr) const;
+  // The order at `s` (tie-breaks from the last tracked frame; does not advance
+  // the frame sequence).
   std::vector<int> orderFor(const HandState& s, const Eigen::VectorXd& velocity) const;
+  // The kinematic visibility sequence (null for the depth order or an order_fn).
+  const VisibilitySequence* visibility() const { return vis_.get(); }
   const cv::Mat& filtered(int level) const { return log_[level]; }
   cv::Rect roi(int level) const { return roi_[level]; }
 
  private:
   void filterFrame(const cv::Mat& image, const HandState& around);
+  std::vector<int> frameOrder(const HandState& start, const Eigen::VectorXd& velocity, TrackOutput& out);
   void maybeAddViews(const HandState& s, const TrackOutput& out);
   PassInput passInput(const std::vector<LinkWarp>& warps, int level, const std::vector<int>& order,
                       const HandState& s) const;
   PassOutput runPass(const PassInput& in, bool jacobian) const;
+  double passEnergy(const PassInput& in) const;  // E alone (the kernel's residual-only mode)
   HandState solveLevel(int level, HandState s, int iterations, const std::vector<int>& order,
                        TrackOutput& out);
 
@@ -156,6 +183,7 @@ class Tracker {
   std::vector<cv::Rect> roi_;
   std::vector<Camera> level_cams_;
   mutable std::unique_ptr<OnePassKernel> onepass_;
+  mutable std::unique_ptr<VisibilitySequence> vis_;
 };
 
 // The simple visibility order of the core tracker: links by the depth of

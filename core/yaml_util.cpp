@@ -6,6 +6,8 @@
 #include <regex>
 #include <sstream>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 #include "core/error.hpp"
 
@@ -24,9 +26,17 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
   // Found by tests/fuzz (inputs kept in tests/fuzz/regressions/model): after
   // the first document ends, OpenCV's top-level loop spins forever on a line
   // starting with '-', and each nested '[' or '{' is one recursion.
+  // tests/fuzz/regressions/templates: so is each block level, and OpenCV
+  // opens one per '-' entry and per ':' on a line ("- - - x", "-----",
+  // "a: b: c: 1", "a:a:a:1"); 40000 of them overflowed the stack. Block
+  // depth is counted from the indentation: a line's depth is that of the
+  // nearest less-indented line above it plus its own entries and colons
+  // (an overestimate: "{a: 1, b: 2}" counts 2).
   constexpr int kMaxFlowDepth = 64;
+  constexpr int kMaxBlockDepth = 64;
   bool content = false, flow_root_open = false, flow_root_closed = false;
   int depth = 0, line_no = 0;
+  std::vector<std::pair<size_t, int>> blocks;  // (indent, block depth after the line), indents increasing
   size_t start = 0;
   while (start <= text.size()) {
     size_t end = text.find('\n', start);
@@ -49,6 +59,11 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
     if (flow_root_closed) throw at("text after the top-level collection");
     if (!content) flow_root_open = line[0] == '{' || line[0] == '[';
     content = true;
+    const bool block_line = depth == 0;  // not inside a flow collection continued from above
+    int opened = 0;                      // block levels this line opens
+    const auto blank = [&](size_t i) {
+      return i >= line.size() || line[i] == ' ' || line[i] == '\t' || line[i] == '\r';
+    };
     char quote = 0;
     for (size_t i = first; i < line.size(); ++i) {
       const char c = line[i];
@@ -58,14 +73,27 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
         quote = c;
       } else if (c == '#' && (i == 0 || line[i - 1] == ' ' || line[i - 1] == '\t')) {
         break;
+      } else if (flow_root_closed && !blank(i)) {
+        throw at("text after the top-level collection");
+      } else if (c == '-' && (i == first || blank(i - 1) || line[i - 1] == '-') &&
+                 (blank(i + 1) || line[i + 1] == '-')) {
+        // A block sequence entry (not the sign of a number); counted inside
+        // flow brackets too, since a '{' or '[' within a plain scalar
+        // ("x{---") opens nothing for OpenCV.
+        ++opened;
+      } else if (c == ':') {
+        ++opened;  // a key: OpenCV takes "a:b:c:" as three nested keys
       } else if (c == '[' || c == '{') {
         if (++depth > kMaxFlowDepth) throw at("collections nested more than 64 levels deep");
       } else if ((c == ']' || c == '}') && depth > 0) {
         if (--depth == 0 && flow_root_open) flow_root_closed = true;
-      } else if (flow_root_closed && c != ' ' && c != '\t' && c != '\r') {
-        throw at("text after the top-level collection");
       }
     }
+    if (block_line)
+      while (!blocks.empty() && blocks.back().first >= first) blocks.pop_back();
+    const int line_depth = (blocks.empty() ? 0 : blocks.back().second) + opened;
+    if (line_depth > kMaxBlockDepth) throw at("collections nested more than 64 levels deep");
+    if (block_line) blocks.emplace_back(first, line_depth);
   }
 }
 

@@ -17,7 +17,8 @@ cv::FileStorage openYamlText(const std::string& text, const std::string& origin)
 // Rejects (InputError "<origin>: line N: ...") the shapes of text that make
 // OpenCV 4.6's YAML parser hang or overflow its stack instead of failing: a
 // second document or "..." end marker, a top level not starting at column 0,
-// flow collections nested deeper than 64. openYamlText calls it; loaders that
+// collections nested deeper than 64 (flow, or block levels: "- " entries and
+// keys, counted over the indentation). openYamlText calls it; loaders that
 // open FileStorage themselves call it on the text first.
 void checkYamlShape(const std::string& text, const std::string& origin);
 cv::FileStorage openYamlFile(const std::string& path);

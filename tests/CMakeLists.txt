@@ -41,7 +41,7 @@ add_executable(test_ring test_ring.cpp)
 target_include_directories(test_ring PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(test_ring PRIVATE opencv_core Threads::Threads GTest::gtest_main)
 digiteyes_warnings(test_ring)
-gtest_discover_tests(test_ring DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+gtest_discover_tests(test_ring DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 LABELS test_ring)
 # The same test under the thread sanitizer (the tsan preset's build-tsan).
 add_test(NAME test_ring_tsan COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tsan_ring.sh ${PROJECT_SOURCE_DIR})
 set_tests_properties(test_ring_tsan PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)
@@ -62,6 +62,7 @@ if(DIGITEYES_BUILD_BENCH)
     digiteyes_warnings(${name})
   endfunction()
   digiteyes_bench(bench_visibility bench_visibility.cpp)
+  digiteyes_bench(bench_pass bench_pass.cpp)
 endif()
 # Real drivers (vivid, vimc) in a QEMU guest: one boot runs every check
 # (tests/vm/run_vm_checks.sh); each check is its own ctest test that reads the
@@ -73,7 +74,7 @@ set(DIGITEYES_VM_RESULTS "${CMAKE_BINARY_DIR}/vm-results")
 add_test(NAME vm_boot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vm/run_vm_checks.sh boot
   $<TARGET_FILE:capture_probe> $<TARGET_FILE:digiteyes> ${DIGITEYES_VM_RESULTS})
 set_tests_properties(vm_boot PROPERTIES FIXTURES_SETUP vm TIMEOUT 900 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
-foreach(check v4l2_yuyv_60 v4l2_mjpeg_fallback devices_lists_vivid libcamera_vimc_30 pipeline_vivid_100
+foreach(check v4l2_yuyv_60 v4l2_mjpeg_fallback devices_lists_vivid libcamera_vimc_30 pipeline_vivid_100 track_vivid_100
     error_no_device error_not_capture error_unsupported_size device_removed)
   add_test(NAME vm_${check} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/vm/run_vm_checks.sh result ${check}
     ${DIGITEYES_VM_RESULTS})

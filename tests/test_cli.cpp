@@ -87,3 +87,9 @@ TEST(Cli, BadInputExitsNonZeroNamingTheProblem) {
   expectError(poseCmd(cam + " --init " + badjson), {"bad.json", "not valid JSON"});
   expectError(bin() + " pose --image /no/img.png --out /tmp/x.png", {"/no/img.png", "cannot read image"});
 }
+
+TEST(Cli, TrackThreadsOutOfRangeExitsNonZero) {
+  // --threads goes to the one-pass kernel's row bands (TrackerConfig::threads).
+  expectError(bin() + " track --source synth:full-hand --threads 0", {"--threads", "1..64"});
+  expectError(bin() + " track --source synth:full-hand --threads 65", {"--threads", "1..64"});
+}

@@ -25,6 +25,7 @@
 #include <thread>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 #include "app/pipeline.hpp"
@@ -146,6 +147,77 @@ TEST(Faults, FolderWithCorruptTruncatedAndEmptyFrames) {
     }
   }
   EXPECT_NE(log.find("3 skipped"), std::string::npos) << log;
+}
+
+// A frame of another size in the middle of a folder (an image from another
+// camera): the run stops with a message naming the frame, its file and both
+// sizes; the lines before it are complete.
+TEST(Faults, FolderFrameOfTheWrongSize) {
+  TempDir dir;
+  const fs::path seq = copySequence(dir.path / "seq");
+  const auto frames = framesOf(seq);
+  cv::Mat small;
+  cv::resize(cv::imread(frames[6].string()), small, cv::Size(300, 200));
+  ASSERT_TRUE(cv::imwrite(frames[6].string(), small));
+  const fs::path out = dir.path / "out.jsonl";
+  std::string log;
+  EXPECT_EQ(test::run(track(seq, out.string()), &log), 2) << log;
+  EXPECT_NE(log.find("digiteyes: error: " + seq.string() + ": frame 6 (" + frames[6].string() +
+                     ") is 300x200, but the camera is 320x240"),
+            std::string::npos)
+      << log;
+  auto recs = strictLines(out);
+  EXPECT_EQ(recs.size(), 6u) << log;
+}
+
+// Every source runs through the pipeline: each line carries latency_ms
+// (capture timestamp -> result published) and the summary gives its spread;
+// --max-frames writes exactly that many lines although the blocking ring
+// holds more frames when the stop comes; --loop numbers on across passes.
+TEST(Faults, TrackLinesCarryLatencyMaxFramesAndLoop) {
+  TempDir dir;
+  const fs::path out = dir.path / "out.jsonl";
+  std::string log;
+  ASSERT_EQ(test::run(track(sequence(), out.string(), "--max-frames 5"), &log), 0) << log;
+  EXPECT_EQ(strictLines(out).size(), 5u) << log;
+  EXPECT_NE(log.find("digiteyes: 5 frames"), std::string::npos) << log;
+  EXPECT_NE(log.find("latency capture->result: mean"), std::string::npos) << log;
+  EXPECT_NE(log.find("(blocking, capacity 4)"), std::string::npos) << log;
+  std::istringstream lines(readAll(out));
+  int with_latency = 0;
+  for (std::string l; std::getline(lines, l);) {
+    const auto at = l.find("\"latency_ms\":");
+    ASSERT_NE(at, std::string::npos) << l.substr(0, 200);
+    EXPECT_GE(std::stod(l.substr(at + 13)), 0.0);
+    ++with_latency;
+  }
+  EXPECT_EQ(with_latency, 5);
+
+  ASSERT_EQ(test::run(track(sequence(), out.string(), "--loop --max-frames " + std::to_string(2 * kFrames + 3)), &log), 0)
+      << log;
+  auto recs = strictLines(out);  // consecutive frame numbers through the restarts
+  ASSERT_EQ(recs.size(), static_cast<size_t>(2 * kFrames + 3)) << log;
+  EXPECT_EQ(recs.back().frame, 2 * kFrames + 2);
+  EXPECT_GT(recs[kFrames].t, recs[kFrames - 1].t);
+}
+
+// synth: (the renderer, live at its rate) through `track`: its own camera and
+// first pose; lines in order with latency and the ring's drop count.
+TEST(Faults, TrackSynthSource) {
+  TempDir dir;
+  const fs::path out = dir.path / "out.jsonl";
+  std::string log;
+  ASSERT_EQ(test::run(test::bin() + " track --source synth:seed-curl --pyramid 2 --max-frames 6 --out " + out.string(),
+                      &log),
+            0)
+      << log;
+  auto recs = strictLines(out, false);  // latest-wins: frames may be dropped
+  ASSERT_GE(recs.size(), 1u) << log;
+  EXPECT_LE(recs.size(), 6u) << log;
+  EXPECT_NE(readAll(out).find("\"dropped\":"), std::string::npos);
+  EXPECT_NE(log.find("(latest-wins, capacity 2)"), std::string::npos) << log;
+  for (const auto& r : recs)
+    for (const auto& [n, v] : r.state) EXPECT_TRUE(std::isfinite(v)) << n;
 }
 
 // The first frame cannot be read: there is nothing to initialise on, so the

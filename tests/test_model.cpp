@@ -120,3 +120,33 @@ TEST(Model, StateWithUnknownDofIsRejected) {
         << e.what();
   }
 }
+
+TEST(Model, CouplingsParseAndBadOnesAreNamed) {
+  HandModel full = loadModel(test::data("models/full-hand.yaml"));
+  ASSERT_EQ(full.couplings.size(), 4u);
+  EXPECT_EQ(full.joints[full.couplings[0].joint].name, "index_dip");
+  EXPECT_EQ(full.joints[full.couplings[0].follows].name, "index_pip");
+  EXPECT_NEAR(full.couplings[0].ratio, 0.67, 1e-12);
+  EXPECT_NEAR(full.couplings[0].sigma_rad, 15 * M_PI / 180, 1e-12);
+  EXPECT_EQ(full.mirrored().couplings.size(), 4u);
+  const std::string two = kGood + std::string(R"(
+  - name: f2
+    parent: f1
+    anchor: [0, 40, 0]
+    joints:
+      - {name: f2_pip, axis: [1, 0, 0], min_deg: 0, max_deg: 90}
+    length: 30
+    width: [16, 14]
+couplings:
+  - {joint: f2_pip, follows: f1_mcp, ratio: 0.5, sigma_deg: 10}
+)");
+  EXPECT_EQ(parseModel(two, "m.yaml").couplings.size(), 1u);
+  std::string e = parseError(replace(two, "joint: f2_pip,", "joint: f9,"));
+  EXPECT_NE(e.find("m.yaml: couplings[0].joint: no joint named 'f9'"), std::string::npos) << e;
+  e = parseError(replace(two, "follows: f1_mcp", "follows: f2_pip"));
+  EXPECT_NE(e.find("cannot follow itself"), std::string::npos) << e;
+  e = parseError(replace(two, "sigma_deg: 10", "sigma_deg: -1"));
+  EXPECT_NE(e.find("couplings[0].sigma_deg: expected a positive angle"), std::string::npos) << e;
+  e = parseError(replace(two, ", ratio: 0.5", ""));
+  EXPECT_NE(e.find("couplings[0].ratio"), std::string::npos) << e;
+}

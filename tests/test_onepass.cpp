@@ -1,7 +1,8 @@
 // The one-pass scan-line kernel equals the list-priority reference: H, b, E
 // and the segmentation, on many random poses of both models and both
 // deformations, including poses where templates overlap and boundary terms
-// fire; and the result does not depend on the thread count.
+// fire; the residual-only mode gives the same E; and the result does not
+// depend on the thread count.
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
@@ -80,6 +81,10 @@ void compareAt(const std::string& model_file, Deformation mode, bool windows, bo
       }
       PassOutput e_only = k.run(in, cfg.pass_config, false);
       EXPECT_NEAR(e_only.ne.E, ref.ne.E, 1e-6 * ref.ne.E);
+      // Residual-only mode: the same E over the same pixels.
+      const OnePassKernel::Residual res = k.residual(in, cfg.pass_config);
+      EXPECT_NEAR(res.E, ref.ne.E, 1e-6 * ref.ne.E);
+      EXPECT_EQ(res.pixels, ref.ne.pixels);
       if (threads == 1) {
         counts.poses++;
         if (overlap > 50) counts.with_overlap++;
@@ -89,6 +94,8 @@ void compareAt(const std::string& model_file, Deformation mode, bool windows, bo
     PassOutput a = k1.run(in, cfg.pass_config, true), b = k2.run(in, cfg.pass_config, true);
     EXPECT_EQ(a.ne.E, b.ne.E);  // bitwise: bands merged in a fixed order
     EXPECT_TRUE(a.ne.H == b.ne.H);
+    EXPECT_TRUE(a.ne.b == b.ne.b);
+    EXPECT_EQ(k1.residual(in, cfg.pass_config).E, k2.residual(in, cfg.pass_config).E);
   }
 }
 

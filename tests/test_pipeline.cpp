@@ -230,6 +230,81 @@ TEST(Pipeline, SourceErrorInSummary) {
   EXPECT_NE(s.text().find("error: v4l2:/dev/video3"), std::string::npos);
 }
 
+// A camera that fails while the tracker is busy with a slow frame (a device
+// unplugged under load): the error is told at once (on_source_error, before the
+// frame in hand is done), and the frames still in the latest-wins ring are
+// skipped, so the run ends about one tracker frame after the failure instead of
+// `capacity` more.
+class FailsFastSource final : public FrameSource {
+ public:
+  std::atomic<int64_t> failed_at_ns{0};
+  void open() override {}
+  ReadStatus read(Frame& f, std::chrono::milliseconds) override {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (n_ == 6) {
+      error_ = "v4l2:/dev/video7: device vanished (No such device) after 6 frames";
+      failed_at_ns.store(steadyNowNs());
+      return ReadStatus::kError;
+    }
+    f.image.create(4, 4, CV_8UC3);
+    f.index = n_++;
+    f.t_ns = steadyNowNs();
+    return ReadStatus::kFrame;
+  }
+  bool isLive() const override { return true; }
+  bool monotonicTimestamps() const override { return true; }
+  std::string description() const override { return "v4l2:/dev/video7"; }
+
+ private:
+  int n_ = 0;
+};
+
+TEST(Pipeline, LiveSourceErrorToldAtOnceAndQueuedFramesSkipped) {
+  constexpr auto kTrackerFrame = std::chrono::milliseconds(600);
+  auto src = std::make_unique<FailsFastSource>();
+  FailsFastSource* source = src.get();
+  PipelineConfig pc;
+  pc.handle_signals = false;
+  std::atomic<bool> busy{false};
+  std::atomic<int64_t> told_at_ns{0};
+  std::atomic<bool> told_while_busy{false};
+  std::string told;
+  pc.on_source_error = [&](const std::string& e) {
+    told = e;
+    told_at_ns.store(steadyNowNs());
+    told_while_busy.store(busy.load());
+  };
+  int sunk = 0;
+  Pipeline<int> p(
+      std::move(src), pc,
+      [&](const Frame&) {
+        busy.store(true);
+        std::this_thread::sleep_for(kTrackerFrame);
+        busy.store(false);
+        return 0;
+      },
+      [&](const Snapshot<int>&) { ++sunk; });
+  p.start();
+  PipelineSummary s = p.wait();
+  const int64_t ended_ns = steadyNowNs();
+  EXPECT_NE(told.find("v4l2:/dev/video7: device vanished"), std::string::npos) << told;
+  ASSERT_GT(source->failed_at_ns.load(), 0);
+  const double told_ms = static_cast<double>(told_at_ns.load() - source->failed_at_ns.load()) * 1e-6;
+  const double end_ms = static_cast<double>(ended_ns - source->failed_at_ns.load()) * 1e-6;
+  EXPECT_LT(told_ms, 300) << "the error waited for the tracker";
+  EXPECT_TRUE(told_while_busy.load()) << "told only after the frame in hand was done";
+  // Frame 0 takes 600 ms; frames 1-5 and the end marker arrive meanwhile, and
+  // the ring (latest-wins, capacity 2) keeps frame 5 and the marker. Tracking
+  // frame 5 would end the run ~1.1 s after the failure instead of ~0.5 s.
+  EXPECT_LT(end_ms, static_cast<double>(kTrackerFrame.count()) + 300) << s.text();
+  EXPECT_EQ(s.processed, 1) << s.text();
+  EXPECT_EQ(sunk, 1);
+  EXPECT_GE(s.discarded, 1) << s.text();
+  EXPECT_EQ(s.processed + s.discarded + static_cast<int64_t>(s.dropped), s.captured) << s.text();
+  EXPECT_NE(s.text().find("skipped after the source failed"), std::string::npos) << s.text();
+  EXPECT_NE(s.error.find("/dev/video7"), std::string::npos);
+}
+
 // synth:<scenario> is a live source at the scenario's rate that ends after its
 // last frame; frames are the renderer's, in order (latest-wins may drop some).
 TEST(Pipeline, SynthSourceIsLiveAndEnds) {

@@ -195,6 +195,37 @@ TEST(LoaderMessages, YamlShapesThatHangOrOverflowOpenCvAreRejected) {
   EXPECT_NO_THROW(loadCamera(test::data("camera-640x480.yaml")));
 }
 
+// ... and recursed once per block level, which it opens for every '-' entry
+// and every ':' on a line (tests/fuzz/regressions/templates: 41 KB lines of
+// dashes): the stack overflowed at a few 10^4. Levels add up over the
+// indentation; 64 are allowed.
+TEST(LoaderMessages, DeepBlockNestingIsRejected) {
+  Watchdog dog(std::chrono::seconds(30));
+  const auto repeat = [](const std::string& s, int n) {
+    std::string out;
+    for (int i = 0; i < n; ++i) out += s;
+    return out;
+  };
+  const std::string deep = "m.yaml: line 2: collections nested more than 64 levels deep";
+  EXPECT_EQ(messageOf([&] { parseModel("a:\n   " + std::string(40000, '-') + "\n", "m.yaml"); }), deep);
+  EXPECT_EQ(messageOf([&] { parseModel("a:\n  " + repeat("- ", 40000) + "x\n", "m.yaml"); }), deep);
+  EXPECT_EQ(messageOf([&] { parseModel("a:\n " + repeat("b: ", 40000) + "1\n", "m.yaml"); }), deep);
+  EXPECT_EQ(messageOf([&] { parseModel("a:\n " + repeat("b:", 40000) + "1\n", "m.yaml"); }), deep);
+  // A '{' inside a plain scalar opens nothing: the dashes after it still count.
+  EXPECT_EQ(messageOf([&] { parseModel("a:\n   x{" + std::string(40000, '-') + "\n", "m.yaml"); }), deep);
+  // 13 lines of 5 keys each, each line indented one more: 65 levels by line 13.
+  std::string stairs = "a:\n";
+  for (int i = 1; i <= 13; ++i) stairs += std::string(i, ' ') + repeat("k: ", 5) + "\n";
+  EXPECT_EQ(messageOf([&] { checkYamlShape(stairs, "s.yaml"); }),
+            "s.yaml: line 14: collections nested more than 64 levels deep");
+  // 64 levels by indentation pass; numbers with signs and dashes inside values are no levels.
+  std::string ok;
+  for (int i = 0; i < 63; ++i) ok += std::string(i, ' ') + "k" + std::to_string(i) + ":\n";
+  ok += std::string(63, ' ') + "v: [-1, -2e-3, " + repeat("-4, ", 100) + "5]\n";
+  ok += "name: a-b-c " + repeat("x-y ", 100) + "\n";
+  EXPECT_NO_THROW(checkYamlShape(ok, "ok.yaml"));
+}
+
 // OpenCV allocated rows x cols before looking at the data: 80 GB for a typo.
 TEST(LoaderMessages, MatrixHeaderIsCheckedBeforeAllocating) {
   TempFile f("huge.yaml",

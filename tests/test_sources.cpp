@@ -275,7 +275,7 @@ class SilentSource final : public FrameSource {
 
 TEST(CaptureThread, StallEndsWithClearError) {
   FrameRing ring(2, RingPolicy::kLatestWins);
-  CaptureConfig cc;
+  CaptureThreadConfig cc;
   cc.poll = std::chrono::milliseconds(20);
   cc.stall_timeout_s = 0.3;
   CaptureThread cap(std::make_unique<SilentSource>(), ring, cc);

@@ -202,3 +202,13 @@ links:
     keypoints:
       - {name: pinky_dip, at: [0, 0, 0]}
       - {name: pinky_tip, at: [0, 18, 0]}
+
+# Soft anatomical couplings (the tracker's prior, --coupling): a finger's DIP
+# flexes with its PIP (DIP ~ 2/3 PIP in natural motion; few people can flex the
+# DIP alone). sigma_deg is how far the DIP may stray before the prior costs as
+# much as the image's evidence for 0.1 rad.
+couplings:
+  - {joint: index_dip, follows: index_pip, ratio: 0.67, sigma_deg: 15}
+  - {joint: middle_dip, follows: middle_pip, ratio: 0.67, sigma_deg: 15}
+  - {joint: ring_dip, follows: ring_pip, ratio: 0.67, sigma_deg: 15}
+  - {joint: pinky_dip, follows: pinky_pip, ratio: 0.67, sigma_deg: 15}

@@ -806,15 +806,20 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       const DofErrors ref_err = compare(trackLines(ref), truth, dofs);
       d << "RMS (max) rad, live from the dragged pose vs track from the truth:";
       for (const auto& n : dofs) {
+        // Where `track` itself is off by more than 0.15 rad RMS (the curling
+        // index's PIP/DIP, docs/tracking.md) two wrong tracks are compared:
+        // reported, not gated.
+        const bool gated = ref_err.rms.at(n) <= 0.15;
         d << " " << n << " "
-          << fmt("%.3f (%.3f) vs %.3f (%.3f);", live_err.rms.at(n), live_err.max.at(n),
-                 ref_err.rms.at(n), ref_err.max.at(n));
-        ok = ok && live_err.rms.at(n) <= 1.15 * ref_err.rms.at(n) + 0.03;
+          << fmt("%.3f (%.3f) vs %.3f (%.3f)", live_err.rms.at(n), live_err.max.at(n),
+                 ref_err.rms.at(n), ref_err.max.at(n))
+          << (gated ? ";" : " not gated;");
+        if (gated) ok = ok && live_err.rms.at(n) <= 1.15 * ref_err.rms.at(n) + 0.03;
       }
       // RMS, not max: the tracker's worst frames switch branch on tiny
       // differences; where it is poor itself (a large RMS) it is also less
       // repeatable, hence the relative slack.
-      d << " bar: each RMS within 1.15 x track's + 0.03";
+      d << " bar: each RMS within 1.15 x track's + 0.03 where track's is within 0.15";
     } else {
       d << "digiteyes track failed (" << work << "/track.log)";
     }

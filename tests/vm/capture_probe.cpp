@@ -73,7 +73,7 @@ Outcome runCapture(const CaptureCheck& c) {
   FrameRing ring(2, src->isLive() ? RingPolicy::kLatestWins : RingPolicy::kBlocking, [&](CapturedFrame& s) {
     if (w > 0) s.frame.image.create(h, w, CV_8UC3);
   });
-  CaptureThread capture(std::move(src), ring, CaptureConfig{});
+  CaptureThread capture(std::move(src), ring, CaptureThreadConfig{});
   try {
     capture.start();
   } catch (const InputError& e) {

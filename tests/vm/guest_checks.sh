@@ -6,6 +6,7 @@
 # run_vm_checks.sh, which turns them into ctest results. Exit 0 = all passed.
 #
 # usage: guest_checks.sh CAPTURE_PROBE DIGITEYES [vimc|novimc]
+HERE=$(cd "$(dirname "$0")" && pwd)
 PROBE=$1
 DIGITEYES=$2
 VIMC=${3:-vimc}
@@ -75,48 +76,76 @@ else
   result devices_lists_vivid FAIL "vivid, YUYV, 640x480 or the output node missing from the listing"
 fi
 
+# `digiteyes track` output checked line by line (tests/vm/check_jsonl.py; the
+# probe's reader when the host has no python3): check FILE MIN [EXACT].
+check_jsonl() {
+  if [ -x /usr/bin/python3 ]; then /usr/bin/python3 "$HERE/check_jsonl.py" "$@"
+  else "$PROBE" --check-jsonl "$1" --min-lines "$2"; fi
+}
+# The tracker needs a starting pose on vivid's test pattern: the rest pose
+# 400 mm in front of a 60 degree camera (tracking quality does not matter here,
+# the pipeline does). The 9-DOF model at 320x180 (vivid offers it): under TCG
+# the full hand at 640x480 takes over 3 s a frame, this ~0.3 s.
+echo '{"state": {"palm_tz": 400}}' > /tmp/vivid_init.json
+TRACK_ARGS="--fov 60 --init /tmp/vivid_init.json --model $HERE/../../data/models/two-finger.yaml --size 320x180 --pyramid 2"
+
+# 9. `digiteyes track` on vivid: the whole pipeline (capture thread, ring,
+#    tracker thread with the real tracker, JSON-lines writer) for 100 frames.
+step "digiteyes track (100 frames)"
+if run track_vivid_100 "$DIGITEYES" track --source "v4l2:$CAP" $TRACK_ARGS --max-frames 100 --out /tmp/track.jsonl; then
+  if check_jsonl /tmp/track.jsonl 100 100 > /tmp/track_check.log 2>&1; then
+    result track_vivid_100 PASS "$(cat /tmp/track_check.log); $(line track_vivid_100 'latency capture->result' | sed 's/^digiteyes: //')"
+  else
+    result track_vivid_100 FAIL "output: $(cat /tmp/track_check.log)"
+  fi
+else
+  result track_vivid_100 FAIL "exit status $rc: $(line track_vivid_100 'error')"
+fi
+
 step "device removal"
-# 9. Last, as it takes vivid away: the device removed mid-stream. rmmod is
-#    refused while a node is open (the open file holds the module), so the
-#    device is unbound from its driver through sysfs, as a USB unplug does;
-#    then the module is unloaded. The run must end within a second with a
-#    message naming the device, its output complete up to there.
+# 10. Last, as it takes vivid away: the device removed mid-stream under
+#    `digiteyes track` (the real tracker, so the tracker thread is busy when it
+#    happens). rmmod is refused while a node is open (the open file holds the
+#    module), so the device is unbound from its driver through sysfs, as a USB
+#    unplug does; then the module is unloaded. Within a second of the unbind
+#    the run must say so with a message naming the device, and its output be
+#    complete up to there. Each stderr line is stamped with /proc/uptime as it
+#    arrives (stderr is unbuffered), so the time is measured from outside.
 VIVID_DEV=$(basename "$(readlink -f "/sys/class/video4linux/$(basename "$CAP")/device")")
-"$PROBE" --source "v4l2:$CAP" --fps 25 --pipeline --frames 0 --out /tmp/removed.jsonl --ready-file /tmp/removed.ready \
-  --ready-after 20 --timeout 120 > /tmp/device_removed.log 2>&1 &
+stamp() { while IFS= read -r l; do read -r u _ < /proc/uptime; echo "$u $l"; done; }
+rm -f /tmp/removed.jsonl
+( "$DIGITEYES" track --source "v4l2:$CAP" $TRACK_ARGS --out /tmp/removed.jsonl 2>&1; echo "@@EXIT $?" ) \
+  | stamp > /tmp/device_removed.log &
 pid=$!
 i=0
-while [ ! -e /tmp/removed.ready ] && [ $i -lt 150 ]; do sleep 0.2; i=$((i + 1)); done
-t0=$(date +%s%N); u0=$(uptime_s)
+while [ "$(cat /tmp/removed.jsonl 2>/dev/null | wc -l)" -lt 20 ] && [ $i -lt 600 ]; do sleep 0.2; i=$((i + 1)); done
+u0=$(uptime_s)
 echo "$VIVID_DEV" > /sys/bus/platform/drivers/vivid/unbind
 u1=$(uptime_s)
 wait $pid
-rc=$?
-t1=$(date +%s%N); u2=$(uptime_s)
-exit_ms=$(( (t1 - t0) / 1000000 ))
 sed "s/^/[device_removed] /" /tmp/device_removed.log
-# The message is printed when the pipeline has ended; its clock (monotonic)
-# is /proc/uptime's here, so compare the two.
-t_end=$(sed -n 's/^pipeline ended at monotonic \([0-9.]*\) s$/\1/p' /tmp/device_removed.log)
-ms=$(awk -v a="$u0" -v b="${t_end:-1e9}" 'BEGIN { printf "%d", (b - a) * 1000 }')
-echo "[device_removed] unbind of $VIVID_DEV at $u0 s (write returned at $u1 s), error reported at ${t_end:-?} s" \
-  "($ms ms), process exit $rc at $u2 s ($exit_ms ms)"
+rc=$(sed -n 's/^[0-9.]* @@EXIT \([0-9]*\)$/\1/p' /tmp/device_removed.log)
+t_msg=$(grep -m1 " digiteyes: error: v4l2:$CAP: device vanished" /tmp/device_removed.log | cut -d' ' -f1)
+t_exit=$(grep -m1 ' @@EXIT ' /tmp/device_removed.log | cut -d' ' -f1)
+ms=$(awk -v a="$u0" -v b="${t_msg:-1e9}" 'BEGIN { printf "%d", (b - a) * 1000 }')
+exit_ms=$(awk -v a="$u0" -v b="${t_exit:-1e9}" 'BEGIN { printf "%d", (b - a) * 1000 }')
+echo "[device_removed] unbind of $VIVID_DEV at $u0 s (write returned at $u1 s), message at ${t_msg:-?} s" \
+  "($ms ms), process exit ${rc:-?} at ${t_exit:-?} s ($exit_ms ms)"
 rmmod vivid > /tmp/rmmod.log 2>&1; rmmod_rc=$?
-lines=$(cat /tmp/removed.jsonl 2>/dev/null | wc -l)
-if [ $rc -ne 3 ]; then
-  result device_removed FAIL "exit status $rc, expected 3 (source error); $(line device_removed 'error')"
-elif ! has device_removed "error: v4l2:$CAP: device vanished"; then
-  result device_removed FAIL "message does not name the device: $(line device_removed 'error')"
+check_jsonl /tmp/removed.jsonl 20 > /tmp/removed_check.log 2>&1; lines_rc=$?
+if [ "${rc:-x}" != 2 ]; then
+  result device_removed FAIL "exit status ${rc:-?}, expected 2 (source error); $(line device_removed 'error')"
+elif [ -z "$t_msg" ]; then
+  result device_removed FAIL "no message naming the device: $(line device_removed 'error')"
 elif [ "$ms" -ge 1000 ]; then
-  result device_removed FAIL "the error came $ms ms after the unbind (limit 1000 ms)"
-elif ! has device_removed "complete lines"; then
-  result device_removed FAIL "output not valid up to the removal: $(line device_removed 'output not valid')"
-elif [ "$lines" -lt 20 ]; then
-  result device_removed FAIL "only $lines lines before the removal"
+  result device_removed FAIL "the message came $ms ms after the unbind (limit 1000 ms)"
+elif [ $lines_rc -ne 0 ]; then
+  result device_removed FAIL "output not valid up to the removal: $(cat /tmp/removed_check.log)"
 elif [ $rmmod_rc -ne 0 ]; then
   result device_removed FAIL "rmmod vivid after the run failed: $(cat /tmp/rmmod.log)"
 else
-  result device_removed PASS "error $ms ms after the unbind (process gone after $exit_ms ms): '$(line device_removed 'error:' | sed 's/^.*error: //')'; $lines complete lines; vivid unloaded"
+  result device_removed PASS "message $ms ms after the unbind, process gone after $exit_ms ms:" \
+    "'$(line device_removed 'error:' | sed 's/^.*error: //')'; $(cat /tmp/removed_check.log); vivid unloaded"
 fi
 
 echo "guest: $fails check(s) failed"

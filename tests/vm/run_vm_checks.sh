@@ -17,7 +17,7 @@
 set -uo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/../.." && pwd)
-CHECKS="v4l2_yuyv_60 v4l2_mjpeg_fallback devices_lists_vivid libcamera_vimc_30 pipeline_vivid_100
+CHECKS="v4l2_yuyv_60 v4l2_mjpeg_fallback devices_lists_vivid libcamera_vimc_30 pipeline_vivid_100 track_vivid_100
 error_no_device error_not_capture error_unsupported_size device_removed"
 
 mode=${1:-}
