@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <optional>
 
 #include <Eigen/Cholesky>
 #include <opencv2/imgproc.hpp>
@@ -288,12 +289,21 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
     for (size_t c = 0; c < coupling_w.size(); ++c) e += 0.5 * coupling_w[c] * std::pow(couplingResidual(st, c), 2);
     return e;
   };
+  // LM: an accepted trial's Jacobian pass is the next iteration's linearisation
+  // (one pass per accepted iteration instead of two).
+  std::optional<PassOutput> linearised;
   for (int it = 0; it < iterations; ++it) {
     auto t0 = Clock::now();
-    auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-    PassOutput po = runPass(passInput(warps, level, order, s), true);
-    out.passes++;
-    out.timings.pass_ms += msSince(t0);
+    PassOutput po;
+    if (linearised) {
+      po = std::move(*linearised);
+      linearised.reset();
+    } else {
+      auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
+      po = runPass(passInput(warps, level, order, s), true);
+      out.passes++;
+      out.timings.pass_ms += msSince(t0);
+    }
     auto t1 = Clock::now();
     out.iterations++;
     Eigen::MatrixXd H = po.ne.fullH();
@@ -382,12 +392,22 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
         HandState trial = applyUpdate(model_, s, d);
         auto t2 = Clock::now();
         auto tw = computeWarps(model_, level_cams_[level], trial, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-        const double E_trial = passEnergy(passInput(tw, level, order, trial));
+        // The last iteration needs E alone; earlier ones take the full pass.
+        const bool last = it + 1 >= iterations;
+        std::optional<PassOutput> full;
+        double E_trial;
+        if (last) {
+          E_trial = passEnergy(passInput(tw, level, order, trial));
+        } else {
+          full = runPass(passInput(tw, level, order, trial), true);
+          E_trial = full->ne.E;
+        }
         out.passes++;
         out.timings.pass_ms += msSince(t2);
         if (E_trial + priorEnergy(trial) < E_now) {
           next = trial;
           accepted = true;
+          if (full) linearised = std::move(full);
           lambda = std::max(lambda / 3, 1e-6);
           stop = scaledNorm(d) < cfg_.convergence;
         } else {

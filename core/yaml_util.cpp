@@ -22,6 +22,21 @@ std::string readTextFile(const std::string& path) {
   return ss.str();
 }
 
+namespace {
+
+// A quote opens a quoted scalar only where a value starts (after ':', '-',
+// '[', '{', ',' or at the line's start); inside a plain scalar ("ba'c") it
+// is a character, and OpenCV goes on reading the line's structure after it.
+bool quoteOpensAt(std::string_view line, size_t i) {
+  size_t j = i;
+  while (j > 0 && (line[j - 1] == ' ' || line[j - 1] == '\t')) --j;
+  if (j == 0) return true;
+  const char p = line[j - 1];
+  return p == ':' || p == '-' || p == '[' || p == '{' || p == ',';
+}
+
+}  // namespace
+
 void checkYamlShape(const std::string& text, const std::string& origin) {
   // Found by tests/fuzz (inputs kept in tests/fuzz/regressions/model): after
   // the first document ends, OpenCV's top-level loop spins forever on a line
@@ -31,7 +46,8 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
   // "a: b: c: 1", "a:a:a:1"); 40000 of them overflowed the stack. Block
   // depth is counted from the indentation: a line's depth is that of the
   // nearest less-indented line above it plus its own entries and colons
-  // (an overestimate: "{a: 1, b: 2}" counts 2).
+  // (an overestimate: "{a: 1, b: 2}" counts 2). Quotes inside a plain
+  // scalar hide nothing ("ba''''x:---" was the third crash).
   constexpr int kMaxFlowDepth = 64;
   constexpr int kMaxBlockDepth = 64;
   bool content = false, flow_root_open = false, flow_root_closed = false;
@@ -69,7 +85,7 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
       const char c = line[i];
       if (quote) {
         if (c == quote) quote = 0;
-      } else if (c == '\'' || c == '"') {
+      } else if ((c == '\'' || c == '"') && quoteOpensAt(line, i)) {
         quote = c;
       } else if (c == '#' && (i == 0 || line[i - 1] == ' ' || line[i - 1] == '\t')) {
         break;

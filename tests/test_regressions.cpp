@@ -211,8 +211,9 @@ TEST(LoaderMessages, DeepBlockNestingIsRejected) {
   EXPECT_EQ(messageOf([&] { parseModel("a:\n  " + repeat("- ", 40000) + "x\n", "m.yaml"); }), deep);
   EXPECT_EQ(messageOf([&] { parseModel("a:\n " + repeat("b: ", 40000) + "1\n", "m.yaml"); }), deep);
   EXPECT_EQ(messageOf([&] { parseModel("a:\n " + repeat("b:", 40000) + "1\n", "m.yaml"); }), deep);
-  // A '{' inside a plain scalar opens nothing: the dashes after it still count.
+  // A '{' or a quote inside a plain scalar opens nothing: what follows still counts.
   EXPECT_EQ(messageOf([&] { parseModel("a:\n   x{" + std::string(40000, '-') + "\n", "m.yaml"); }), deep);
+  EXPECT_EQ(messageOf([&] { parseModel("a:\n ba'" + repeat("b:", 40000) + "1\n", "m.yaml"); }), deep);
   // 13 lines of 5 keys each, each line indented one more: 65 levels by line 13.
   std::string stairs = "a:\n";
   for (int i = 1; i <= 13; ++i) stairs += std::string(i, ' ') + repeat("k: ", 5) + "\n";
