@@ -92,4 +92,6 @@ TEST(Cli, TrackThreadsOutOfRangeExitsNonZero) {
   // --threads goes to the one-pass kernel's row bands (TrackerConfig::threads).
   expectError(bin() + " track --source synth:full-hand --threads 0", {"--threads", "1..64"});
   expectError(bin() + " track --source synth:full-hand --threads 65", {"--threads", "1..64"});
+  expectError(bin() + " track --source synth:full-hand --ambiguity maybe", {"--ambiguity", "error or graph", "maybe"});
+  expectError(bin() + " track --source synth:full-hand --coupling -1", {"--coupling", "0..100"});
 }
