@@ -93,22 +93,6 @@ ErrorStats errorStats(std::vector<double> v) {
   return s;
 }
 
-std::vector<NumberedRecord> readNumberedJsonLines(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path + ": cannot open file");
-  std::vector<NumberedRecord> out;
-  std::string line;
-  int n = 0;
-  while (std::getline(in, line)) {
-    ++n;
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    if (in.eof())  // the last line had no newline: a writer was cut off mid-line
-      throw InputError(at(path, n) + ": truncated last line (no newline)");
-    out.push_back({n, parseJsonLine(line, at(path, n))});
-  }
-  return out;
-}
-
 EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string& tp,
                     const std::vector<NumberedRecord>& track, const std::string& rp) {
   EvalResult r;

@@ -58,12 +58,7 @@ struct EvalResult {
 // keypoint names that the truth does not have.
 EvalResult evaluateFiles(const std::string& truth_path, const std::string& track_path);
 
-// One record per line with its line number; the reading rules of readJsonLines.
-struct NumberedRecord {
-  int line = 0;
-  FrameRecord record;
-};
-std::vector<NumberedRecord> readNumberedJsonLines(const std::string& path);
+// NumberedRecord, readNumberedJsonLines: core/record.hpp.
 EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string& truth_path,
                     const std::vector<NumberedRecord>& track, const std::string& track_path);
 

@@ -149,19 +149,26 @@ FrameRecord parseJsonLine(const std::string& line, const std::string& origin) {
   return r;
 }
 
-std::vector<FrameRecord> readJsonLines(const std::string& path) {
+std::vector<NumberedRecord> readNumberedJsonLines(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw InputError(path + ": cannot open file");
-  std::vector<FrameRecord> out;
+  std::vector<NumberedRecord> out;
   std::string line;
   int n = 0;
   while (std::getline(in, line)) {
     ++n;
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    const std::string origin = path + ":" + std::to_string(n);
     if (in.eof())  // the last line had no newline: a writer was cut off mid-line
-      throw InputError(path + ":" + std::to_string(n) + ": truncated last line (no newline)");
-    out.push_back(parseJsonLine(line, path + ":" + std::to_string(n)));
+      throw InputError(origin + ": truncated last line (no newline)");
+    out.push_back({n, parseJsonLine(line, origin)});
   }
+  return out;
+}
+
+std::vector<FrameRecord> readJsonLines(const std::string& path) {
+  std::vector<FrameRecord> out;
+  for (auto& r : readNumberedJsonLines(path)) out.push_back(std::move(r.record));
   return out;
 }
 

@@ -49,6 +49,12 @@ FrameRecord parseJsonLine(const std::string& line, const std::string& origin);
 // Reads a whole file; a truncated (unterminated or unparsable) line is an error
 // naming the file and line.
 std::vector<FrameRecord> readJsonLines(const std::string& path);
+// The same, with each record's line number (for messages that name the line).
+struct NumberedRecord {
+  int line = 0;
+  FrameRecord record;
+};
+std::vector<NumberedRecord> readNumberedJsonLines(const std::string& path);
 
 // Appends complete lines to a file, flushing each; write failures (disk full)
 // throw InputError naming the file. Thread-bound.
