@@ -84,10 +84,15 @@ AffineMap linkAffine(const HandModel& model, const HandState& state, const Pose&
       dw[i] = Jc * Jp;
     }
   }
+  return affineFromSupportMotion(sup, w, dw, dA);
+}
+
+AffineMap affineFromSupportMotion(const AffineSupport& sup, const Eigen::Vector2d (&w)[3],
+                                  const Eigen::Matrix<double, 2, Eigen::Dynamic> (&dw)[3],
+                                  Eigen::Matrix<double, 6, Eigen::Dynamic>* dA) {
   AffineMap m = affineFromSupportPixels(sup, w[0], w[1], w[2]);
   if (dA) {
-    const int n = model.numDofs();
-    dA->resize(6, n);
+    dA->resize(6, dw[0].cols());
     Eigen::Matrix<double, 2, Eigen::Dynamic> c0 = (dw[1] - dw[0]) / sup.hu;
     Eigen::Matrix<double, 2, Eigen::Dynamic> c1 = (dw[2] - dw[0]) / sup.hv;
     dA->topRows<2>() = c0;

@@ -45,4 +45,10 @@ AffineMap linkAffine(const HandModel& model, const HandState& state, const Pose&
                      const Camera& cam, int link, const AffineSupport& sup,
                      Eigen::Matrix<double, 6, Eigen::Dynamic>* dA = nullptr);
 
+// The same from the support points' pixels w[i] and their velocities dw[i]
+// (2 x numDofs), for callers that move the template plane themselves.
+AffineMap affineFromSupportMotion(const AffineSupport& sup, const Eigen::Vector2d (&w)[3],
+                                  const Eigen::Matrix<double, 2, Eigen::Dynamic> (&dw)[3],
+                                  Eigen::Matrix<double, 6, Eigen::Dynamic>* dA);
+
 }  // namespace digiteyes

@@ -217,6 +217,15 @@ HandModel parseModel(const std::string& text, const std::string& origin) {
     } else {
       l.boundary = defaultBoundary(l);
     }
+    if (!n["template"].empty()) {
+      const std::string t = readString(n["template"], w + ".template");
+      if (t == "plane")
+        l.template_plane = TemplatePlane::Plane;
+      else if (t == "axial")
+        l.template_plane = TemplatePlane::Axial;
+      else
+        throw InputError(w + ".template: '" + t + "' is not one of plane, axial");
+    }
     cv::FileNode js = n["joints"];
     if (!js.empty()) {
       if (!js.isSeq()) throw InputError(w + ".joints: expected a list");

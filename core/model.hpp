@@ -28,6 +28,13 @@ struct Keypoint {
   Eigen::Vector3d p_link;    // position in the carrying link's frame, mm
 };
 
+// How a link's template plane sits in the link frame (method.md §2).
+// Plane: the link's x-y plane, fixed to the link (the report's templates).
+// Axial: the plane holds the link's long axis (+y) and turns about it to face
+// the camera, like a billboard: a roughly cylindrical finger link looks the same
+// when it rolls about its axis, and a fixed plane would narrow as cos(roll).
+enum class TemplatePlane { Plane, Axial };
+
 struct Link {
   std::string name;
   int parent = -1;                 // -1 for the root (palm)
@@ -42,6 +49,7 @@ struct Link {
   // Template boundary: closed polygon in template coordinates (u, v) = (x, y) on the
   // link's template plane z = 0, mm.
   std::vector<Eigen::Vector2d> boundary;
+  TemplatePlane template_plane = TemplatePlane::Plane;  // `template: plane|axial`
   std::vector<Keypoint> keypoints;
 };
 

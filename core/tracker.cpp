@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <optional>
 
 #include <Eigen/Cholesky>
@@ -73,6 +74,16 @@ Tracker::Tracker(HandModel model, Camera camera, TrackerConfig cfg)
   cfg_.pyramid_levels = std::clamp(cfg_.pyramid_levels, 1, 5);
   for (int l = 0; l < cfg_.pyramid_levels; ++l) level_cams_.push_back(pinhole_.scaled(std::pow(0.5, l)));
   state_ = HandState::rest(model_);
+  // Finger chains for the re-search: joints whose range lies mostly on one
+  // side of rest (flexions; abductions are symmetric and left alone).
+  std::map<std::string, std::vector<int>> chains;
+  for (size_t j = 0; j < model_.joints.size(); ++j) {
+    const Joint& jt = model_.joints[j];
+    const std::string& c = model_.links[jt.link].chain;
+    const double up = jt.max_rad - jt.rest_rad, down = jt.rest_rad - jt.min_rad;
+    if (c != model_.links[0].chain && up > 0.3 && up > 2 * down) chains[c].push_back(static_cast<int>(j));
+  }
+  for (auto& [c, js] : chains) search_chains_.push_back(js);
 }
 
 Tracker::~Tracker() = default;
@@ -154,7 +165,20 @@ void Tracker::setState(const HandState& s) {
   if (vis_) vis_->reset();
 }
 
-void Tracker::filterFrame(const cv::Mat& image, const HandState& around) {
+std::vector<HandState> Tracker::fingerHypotheses(const HandState& s, int chain) const {
+  std::vector<HandState> out;
+  for (double f : {0.0, cfg_.finger_search_bend}) {
+    HandState h = s;
+    for (int j : search_chains_[chain]) {
+      const Joint& jt = model_.joints[j];
+      h.joints_rad[j] = jt.rest_rad + f * (jt.max_rad - jt.rest_rad);
+    }
+    out.push_back(h);
+  }
+  return out;
+}
+
+void Tracker::filterFrame(const cv::Mat& image, const HandState& around, const std::vector<HandState>& also) {
   if (image.empty()) throw InputError("empty frame");
   if (image.cols != camera_.width || image.rows != camera_.height)
     throw InputError("frame size " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
@@ -174,6 +198,9 @@ void Tracker::filterFrame(const cv::Mat& image, const HandState& around) {
   cv::Rect box;
   for (const auto& w : warps)
     if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
+  for (const auto& a : also)
+    for (const auto& w : computeWarps(model_, pinhole_, a, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_))
+      if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
   const cv::Rect full(0, 0, gray_.cols, gray_.rows);
   if (box.empty()) box = full;
   const int m = cfg_.roi_margin_px;
@@ -436,8 +463,12 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     velocity = stateDifference(model_, prev_state_, state_);
     start = applyUpdate(model_, state_, cfg_.predict_damping * velocity);
   }
+  // This frame's finger re-search: one chain in turn, its hypotheses at the
+  // predicted state (the filtered region covers them too).
+  const bool searching = cfg_.finger_search && !search_chains_.empty() && !lost_;
+  const int chain = searching ? search_next_++ % static_cast<int>(search_chains_.size()) : -1;
   auto t0 = Clock::now();
-  filterFrame(image, start);
+  filterFrame(image, start, searching ? fingerHypotheses(start, chain) : std::vector<HandState>{});
   out.timings.filter_ms = msSince(t0);
   t0 = Clock::now();
   out.order = frameOrder(start, velocity, out);
@@ -456,6 +487,41 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   PassOutput fin = runPass(passInput(warps, 0, out.order, s), false);
   out.passes++;
   out.timings.pass_ms += msSince(t0);
+  bool researched = false;
+  if (searching && s.allFinite()) {
+    // The finger re-search: a hypothesis whose (data) error beats the solved
+    // state's is refined at level 0 and kept if it still wins.
+    double best = fin.ne.E;
+    for (const HandState& h0 : fingerHypotheses(s, chain)) {
+      auto t2 = Clock::now();
+      auto hw = computeWarps(model_, level_cams_[0], h0, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
+      const double e0 = passEnergy(passInput(hw, 0, out.order, h0));
+      out.passes++;
+      out.timings.pass_ms += msSince(t2);
+      if (!(e0 < best)) continue;
+      // Refined without the pull of the temporal prior back to the prediction.
+      prior_state_ = h0;
+      const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, out.order, out);
+      prior_state_ = start;
+      auto t3 = Clock::now();
+      auto rw = computeWarps(model_, level_cams_[0], h, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
+      PassOutput hf = runPass(passInput(rw, 0, out.order, h), false);
+      out.passes++;
+      out.timings.pass_ms += msSince(t3);
+      if (h.allFinite() && hf.ne.E < best) {
+        best = hf.ne.E;
+        s = h;
+        warps = std::move(rw);
+        fin = std::move(hf);
+        researched = true;
+      }
+    }
+    if (researched) {
+      std::string e = "finger re-search: " + model_.links[model_.joints[search_chains_[chain][0]].link].chain +
+                      " moved to a lower error";
+      out.events.push_back(e);
+    }
+  }
   out.seg = fin.seg;
   out.residual = fin.ne.pixels ? std::sqrt(2 * fin.ne.E / double(fin.ne.pixels)) : 0;
   out.confidence = fin.seg.confidence();
@@ -480,6 +546,9 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     have_prev_ = true;
     state_ = s;
     last_good_ = s;
+    // A re-searched finger jumped: no velocity from the jump.
+    if (researched)
+      for (int j : search_chains_[chain]) prev_state_.joints_rad[j] = state_.joints_rad[j];
   }
   out.state = state_;
   // Keypoint visibility: occluded when a link other than its own (or a

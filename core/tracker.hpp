@@ -83,6 +83,14 @@ struct TrackerConfig {
   // of core/visibility, built at initialise() with the template planes where
   // the tracker put them; Depth: link template centres sorted by depth (the
   // simple order). A set order_fn overrides both (tests, experiments).
+  // Finger re-search (docs/tracking.md): each frame one finger chain in turn
+  // is tried at other flexions (the rest pose of its one-sided joints and
+  // `finger_search_bend` of their range); a hypothesis with a lower error is
+  // refined and kept. Recovers a finger stuck far from the image (curled
+  // while the finger opened), which no local solver can.
+  bool finger_search = true;
+  double finger_search_bend = 0.6;
+  int finger_search_iterations = 2;
   OrderKind order = OrderKind::Kinematic;
   // Ambiguity policy (kinematic order): for the occlusion ambiguities whose
   // outlines overlap by at least ambiguity_min_overlap_px (level 0 pixels),
@@ -156,7 +164,9 @@ class Tracker {
   cv::Rect roi(int level) const { return roi_[level]; }
 
  private:
-  void filterFrame(const cv::Mat& image, const HandState& around);
+  void filterFrame(const cv::Mat& image, const HandState& around,
+                   const std::vector<HandState>& also = {});
+  std::vector<HandState> fingerHypotheses(const HandState& s, int chain) const;
   std::vector<int> frameOrder(const HandState& start, const Eigen::VectorXd& velocity, TrackOutput& out);
   void maybeAddViews(const HandState& s, const TrackOutput& out);
   PassInput passInput(const std::vector<LinkWarp>& warps, int level, const std::vector<int>& order,
@@ -177,6 +187,8 @@ class Tracker {
   bool lost_ = false;
   std::vector<int> prev_order_;
   std::vector<double> plane_z_;
+  std::vector<std::vector<int>> search_chains_;  // per finger chain: its one-sided (flexion) joints
+  int search_next_ = 0;
   cv::Mat undistort_x_, undistort_y_;
   cv::Mat gray_;
   std::vector<cv::Mat> pyr_, log_;

@@ -58,11 +58,40 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
     w.fy = pin.fy;
     w.cx = pin.cx;
     w.cy = pin.cy;
-    Eigen::Isometry3d T = pose.camera_T_link[j];
-    if (plane_z_mm && j < plane_z_mm->size()) T.translation() += T.linear().col(2) * (*plane_z_mm)[j];
-    w.P0 = T.translation();
-    w.Pu = T.linear().col(0);
-    w.Pv = T.linear().col(1);
+    // The template plane: P0 + u Pu + v Pv in the camera frame (mm).
+    const Eigen::Matrix3d R = pose.camera_T_link[j].linear();
+    const Eigen::Vector3d t = pose.camera_T_link[j].translation();
+    double offset = plane_z_mm && j < plane_z_mm->size() ? (*plane_z_mm)[j] : 0.0;
+    // Axial templates turn about the link's +y by alpha so that the plane's
+    // normal points at the camera as far as a turn about +y can (within
+    // +-90 degrees of the link's own z, keeping the side the template was
+    // captured from); the offset then always goes toward the camera.
+    double alpha = 0;
+    Eigen::RowVectorXd dalpha;  // d alpha / d delta
+    Eigen::Matrix3d Rp = R;
+    const bool axial = l.template_plane == TemplatePlane::Axial;
+    if (axial) {
+      const Eigen::Vector3d c = -(R.transpose() * t);  // the camera centre in link coordinates
+      const double r2 = c.x() * c.x() + c.z() * c.z();
+      if (r2 > 1e-9) {
+        const double sz = c.z() >= 0 ? 1.0 : -1.0;
+        alpha = std::atan2(sz * c.x(), sz * c.z());
+        offset = sz * std::abs(offset);
+        // The camera moves in link coordinates as dc = -R^T V, V the velocity
+        // of the link-fixed point at the camera centre.
+        Matrix3X V;
+        pointJacobianCamera(model, state, pose, static_cast<int>(j), Eigen::Vector3d::Zero(), V);
+        const Matrix3X dc = -(R.transpose() * V);
+        dalpha = (c.z() * dc.row(0) - c.x() * dc.row(2)) / r2;
+      }
+      const double ca = std::cos(alpha), sa = std::sin(alpha);
+      Eigen::Matrix3d Ry;
+      Ry << ca, 0, sa, 0, 1, 0, -sa, 0, ca;
+      Rp = R * Ry;
+    }
+    w.P0 = t + Rp.col(2) * offset;
+    w.Pu = Rp.col(0);
+    w.Pv = Rp.col(1);
     // Every boundary vertex must be in front of the camera (1 mm margin).
     bool front = true;
     for (const auto& b : l.boundary) front = front && (w.P0 + b.x() * w.Pu + b.y() * w.Pv).z() > 1.0;
@@ -74,6 +103,13 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
     w.B[0] = J0;
     w.B[1] = Ju - J0;
     w.B[2] = Jv - J0;
+    if (dalpha.size() == n) {
+      // p(u, v) = t + R Ry(alpha) (u, v, offset): the turn adds
+      // R dRy/dalpha (u, v, offset) dalpha/ddelta (v lies on the axis).
+      const double ca = std::cos(alpha), sa = std::sin(alpha);
+      w.B[0] += (R * Eigen::Vector3d(offset * ca, 0, -offset * sa)) * dalpha;
+      w.B[1] += (R * Eigen::Vector3d(-sa, 0, -ca)) * dalpha;
+    }
     Eigen::Matrix3d K;
     K << pin.fx, 0, pin.cx, 0, pin.fy, pin.cy, 0, 0, 1;
     Eigen::Matrix3d M;
@@ -84,21 +120,27 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
     if (std::abs(w.H.determinant()) < 1e-12) continue;  // plane seen edge-on
     w.H_inv = w.H.inverse();
     if (mode == Deformation::Affine) {
-      // Support points: the boundary's bounding-box centre and half extents.
+      // Support points: the boundary's bounding-box centre and half extents;
+      // their pixels and velocities from the plane above.
       Eigen::Vector2d lo = l.boundary[0], hi = l.boundary[0];
       for (const auto& b : l.boundary) lo = lo.cwiseMin(b), hi = hi.cwiseMax(b);
       AffineSupport sup{(lo + hi) / 2, std::max((hi.x() - lo.x()) / 2, 1.0),
                         std::max((hi.y() - lo.y()) / 2, 1.0)};
+      const auto sp = affineSupportPoints(sup);
+      Eigen::Vector2d sw[3];
+      Matrix2X dw[3];
+      for (int i = 0; i < 3; ++i) {
+        Eigen::Matrix<double, 2, 3> Jc;
+        sw[i] = pin.project(w.P0 + sp[i].x() * w.Pu + sp[i].y() * w.Pv, &Jc);
+        dw[i] = Jc * (w.B[0] + sp[i].x() * w.B[1] + sp[i].y() * w.B[2]);
+      }
       Eigen::Matrix<double, 6, Eigen::Dynamic> dA;
-      Pose shifted = pose;
-      shifted.camera_T_link[j] = T;
-      AffineMap am = linkAffine(model, state, shifted, pin, static_cast<int>(j), sup, &dA);
+      AffineMap am = affineFromSupportMotion(sup, sw, dw, &dA);
       w.A = am.A;
       if (std::abs(w.A.leftCols<2>().determinant()) < 1e-9) continue;
       w.A_inv = w.A.leftCols<2>().inverse();
       for (int k = 0; k < 3; ++k) w.D[k] = dA.middleRows<2>(2 * k);
     }
-    (void)n;
     w.poly.resize(l.boundary.size());
     w.poly_uv = l.boundary;
     w.poly_vel.resize(l.boundary.size());

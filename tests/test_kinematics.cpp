@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "core/kinematics.hpp"
+#include "core/warp.hpp"
 #include "tests/test_util.hpp"
 
 using namespace digiteyes;
@@ -126,6 +127,76 @@ TEST_P(JacobianTest, AffineMapJacobianMatchesCentralDifferences) {
       }
     }
   }
+}
+
+// The warps' df/dq (template points and boundary vertices) against central
+// differences of the warp, for fixed and for axial template planes (the axial
+// plane turns with the viewing direction, so its turn enters df/dq), in both
+// deformation modes, with template-plane offsets on either side.
+TEST_P(JacobianTest, WarpJacobianMatchesCentralDifferencesForPlaneAndAxialTemplates) {
+  for (TemplatePlane kind : {TemplatePlane::Plane, TemplatePlane::Axial}) {
+    HandModel m = loadModel(test::data("models/" + GetParam()));
+    for (size_t l = 1; l < m.links.size(); ++l) m.links[l].template_plane = kind;
+    const Camera cam = Camera::fromFov(60, 640, 480);
+    std::vector<double> offsets;
+    for (size_t l = 0; l < m.links.size(); ++l) offsets.push_back(l % 2 ? 7.0 : -5.0);
+    std::mt19937 rng(3);
+    const double h = 1e-6;
+    for (Deformation mode : {Deformation::Perspective, Deformation::Affine}) {
+      for (int trial = 0; trial < 4; ++trial) {
+        HandState s = test::randomState(m, rng);
+        test::shrinkInside(m, s, 1e-3);
+        auto w = computeWarps(m, cam, s, mode, 1.0, &offsets);
+        for (size_t l = 0; l < m.links.size(); ++l) {
+          if (!w[l].valid) continue;
+          const Eigen::Vector2d pts[2] = {Eigen::Vector2d(3, m.links[l].length_mm * 0.7),
+                                          Eigen::Vector2d(-6, m.links[l].length_mm * 0.2)};
+          for (const auto& q : pts) {
+            Matrix2X J;
+            w[l].dfdq(q, J);
+            for (int k = 0; k < m.numDofs(); ++k) {
+              Eigen::VectorXd d = Eigen::VectorXd::Zero(m.numDofs());
+              d[k] = h;
+              auto wp = computeWarps(m, cam, applyUpdate(m, s, d), mode, 1.0, &offsets);
+              auto wm = computeWarps(m, cam, applyUpdate(m, s, -d), mode, 1.0, &offsets);
+              ASSERT_TRUE(wp[l].valid && wm[l].valid);
+              Eigen::Vector2d num = (wp[l].toImage(q) - wm[l].toImage(q)) / (2 * h);
+              EXPECT_LT((num - J.col(k)).norm(), 1e-4 * (1 + num.norm()))
+                  << (kind == TemplatePlane::Axial ? "axial" : "plane") << " link " << m.links[l].name
+                  << " dof " << m.updateNames()[k];
+            }
+          }
+        }
+      }
+    }
+  }
+}
+
+// An axial template keeps its width when its link rolls about its own axis
+// (a plane template narrows as cos(roll)), and its plane normal faces the camera.
+TEST(Warp, AxialTemplateKeepsItsWidthWhenTheLinkRolls) {
+  HandModel m = loadModel(test::data("models/two-finger.yaml"));
+  const Camera cam = Camera::fromFov(60, 640, 480);
+  const int link = m.linkIndex("index_middle");
+  ASSERT_GE(link, 0);
+  auto width = [&](TemplatePlane kind, double roll_deg) {
+    HandModel mm = m;
+    mm.links[link].template_plane = kind;
+    HandState s = HandState::rest(mm);
+    s.camera_t_palm_mm = Eigen::Vector3d(0, 0, 500);
+    // Roll the whole hand about its palm +y (the fingers' long axes).
+    s.camera_R_palm = s.camera_R_palm * Eigen::Quaterniond(Eigen::AngleAxisd(roll_deg * M_PI / 180, Eigen::Vector3d::UnitY()));
+    auto w = computeWarps(mm, cam, s, Deformation::Perspective, 1.0);
+    EXPECT_TRUE(w[link].valid);
+    const double v = mm.links[link].length_mm / 2;
+    return (w[link].toImage(Eigen::Vector2d(5, v)) - w[link].toImage(Eigen::Vector2d(-5, v))).norm();
+  };
+  const double w0 = width(TemplatePlane::Plane, 0);
+  EXPECT_NEAR(width(TemplatePlane::Axial, 0), w0, 0.02 * w0);
+  EXPECT_NEAR(width(TemplatePlane::Axial, 50), w0, 0.05 * w0);
+  // The fixed plane narrows (by less than cos 50: the link's axis is not
+  // exactly the roll axis, and perspective), the axial one does not.
+  EXPECT_LT(width(TemplatePlane::Plane, 50), 0.92 * w0);
 }
 
 INSTANTIATE_TEST_SUITE_P(BothModels, JacobianTest, ::testing::Values("full-hand.yaml", "two-finger.yaml"));

@@ -87,6 +87,20 @@ TEST(Model, MinimalModelParsesWithoutHeader) {
   EXPECT_EQ(m.numDofs(), 7);
 }
 
+TEST(Model, TemplatePlaneKindParsesAndBadOnesAreNamed) {
+  HandModel m = parseModel(kGood, "m.yaml");
+  EXPECT_EQ(m.links[1].template_plane, TemplatePlane::Plane);
+  m = parseModel(replace(kGood, "    length: 40\n", "    length: 40\n    template: axial\n"), "m.yaml");
+  EXPECT_EQ(m.links[1].template_plane, TemplatePlane::Axial);
+  std::string e = parseError(replace(kGood, "    length: 40\n", "    length: 40\n    template: round\n"));
+  EXPECT_NE(e.find("link 'f1'.template: 'round' is not one of plane, axial"), std::string::npos) << e;
+  // The shipped hands use axial templates on every finger and thumb link.
+  HandModel full = loadModel(test::data("models/full-hand.yaml"));
+  for (size_t l = 1; l < full.links.size(); ++l)
+    EXPECT_EQ(full.links[l].template_plane, TemplatePlane::Axial) << full.links[l].name;
+  EXPECT_EQ(full.links[0].template_plane, TemplatePlane::Plane);
+}
+
 TEST(Model, BadInputNamesFileFieldAndProblem) {
   std::string e = parseError(replace(kGood, "parent: palm", "parent: hand"));
   EXPECT_NE(e.find("m.yaml: link 'f1': parent: unknown link 'hand'"), std::string::npos) << e;

@@ -3,7 +3,8 @@
 # Format: docs/model-format.md. Millimetres and degrees. Palm frame: origin at
 # the wrist, +y toward the middle finger, +z out of the palm (the side fingers
 # bend to), +x toward the thumb (right hand). Each link extends along its +y;
-# its template lies on its x-y plane. Mirror with --hand left.
+# its template lies on its x-y plane (`template: axial`: turned about +y to face
+# the camera, docs/model-format.md). Mirror with --hand left.
 name: full-hand
 hand: right
 palm:
@@ -22,6 +23,7 @@ links:
       - {name: wrist, at: [0, 0, 0]}
   - name: thumb_metacarpal
     parent: palm
+    template: axial
     chain: thumb
     anchor: [22, 22, 8]
     rest_y: [0.55, 0.75, 0.35]
@@ -36,6 +38,7 @@ links:
       - {name: thumb_cmc, at: [0, 0, 0]}
   - name: thumb_proximal
     parent: thumb_metacarpal
+    template: axial
     chain: thumb
     anchor: [0, 45, 0]
     joints:
@@ -48,6 +51,7 @@ links:
       - {name: thumb_mcp, at: [0, 0, 0]}
   - name: thumb_distal
     parent: thumb_proximal
+    template: axial
     chain: thumb
     anchor: [0, 33, 0]
     joints:
@@ -60,6 +64,7 @@ links:
       - {name: thumb_tip, at: [0, 27, 0]}
   - name: index_proximal
     parent: palm
+    template: axial
     chain: index
     anchor: [25, 90, 0]
     rest_rpy_deg: [0, 0, -6]
@@ -73,6 +78,7 @@ links:
       - {name: index_finger_mcp, at: [0, 0, 0]}
   - name: index_middle
     parent: index_proximal
+    template: axial
     chain: index
     anchor: [0, 43, 0]
     joints:
@@ -84,6 +90,7 @@ links:
       - {name: index_finger_pip, at: [0, 0, 0]}
   - name: index_distal
     parent: index_middle
+    template: axial
     chain: index
     anchor: [0, 25, 0]
     joints:
@@ -96,6 +103,7 @@ links:
       - {name: index_finger_tip, at: [0, 19, 0]}
   - name: middle_proximal
     parent: palm
+    template: axial
     chain: middle
     anchor: [5, 95, 0]
     rest_rpy_deg: [0, 0, 0]
@@ -109,6 +117,7 @@ links:
       - {name: middle_finger_mcp, at: [0, 0, 0]}
   - name: middle_middle
     parent: middle_proximal
+    template: axial
     chain: middle
     anchor: [0, 47, 0]
     joints:
@@ -120,6 +129,7 @@ links:
       - {name: middle_finger_pip, at: [0, 0, 0]}
   - name: middle_distal
     parent: middle_middle
+    template: axial
     chain: middle
     anchor: [0, 29, 0]
     joints:
@@ -132,6 +142,7 @@ links:
       - {name: middle_finger_tip, at: [0, 20, 0]}
   - name: ring_proximal
     parent: palm
+    template: axial
     chain: ring
     anchor: [-14, 90, 0]
     rest_rpy_deg: [0, 0, 6]
@@ -145,6 +156,7 @@ links:
       - {name: ring_finger_mcp, at: [0, 0, 0]}
   - name: ring_middle
     parent: ring_proximal
+    template: axial
     chain: ring
     anchor: [0, 44, 0]
     joints:
@@ -156,6 +168,7 @@ links:
       - {name: ring_finger_pip, at: [0, 0, 0]}
   - name: ring_distal
     parent: ring_middle
+    template: axial
     chain: ring
     anchor: [0, 28, 0]
     joints:
@@ -168,6 +181,7 @@ links:
       - {name: ring_finger_tip, at: [0, 20, 0]}
   - name: pinky_proximal
     parent: palm
+    template: axial
     chain: pinky
     anchor: [-31, 80, 0]
     rest_rpy_deg: [0, 0, 14]
@@ -181,6 +195,7 @@ links:
       - {name: pinky_mcp, at: [0, 0, 0]}
   - name: pinky_middle
     parent: pinky_proximal
+    template: axial
     chain: pinky
     anchor: [0, 35, 0]
     joints:
@@ -192,6 +207,7 @@ links:
       - {name: pinky_pip, at: [0, 0, 0]}
   - name: pinky_distal
     parent: pinky_middle
+    template: axial
     chain: pinky
     anchor: [0, 20, 0]
     joints:

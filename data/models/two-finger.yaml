@@ -3,7 +3,8 @@
 # Format: docs/model-format.md. Millimetres and degrees. Palm frame: origin at
 # the wrist, +y toward the middle finger, +z out of the palm (the side fingers
 # bend to), +x toward the thumb (right hand). Each link extends along its +y;
-# its template lies on its x-y plane. Mirror with --hand left.
+# its template lies on its x-y plane (`template: axial`: turned about +y to face
+# the camera, docs/model-format.md). Mirror with --hand left.
 name: two-finger
 hand: right
 palm:
@@ -22,6 +23,7 @@ links:
       - {name: wrist, at: [0, 0, 0]}
   - name: index_proximal
     parent: palm
+    template: axial
     chain: index
     anchor: [25, 90, 0]
     rest_rpy_deg: [0, 0, -4]
@@ -34,6 +36,7 @@ links:
       - {name: index_finger_mcp, at: [0, 0, 0]}
   - name: index_middle
     parent: index_proximal
+    template: axial
     chain: index
     anchor: [0, 43, 0]
     joints:
@@ -45,6 +48,7 @@ links:
       - {name: index_finger_pip, at: [0, 0, 0]}
   - name: index_distal
     parent: index_middle
+    template: axial
     chain: index
     anchor: [0, 25, 0]
     joints:
@@ -57,6 +61,7 @@ links:
       - {name: index_finger_tip, at: [0, 19, 0]}
   - name: middle_proximal
     parent: palm
+    template: axial
     chain: middle
     anchor: [5, 95, 0]
     rest_rpy_deg: [0, 0, 0]
@@ -69,6 +74,7 @@ links:
       - {name: middle_finger_mcp, at: [0, 0, 0]}
   - name: middle_middle
     parent: middle_proximal
+    template: axial
     chain: middle
     anchor: [0, 47, 0]
     joints:
@@ -80,6 +86,7 @@ links:
       - {name: middle_finger_pip, at: [0, 0, 0]}
   - name: middle_distal
     parent: middle_middle
+    template: axial
     chain: middle
     anchor: [0, 29, 0]
     joints:
