@@ -21,6 +21,8 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--gd-step", gd_step, "Gradient-descent step")->capture_default_str();
   c.add_flag("--background", background, "Capture a background template from the first frame");
   c.add_flag("--no-views", no_views, "One template view per link (no views captured while tracking)");
+  c.add_flag("--no-finger-search", no_finger_search,
+             "No finger re-search (each frame one finger tried open and bent; ablation)");
   c.add_option("--prior", prior, "Temporal prior weight (fraction of the image curvature; 0 = off)")->capture_default_str();
   c.add_option("--coupling", coupling,
                "Weight of the model's joint couplings (e.g. DIP ~ 2/3 PIP; 0 = off)")->capture_default_str();
@@ -58,6 +60,7 @@ TrackerConfig TrackingOptions::config() const {
   cfg.gd_step = gd_step;
   cfg.background_template = background;
   cfg.template_views = !no_views;
+  cfg.finger_search = !no_finger_search;
   if (prior < 0 || prior > 10) throw InputError("--prior: expected 0..10");
   cfg.temporal_prior = prior;
   if (!(coupling >= 0 && coupling <= 100)) throw InputError("--coupling: expected 0..100");

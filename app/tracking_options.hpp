@@ -27,6 +27,7 @@ struct TrackingOptions {
   std::string order = "kinematic";
   std::string ambiguity = "error";
   bool no_views = false;
+  bool no_finger_search = false;
   double prior = 0.02;
   double coupling = 1.0;
 

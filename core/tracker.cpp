@@ -493,19 +493,22 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     // state's is refined at level 0 and kept if it still wins.
     double best = fin.ne.E;
     for (const HandState& h0 : fingerHypotheses(s, chain)) {
+      // Each hypothesis under its own visibility order: a finger opened from
+      // behind its neighbour is in front of it.
       auto t2 = Clock::now();
+      const std::vector<int> ho = orderFor(h0, Eigen::VectorXd::Zero(n));
       auto hw = computeWarps(model_, level_cams_[0], h0, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      const double e0 = passEnergy(passInput(hw, 0, out.order, h0));
+      const double e0 = passEnergy(passInput(hw, 0, ho, h0));
       out.passes++;
       out.timings.pass_ms += msSince(t2);
-      if (!(e0 < best)) continue;
+      if (!(e0 < best * (1 + cfg_.finger_search_slack))) continue;
       // Refined without the pull of the temporal prior back to the prediction.
       prior_state_ = h0;
-      const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, out.order, out);
+      const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, ho, out);
       prior_state_ = start;
       auto t3 = Clock::now();
       auto rw = computeWarps(model_, level_cams_[0], h, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      PassOutput hf = runPass(passInput(rw, 0, out.order, h), false);
+      PassOutput hf = runPass(passInput(rw, 0, ho, h), false);
       out.passes++;
       out.timings.pass_ms += msSince(t3);
       if (h.allFinite() && hf.ne.E < best) {
@@ -514,6 +517,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
         warps = std::move(rw);
         fin = std::move(hf);
         researched = true;
+        out.order = ho;
       }
     }
     if (researched) {

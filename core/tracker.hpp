@@ -91,6 +91,7 @@ struct TrackerConfig {
   bool finger_search = true;
   double finger_search_bend = 0.6;
   int finger_search_iterations = 2;
+  double finger_search_slack = 0.05;  // refine a hypothesis whose error is within this of the solved one's
   OrderKind order = OrderKind::Kinematic;
   // Ambiguity policy (kinematic order): for the occlusion ambiguities whose
   // outlines overlap by at least ambiguity_min_overlap_px (level 0 pixels),

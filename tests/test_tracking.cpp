@@ -88,3 +88,38 @@ TEST(SeedCurl, LevenbergMarquardtKeepsTheMiddleFingerWithin003Radian) {
   EXPECT_LT(e.rms["index_mcp"], 0.15);
   EXPECT_LT(e.rms["index_dip"], 0.3);
 }
+
+// The finger re-search (TrackerConfig::finger_search): a finger the tracker
+// holds curled while the image shows it open lies beyond the reach of any
+// local solver (its templates do not overlap the finger's pixels). Started
+// with the index curled on the open hand of seed-curl's first frames, the
+// re-search brings it back within a few frames; without it the index stays
+// curled (so the test can fail).
+TEST(SeedCurl, FingerReSearchRecoversAFingerStuckCurled) {
+  const Sequence& s = seedCurl();
+  auto indexError = [&](bool search) {
+    TrackerConfig cfg;
+    cfg.finger_search = search;
+    Tracker tr(s.model, s.camera, cfg);
+    tr.initialise(s.frames[0], s.truth[0]);
+    HandState stuck = s.truth[0];
+    stuck.joints_rad[s.model.jointIndex("index_mcp")] = 1.0;
+    stuck.joints_rad[s.model.jointIndex("index_pip")] = 1.2;
+    stuck.joints_rad[s.model.jointIndex("index_dip")] = 0.8;
+    tr.setState(stuck);
+    double err = 0;
+    for (int i = 1; i <= 6; ++i) {
+      TrackOutput out = tr.track(s.frames[i]);
+      err = 0;
+      for (const char* n : {"index_mcp", "index_pip", "index_dip"}) {
+        const int j = s.model.jointIndex(n);
+        err = std::max(err, std::abs(out.state.joints_rad[j] - s.truth[i].joints_rad[j]));
+      }
+    }
+    return err;
+  };
+  const double with = indexError(true), without = indexError(false);
+  std::printf("index max error after 6 frames: re-search %.3f, none %.3f rad\n", with, without);
+  EXPECT_LT(with, 0.15);
+  EXPECT_GT(without, 0.5);
+}
