@@ -24,7 +24,7 @@ target_compile_definitions(digiteyes PRIVATE DIGITEYES_VERSION="${PROJECT_VERSIO
 digiteyes_warnings(digiteyes)
 # The live view (ui/ and its GLFW window) when the ui is built.
 if(DIGITEYES_BUILD_UI)
-  target_sources(digiteyes PRIVATE cmd_live.cpp live_session.cpp live_view.cpp)
+  target_sources(digiteyes PRIVATE cmd_live.cpp live_session.cpp live_view.cpp calibrate_window.cpp)
   target_link_libraries(digiteyes PRIVATE digiteyes_ui glfw)
   target_compile_definitions(digiteyes PRIVATE DIGITEYES_HAVE_UI)
 endif()

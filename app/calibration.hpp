@@ -5,12 +5,10 @@
 // links opencv_calib3d, which core may not.
 //
 // Threads: no shared state. A ViewSelector belongs to the one thread that feeds it
-// frames (the calibrate command's loop headless; the live view's thread later).
-// detectChessboard takes 5-150 ms on a 640x480 frame, so a live view runs it off
-// its drawing thread: per frame, detect, offer() the detection, then draw
-// d.corners coloured by the verdict with views().size() and coverage(); when
-// enough views are in, calibrateViews() and writeCalibrationYaml() as the
-// command does.
+// frames: the calibrate command's loop headless, the window's worker thread with a
+// window (app/calibrate_window.hpp). detectChessboard takes 5-150 ms on a 640x480
+// frame, so the window runs it off its drawing thread and draws copies of the
+// results (the corners coloured by the verdict, views().size(), coverage()).
 #pragma once
 
 #include <array>
@@ -60,6 +58,15 @@ BoardDetection detectChessboard(const cv::Mat& image, cv::Size pattern,
 
 enum class ViewVerdict { Accepted, NoBoard, Blurred, Moving, TooSimilar, Full };
 const char* verdictText(ViewVerdict v);  // "accepted", "no board", "blurred", ...
+
+// What became of one frame in the calibrate command.
+struct FrameVerdict {
+  bool unreadable = false;
+  BoardDetection detection;
+  ViewVerdict verdict = ViewVerdict::NoBoard;
+  std::string why;  // as reported: verdictText(verdict), "larger board (10x7)", "unreadable"
+  double detect_ms = 0;
+};
 
 struct ViewSelectionConfig {
   double max_edge_width_px = 5.0;  // Blurred above this

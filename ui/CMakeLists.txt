@@ -4,6 +4,7 @@ find_package(glfw3 3.3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(EPOXY REQUIRED IMPORTED_TARGET epoxy)
 add_library(digiteyes_ui STATIC
+  calibrate_view.cpp
   gl.cpp
   init_editor.cpp
   renderer.cpp

@@ -501,6 +501,23 @@ DrawReport SceneRenderer::draw(const Scene& s, const Hud& hud, const ViewMapping
     }
     flushShapes(img_ndc);
   }
+  if (!s.overlay.empty()) {
+    const float px = float(1.0 / map.scale);
+    for (const OverlayShape& o : s.overlay) {
+      switch (o.kind) {
+        case OverlayShape::Kind::kLine:
+          line(o.a, o.b, o.size_px * px, o.rgba);
+          break;
+        case OverlayShape::Kind::kDisc:
+          disc(o.a, o.size_px * px, o.rgba);
+          break;
+        case OverlayShape::Kind::kRect:
+          rect(float(o.a.x()), float(o.a.y()), float(o.b.x()), float(o.b.y()), o.rgba);
+          break;
+      }
+    }
+    flushShapes(img_ndc);
+  }
 
   // HUD bars: above and below the image, so they never hide it.
   const float W = float(map.framebuffer_width), Hh = float(map.framebuffer_height);

@@ -5,7 +5,7 @@
 // link's homography) under a segmentation tint, layered in visibility order
 // with the stencil buffer so each pixel shows the link that owns it; the
 // template boundaries coloured by visibility rank; the skeleton and the
-// keypoints; and the HUD bars.
+// keypoints; the scene's overlay shapes; and the HUD bars.
 //
 // Thread: main, with the view's context current. The renderer keeps GL copies
 // (frame texture, template textures, triangulated windows) and refreshes them

@@ -39,6 +39,17 @@ struct FrameImage {
   int64_t id = -1;            // changes whenever the pixels change; the view re-uploads then
 };
 
+// A flat shape drawn over the frame (and the hand), e.g. the calibration view's
+// corner markers and coverage grid. Positions in image pixels; widths and radii
+// in framebuffer pixels, so markers keep their size when the view is scaled.
+struct OverlayShape {
+  enum class Kind { kLine, kDisc, kRect };
+  Kind kind = Kind::kLine;
+  Eigen::Vector2d a{0, 0}, b{0, 0};  // line ends; disc centre (a); rect corners (a, b)
+  float size_px = 1;                 // line width, disc radius
+  Eigen::Vector4f rgba{1, 1, 1, 1};  // straight alpha
+};
+
 struct Scene {
   FrameImage frame;
   float frame_brightness = 1.0f;     // < 1 dims the frame (frozen during initialisation)
@@ -56,6 +67,8 @@ struct Scene {
   bool show_skeleton = true;
   int highlight_link = -1;      // the link a drag would move (initialisation)
   int highlight_keypoint = -1;  // index into model.keypointNames()
+  // Drawn last, in order, over the frame and the hand.
+  std::vector<OverlayShape> overlay;
 };
 
 struct HudLine {

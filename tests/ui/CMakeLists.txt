@@ -31,3 +31,16 @@ foreach(check ui_gl_context ui_fingertip_drag ui_reset_pose ui_palm_drag ui_scre
   add_test(NAME ${check} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/ui_check_result.sh ${_ui_dir}/results/${check}.result)
   set_tests_properties(${check} PROPERTIES FIXTURES_REQUIRED ui_live SKIP_RETURN_CODE 77 TIMEOUT 30)
 endforeach()
+
+# `digiteyes calibrate --window` on a rendered chessboard video: corner markers
+# and coverage tint in the framebuffer, the count, the keys, the camera file.
+add_executable(test_calibrate_window test_calibrate_window.cpp)
+target_link_libraries(test_calibrate_window PRIVATE digiteyes_core GTest::gtest_main
+  nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc opencv_videoio)
+target_compile_definitions(test_calibrate_window PRIVATE DIGITEYES_BIN="$<TARGET_FILE:digiteyes>")
+add_dependencies(test_calibrate_window digiteyes)
+digiteyes_warnings(test_calibrate_window)
+# One ctest test for the three: they share one rendered video.
+add_test(NAME ui_calibrate_window COMMAND test_calibrate_window)
+set_tests_properties(ui_calibrate_window PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE
+  SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
