@@ -39,7 +39,7 @@ struct TrackerConfig {
   Optimizer optimizer = Optimizer::LevenbergMarquardt;
   int iterations = 5;            // at the finest level, per frame
   int coarse_iterations = 2;     // per coarser pyramid level
-  int pyramid_levels = 1;        // 1 = no pyramid
+  int pyramid_levels = 2;        // 1 = no pyramid; 2: one half-size level first (docs/tracking.md)
   double gd_step = 0.5;          // gradient descent step (per DOF, scaled by diag(J^T J))
   double lm_lambda = 1e-2;       // initial Levenberg-Marquardt damping
   double convergence = 1e-4;     // stop when the scaled step is below this

@@ -69,6 +69,8 @@ TEST(SeedCurl, ReportSettingsKeepTheUnmovedMiddleFingerWithinTenthRadian) {
   cfg.iterations = 2;
   cfg.deformation = Deformation::Affine;
   cfg.template_views = false;  // the report's single template per link
+  cfg.pyramid_levels = 1;      // and no pyramid
+  cfg.finger_search = false;   // nor hypotheses
   Errors e = run(cfg);
   EXPECT_EQ(e.lost, 0);
   for (const char* n : {"middle_mcp", "middle_pip", "middle_dip"}) EXPECT_LT(e.max_abs[n], 0.1) << n;
@@ -82,11 +84,13 @@ TEST(SeedCurl, LevenbergMarquardtKeepsTheMiddleFingerWithin003Radian) {
   EXPECT_EQ(e.lost, 0);
   for (const char* n : {"middle_mcp", "middle_pip", "middle_dip"}) EXPECT_LT(e.max_abs[n], 0.03) << n;
   // The curling finger, seen end-on as it curls toward the camera: a
-  // regression guard at the level reached (docs/tracking.md; the bar
-  // of 0.05 rad RMS is not met for the index PIP/DIP). The DIP-PIP coupling
-  // of the model keeps the DIP within 0.3 rad RMS (0.46 without it).
-  EXPECT_LT(e.rms["index_mcp"], 0.15);
-  EXPECT_LT(e.rms["index_dip"], 0.3);
+  // regression guard at the level reached (docs/tracking.md: with axial
+  // templates, the finger re-search and the pyramid, index RMS 0.044 / 0.18 /
+  // 0.084 rad at MCP / PIP / DIP); the bar of 0.05 rad RMS is met
+  // by the MCP only.
+  EXPECT_LT(e.rms["index_mcp"], 0.08);
+  EXPECT_LT(e.rms["index_pip"], 0.3);
+  EXPECT_LT(e.rms["index_dip"], 0.15);
 }
 
 // The finger re-search (TrackerConfig::finger_search): a finger the tracker
