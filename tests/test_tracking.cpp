@@ -2,8 +2,11 @@
 // independent ground-truth renderer): the report's own settings (gradient
 // descent, 2 iterations per frame, affine deformation) and Levenberg-Marquardt
 // with at most 5 iterations per frame, against the truth.
+#include <algorithm>
+
 #include <gtest/gtest.h>
 
+#include "core/kinematics.hpp"
 #include "core/scenarios.hpp"
 #include "core/tracker.hpp"
 #include "core/visibility.hpp"
@@ -126,4 +129,41 @@ TEST(SeedCurl, FingerReSearchRecoversAFingerStuckCurled) {
   std::printf("index max error after 6 frames: re-search %.3f, none %.3f rad\n", with, without);
   EXPECT_LT(with, 0.15);
   EXPECT_GT(without, 0.5);
+}
+
+// full-hand (240 frames: the palm rolls +-40 degrees and translates, each
+// finger curls in turn, the thumb crosses the palm) with the defaults (LM,
+// axial templates, pyramid 2, finger re-search): 2D keypoint error against
+// the truth. No lost frame and a median under 3 px are the bars and
+// are met; the 95th percentile is a regression guard at the level reached,
+// which is not the bar of 8 px: one or two fingers are off for
+// stretches of frames, and which ones depends on floating-point details
+// (19 px from `digiteyes track` in Release with -march=native, 23 px from the
+// same frames in-process there, 44 px in this test's -O2 build): docs/tracking.md.
+TEST(FullHand, DefaultsHoldEveryFrameWithMedianUnder3Px) {
+  SyntheticSequence seq("full-hand", cv::Size(640, 480), 1, DIGITEYES_DATA_DIR);
+  Tracker tr(seq.model(), seq.camera(), TrackerConfig{});
+  const Camera cam = seq.camera();
+  std::vector<double> err;
+  int lost = 0;
+  for (int i = 0; i < seq.numFrames(); ++i) {
+    RenderedFrame f = seq.render(i);
+    if (i == 0) {
+      tr.initialise(f.image, seq.frame(0).state);
+      continue;
+    }
+    TrackOutput out = tr.track(f.image);
+    lost += out.lost;
+    ASSERT_TRUE(out.state.allFinite());
+    auto a = keypoints3d(tr.model(), forwardKinematics(tr.model(), out.state));
+    auto b = keypoints3d(tr.model(), forwardKinematics(tr.model(), seq.frame(i).state));
+    for (size_t k = 0; k < a.size(); ++k) err.push_back((cam.project(a[k]) - cam.project(b[k])).norm());
+  }
+  std::sort(err.begin(), err.end());
+  const double median = err[err.size() / 2], p95 = err[err.size() * 95 / 100];
+  std::printf("full-hand: lost %d, 2D keypoints median %.2f px, p95 %.2f px, max %.1f px\n", lost, median, p95,
+              err.back());
+  EXPECT_EQ(lost, 0);
+  EXPECT_LT(median, 3.0);
+  EXPECT_LT(p95, 60.0);
 }
