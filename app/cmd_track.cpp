@@ -18,7 +18,6 @@
 #include <memory>
 #include <mutex>
 #include <optional>
-#include <random>
 #include <string>
 #include <vector>
 
@@ -47,6 +46,7 @@ namespace {
 struct TrackOpts {
   std::string source, camera, model, hand, init, out, overlay_dir, templates_in, templates_out, size;
   double fov = 0, fps = 0;
+  double stall_timeout_s = 5;  // live sources: no frame for this long ends the run
   int max_frames = 0;
   bool fit_shape = false;
   bool quiet = false;
@@ -71,38 +71,6 @@ void progress(int64_t done, int total, double fps) {
                fps);
   std::fflush(stderr);
 }
-
-// A fixed-size uniform sample of a series (exact up to kSize values), so
-// memory stays flat on endless runs; mean over all values.
-class Sample {
- public:
-  void add(double v) {
-    sum_ += v;
-    max_ = std::max(max_, v);
-    ++n_;
-    if (v_.size() < kSize) {
-      v_.push_back(v);
-    } else {
-      const auto k = std::uniform_int_distribution<int64_t>(0, n_ - 1)(rng_);
-      if (k < static_cast<int64_t>(kSize)) v_[static_cast<size_t>(k)] = v;
-    }
-  }
-  int64_t count() const { return n_; }
-  double mean() const { return n_ ? sum_ / static_cast<double>(n_) : 0; }
-  double max() const { return max_; }
-  double quantile(double q) {
-    if (v_.empty()) return 0;
-    std::sort(v_.begin(), v_.end());
-    return v_[std::min(v_.size() - 1, static_cast<size_t>(q * static_cast<double>(v_.size())))];
-  }
-
- private:
-  static constexpr size_t kSize = 1 << 16;
-  std::vector<double> v_;
-  double sum_ = 0, max_ = 0;
-  int64_t n_ = 0;
-  std::mt19937_64 rng_{1};
-};
 
 // --loop: plays a file source again from the start at its end; frame numbers
 // and times continue across the passes. Runs on the capture thread, so a
@@ -249,6 +217,7 @@ class TrackSession {
     if (writer_) writer_->write(rec);
     latency_ms_.add(s.latency_ms);
     ++count_;
+    last_line_s_ = elapsed();
     if (!o_.quiet) progress(count_, o_.max_frames, static_cast<double>(count_) / std::max(elapsed(), 1e-9));
     if (o_.max_frames > 0 && count_ >= o_.max_frames) {
       stopping_ = true;
@@ -278,6 +247,18 @@ class TrackSession {
                     static_cast<unsigned long long>(ps.dropped), ps.policy.c_str());
       s += buf;
     }
+    if (count_ > 1 && last_line_s_ > 0) {
+      // The steady rate: the one-off set-up (templates from the first frame) left out.
+      std::snprintf(buf, sizeof buf, "digiteyes: set-up %.1f ms; after it %.1f frames/s\n", setup_ms_,
+                    static_cast<double>(count_) / last_line_s_);
+      s += buf;
+    }
+    if (!live_ && ps.captured > 0) {
+      // Files: what reading and decoding cost on the capture thread (beside the tracker, not in its time).
+      std::snprintf(buf, sizeof buf, "digiteyes: source read+decode %.2f ms CPU/frame mean (capture thread)\n",
+                    ps.read_ms / static_cast<double>(ps.captured));
+      s += buf;
+    }
     return s;
   }
 
@@ -287,6 +268,7 @@ class TrackSession {
   }
 
   void setUp(const Frame& frame) {
+    const auto setup_start = std::chrono::steady_clock::now();
     // A skipped frame's image holds no pixels of its own: never initialise on it.
     if (frame.skipped || frame.image.empty())
       throw InputError(o_.source + ": first frame is unreadable (" + frame.note + ")");
@@ -327,6 +309,7 @@ class TrackSession {
     }
     if (!o_.templates_out.empty()) saveTemplates(tracker_->templates(), o_.templates_out);
     t0_ = std::chrono::steady_clock::now();
+    setup_ms_ = std::chrono::duration<double, std::milli>(t0_ - setup_start).count();
   }
 
   void writeOverlay(const Frame& frame, const TrackOutput& out) {
@@ -360,8 +343,10 @@ class TrackSession {
   bool stopping_ = false;
   int64_t count_ = 0;
   int lost_ = 0, skipped_ = 0;
-  Sample tracker_ms_, latency_ms_;
-  std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
+  BoundedSample tracker_ms_, latency_ms_;  // bounded: flat memory on endless runs
+  std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();  // set-up done
+  double setup_ms_ = 0;        // the tracker's set-up on the first frame (templates)
+  double last_line_s_ = 0;     // t0_ -> the last line written
 };
 
 // The progress bar is on the terminal: a message must start on a new line.
@@ -378,7 +363,13 @@ int runTrack(const TrackOpts& o) {
     so.height = h;
   }
   if (o.fps < 0) throw InputError("--fps: expected a positive rate");
+  if (!(o.stall_timeout_s > 0 && o.stall_timeout_s <= 3600))
+    throw InputError("--stall-timeout: expected seconds in (0, 3600], got " + std::to_string(o.stall_timeout_s));
   so.fps = o.fps;
+  // Folders: the gray conversion the tracker would do first (bit for bit the
+  // same) done on the capture thread, beside the tracking; an overlay needs
+  // the colour frames.
+  so.gray = o.overlay_dir.empty();
   const std::string data_dir = dataPath("");
   const auto synth = synthSequenceFor(o.source, so, data_dir);
   std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
@@ -393,6 +384,7 @@ int runTrack(const TrackOpts& o) {
   PipelineConfig pc;
   pc.handle_signals = true;    // SIGINT/SIGTERM: ordered shutdown, complete lines, summary
   pc.snapshot_image = false;   // no view: the sink needs the result only
+  pc.capture.stall_timeout_s = o.stall_timeout_s;  // live sources only: a file read never times out
   std::atomic<bool> told{false};
   std::mutex err_mutex;
   pc.on_source_error = [&](const std::string& e) {
@@ -454,6 +446,8 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_option("--max-frames", o->max_frames, "Stop after N frames");
   c->add_option("--size", o->size, "Cameras and synth:: capture size WIDTHxHEIGHT (default: 640x480 when offered)");
   c->add_option("--fps", o->fps, "Cameras: requested frame rate; synth:: its rate; folders: timestamps (default 30)");
+  c->add_option("--stall-timeout", o->stall_timeout_s,
+                 "Cameras and synth:: end the run with an error when no frame comes for this many seconds (default 5)");
   c->add_option("--templates-in", o->templates_in, "Load templates instead of capturing them from the first frame");
   c->add_option("--templates-out", o->templates_out, "Save the captured templates");
   c->add_flag("--quiet", o->quiet, "No progress or summary on stderr");

@@ -1,6 +1,8 @@
 // The pipeline's threads, signal handling and shutdown order; see pipeline.hpp.
 #include "app/pipeline.hpp"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <csignal>
 #include <cstdio>
@@ -52,7 +54,6 @@ PipelineBase::PipelineBase(std::unique_ptr<FrameSource> source, PipelineConfig c
   });
   description_ = source->description();
   capture_ = std::make_unique<CaptureThread>(std::move(source), *ring_, config_.capture);
-  latencies_ms_.reserve(1 << 16);
 }
 
 PipelineBase::~PipelineBase() {
@@ -90,11 +91,12 @@ bool PipelineBase::done() const {
 
 double PipelineBase::recordLatency(const CapturedFrame& cf) {
   const double ms = static_cast<double>(steadyNowNs() - cf.capture_ns) * 1e-6;
-  latencies_ms_.push_back(static_cast<float>(ms));
+  latencies_ms_.add(ms);
   return ms;
 }
 
 void PipelineBase::trackerLoop() {
+  pthread_setname_np(pthread_self(), "de-tracker");  // for top -H, perf, gdb
   for (;;) {
     CapturedFrame* cf = ring_->waitFront(std::chrono::milliseconds(100));
     if (!cf) {
@@ -187,22 +189,47 @@ PipelineSummary PipelineBase::wait() {
   s.captured = cs.frames;
   s.skipped = cs.skipped;
   s.dropped = cs.drops;
+  s.read_ms = cs.read_ms;
   s.processed = processed_;
   s.discarded = discarded_;
   s.error = capture_->error();
-  if (!latencies_ms_.empty()) {
-    std::vector<float> v = latencies_ms_;
-    std::sort(v.begin(), v.end());
-    double sum = 0;
-    for (float x : v) sum += x;
-    s.latency.count = static_cast<int64_t>(v.size());
-    s.latency.mean_ms = sum / static_cast<double>(v.size());
-    s.latency.median_ms = v[v.size() / 2];
-    s.latency.p95_ms = v[std::min(v.size() - 1, static_cast<size_t>(0.95 * static_cast<double>(v.size())))];
-    s.latency.max_ms = v.back();
+  if (latencies_ms_.count() > 0) {
+    s.latency.count = latencies_ms_.count();
+    s.latency.mean_ms = latencies_ms_.mean();
+    s.latency.median_ms = latencies_ms_.quantile(0.5);
+    s.latency.p95_ms = latencies_ms_.quantile(0.95);
+    s.latency.max_ms = latencies_ms_.max();
   }
   if (failure_) std::rethrow_exception(failure_);
   return s;
+}
+
+void BoundedSample::add(double v) {
+  sum_ += v;
+  max_ = n_ == 0 ? v : std::max(max_, v);
+  ++n_;
+  if (v_.size() < kSize) {
+    v_.push_back(static_cast<float>(v));
+    return;
+  }
+  // Reservoir sampling (Vitter's algorithm R): the n-th value replaces a
+  // random stored one with probability kSize / n, so the kSize stored values
+  // stay a uniform sample of all n, in fixed memory.
+  rng_ ^= rng_ >> 12;
+  rng_ ^= rng_ << 25;
+  rng_ ^= rng_ >> 27;
+  const uint64_t r = rng_ * 0x2545F4914F6CDD1DULL;
+  const auto k = static_cast<int64_t>(r % static_cast<uint64_t>(n_));  // 0..n-1 (modulo bias < 2^-40)
+  if (k < static_cast<int64_t>(kSize)) v_[static_cast<std::size_t>(k)] = static_cast<float>(v);
+}
+
+double BoundedSample::quantile(double q) const {
+  if (v_.empty()) return 0;
+  std::vector<float> v = v_;
+  const std::size_t i =
+      std::min(v.size() - 1, static_cast<std::size_t>(std::max(0.0, q) * static_cast<double>(v.size())));
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(i), v.end());
+  return v[i];
 }
 
 std::string PipelineSummary::text() const {

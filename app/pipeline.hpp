@@ -50,6 +50,8 @@
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
+#include <cstddef>
+#include <cstdint>
 #include <exception>
 #include <functional>
 #include <memory>
@@ -88,6 +90,30 @@ struct Snapshot {
   int64_t processed = 0;   // frames processed so far, this one included
 };
 
+// A series summarised in bounded memory, for runs of any length (the soak's
+// 10^6 frames): count, mean and max over every value; quantiles from a uniform
+// random sample of at most kSize values (reservoir sampling; exact while there
+// are at most kSize values). One thread at a time.
+class BoundedSample {
+ public:
+  static constexpr std::size_t kSize = std::size_t{1} << 16;
+  BoundedSample() { v_.reserve(kSize); }
+  void add(double v);
+  int64_t count() const { return n_; }
+  double mean() const { return n_ ? sum_ / static_cast<double>(n_) : 0; }
+  double max() const { return max_; }
+  // The q-quantile (0..1) of the sample; 0 when empty.
+  double quantile(double q) const;
+  std::size_t stored() const { return v_.size(); }
+  std::size_t capacity() const { return v_.capacity(); }
+
+ private:
+  std::vector<float> v_;
+  double sum_ = 0, max_ = 0;
+  int64_t n_ = 0;
+  uint64_t rng_ = 0x9e3779b97f4a7c15ULL;  // xorshift64* state (fixed seed: reproducible summaries)
+};
+
 struct LatencySummary {
   int64_t count = 0;
   double mean_ms = 0, median_ms = 0, p95_ms = 0, max_ms = 0;
@@ -101,6 +127,7 @@ struct PipelineSummary {
   int64_t skipped = 0;       // captured frames the source could not decode
   uint64_t dropped = 0;      // frames the ring dropped (latest-wins)
   int64_t discarded = 0;     // latest-wins: frames still waiting when the source failed, not processed
+  double read_ms = 0;        // capture thread: CPU time in the source's read() (file decoding), all frames
   LatencySummary latency;
   double wall_s = 0;         // start() to the end of wait()
   bool interrupted = false;  // ended by SIGINT/SIGTERM or stop()
@@ -154,7 +181,7 @@ class PipelineBase {
   // Tracker-thread data, read by wait() after the join.
   int64_t processed_ = 0;
   int64_t discarded_ = 0;
-  std::vector<float> latencies_ms_;
+  BoundedSample latencies_ms_;  // bounded: memory stays flat on endless runs
   std::exception_ptr failure_;
 };
 

@@ -1,6 +1,8 @@
 // synth: as a live FunctionSource; see source_schemes.hpp.
 #include "app/source_schemes.hpp"
 
+#include <cstdio>
+
 #include "core/error.hpp"
 
 namespace digiteyes::app {
@@ -30,8 +32,10 @@ SourceSchemes appSourceSchemes(const std::string& data_dir) {
     const double fps = o.fps > 0 ? o.fps : seq->fps();
     const int n = seq->numFrames();
     const cv::Size size(o.width > 0 ? o.width : 640, o.height > 0 ? o.height : 480);
+    char rate[32];
+    std::snprintf(rate, sizeof rate, "%g", fps);  // 30, or 0.2 for a slow --fps
     std::string desc = "synth:" + rest + " (" + std::to_string(size.width) + "x" + std::to_string(size.height) +
-                       ", " + std::to_string(n) + " frames at " + std::to_string(static_cast<int>(fps + 0.5)) + " fps)";
+                       ", " + std::to_string(n) + " frames at " + rate + " fps)";
     return std::make_unique<FunctionSource>(
         desc,
         [seq, n](Frame& out, int64_t i) {

@@ -1,10 +1,23 @@
 // The capture loop; see capture_thread.hpp.
 #include "capture/capture_thread.hpp"
 
+#include <pthread.h>
+#include <time.h>
+
 #include <cmath>
 #include <cstdio>
 
 namespace digiteyes {
+namespace {
+
+// CPU time of the calling thread, ns (what a read costs, whatever else runs).
+int64_t threadCpuNs() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+}  // namespace
 
 CaptureThread::CaptureThread(std::unique_ptr<FrameSource> source, FrameRing& ring, CaptureThreadConfig config)
     : source_(std::move(source)), ring_(ring), config_(config) {}
@@ -27,10 +40,12 @@ std::string CaptureThread::error() const {
 }
 
 CaptureStats CaptureThread::stats() const {
-  return {frames_.load(std::memory_order_relaxed), skipped_.load(std::memory_order_relaxed), ring_.drops()};
+  return {frames_.load(std::memory_order_relaxed), skipped_.load(std::memory_order_relaxed), ring_.drops(),
+          static_cast<double>(read_ns_.load(std::memory_order_relaxed)) * 1e-6};
 }
 
 void CaptureThread::run() {
+  pthread_setname_np(pthread_self(), "de-capture");  // for top -H, perf, gdb
   std::string error;
   const bool live = source_->isLive();
   const bool monotonic_ok = source_->monotonicTimestamps();
@@ -38,9 +53,11 @@ void CaptureThread::run() {
   auto last_frame = std::chrono::steady_clock::now();
   while (!stop_requested_.load(std::memory_order_acquire)) {
     CapturedFrame& slot = ring_.beginWrite();
+    const int64_t read_start = threadCpuNs();
     const ReadStatus status = source_->read(slot.frame, config_.poll);
     if (status == ReadStatus::kFrame) {
       const int64_t now = steadyNowNs();
+      read_ns_.fetch_add(threadCpuNs() - read_start, std::memory_order_relaxed);
       slot.arrival_ns = now;
       // Trust the driver's clock only when it says it is monotonic and agrees
       // with ours to within seconds (some drivers stamp from other clocks).

@@ -48,6 +48,7 @@ struct CaptureStats {
   int64_t frames = 0;   // published frames (not counting the end marker)
   int64_t skipped = 0;  // of which the source could not decode
   uint64_t drops = 0;   // dropped by the ring (latest-wins)
+  double read_ms = 0;   // CPU time inside the source's read() for the published frames (decoding files), in all
 };
 
 class CaptureThread {
@@ -83,6 +84,7 @@ class CaptureThread {
   std::atomic<bool> finished_{false};
   std::atomic<int64_t> frames_{0};
   std::atomic<int64_t> skipped_{0};
+  std::atomic<int64_t> read_ns_{0};
   mutable std::mutex error_mutex_;
   std::string error_;  // guarded by error_mutex_
 };

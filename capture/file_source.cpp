@@ -10,8 +10,10 @@
 #include <thread>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "capture/png_decode.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 
@@ -161,8 +163,8 @@ class ImageFolderSource final : public FrameSource {
     fps_ = options_.fps > 0 ? options_.fps : 30;
     // Size from the first decodable frame, for description() and the ring's slots.
     for (const auto& f : files_) {
-      cv::Mat m = cv::imread(f, cv::IMREAD_COLOR);
-      if (!m.empty()) {
+      cv::Mat m;
+      if (readFile(f) && decode(m)) {
         width_ = m.cols, height_ = m.rows;
         break;
       }
@@ -181,37 +183,12 @@ class ImageFolderSource final : public FrameSource {
     out.sequence = next_;
     out.t_ns = static_cast<int64_t>(std::llround(1e9 * static_cast<double>(next_) / fps_));
     ++next_;
-    // Read the bytes into a reused buffer; the frame's image buffer is reused.
-    std::ifstream in(file, std::ios::binary);
-    bytes_.clear();
-    if (in) {
-      in.seekg(0, std::ios::end);
-      auto n = in.tellg();
-      in.seekg(0);
-      if (n > 0) {
-        bytes_.resize(static_cast<size_t>(n));
-        in.read(reinterpret_cast<char*>(bytes_.data()), n);
-        if (!in) bytes_.clear();
-      }
-    }
-    bool ok = false;
-    if (!bytes_.empty()) {
-      try {
-        // Not imdecode(..., &out.image): when the header is bad it leaves the
-        // previous pixels in place and returns them, so failure is invisible.
-        // Decode into a fresh Mat (the decoder allocates anyway), then copy
-        // into the frame's reused buffer.
-        cv::Mat decoded = cv::imdecode(bytes_, cv::IMREAD_COLOR);
-        ok = !decoded.empty();
-        if (ok) decoded.copyTo(out.image);
-      } catch (const cv::Exception&) {
-        ok = false;
-      }
-    }
+    // The bytes into a reused buffer, decoded into the frame's reused buffer.
+    const bool ok = readFile(file) && decode(out.image);
     if (!ok) {
       out.skipped = true;
       out.note = file + (bytes_.empty() ? ": cannot read file" : ": cannot decode image");
-      if (width_ > 0) out.image.create(height_, width_, CV_8UC3);
+      if (width_ > 0) out.image.create(height_, width_, options_.gray ? CV_8UC1 : CV_8UC3);
     }
     return ReadStatus::kFrame;
   }
@@ -227,7 +204,51 @@ class ImageFolderSource final : public FrameSource {
   std::string path_;
   SourceOptions options_;
   std::vector<std::string> files_;
+  // Reads `file` into bytes_ (false, bytes_ empty, when it cannot be read or is empty).
+  bool readFile(const std::string& file) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) {
+      bytes_.clear();
+      return false;
+    }
+    in.seekg(0, std::ios::end);
+    const auto n = in.tellg();
+    in.seekg(0);
+    if (n <= 0) {
+      bytes_.clear();
+      return false;
+    }
+    // Not clear() first: resizing to the same size writes nothing, where a
+    // cleared vector would be zero-filled again (half a megabyte a frame).
+    bytes_.resize(static_cast<size_t>(n));
+    in.read(reinterpret_cast<char*>(bytes_.data()), n);
+    if (!in) bytes_.clear();
+    return !bytes_.empty();
+  }
+  // Decodes bytes_ as BGR (SourceOptions::gray: its BGR2GRAY) into `image`
+  // (its buffer reused when the size matches); false when it is not a
+  // readable image, `image` then unchanged.
+  bool decode(cv::Mat& image) {
+    // Common PNGs: the fast path (the same pixels as imdecode, in about 40 % of the time).
+    if (png_.decode(bytes_, image, options_.gray)) return true;
+    try {
+      // Not imdecode(..., &image): when the header is bad it leaves the
+      // previous pixels in place and returns them, so failure is invisible.
+      // Decode into a fresh Mat, then copy into the reused buffer.
+      cv::Mat decoded = cv::imdecode(bytes_, cv::IMREAD_COLOR);
+      if (decoded.empty()) return false;
+      if (options_.gray)
+        cv::cvtColor(decoded, image, cv::COLOR_BGR2GRAY);
+      else
+        decoded.copyTo(image);
+      return true;
+    } catch (const cv::Exception&) {
+      return false;
+    }
+  }
+
   std::vector<uchar> bytes_;
+  PngFastDecoder png_;
   size_t next_ = 0;
   double fps_ = 30;
   int width_ = 0, height_ = 0;

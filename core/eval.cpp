@@ -124,11 +124,15 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     else
       dofs.push_back(n);
   }
-  if (t0.state.empty())
-    throw InputError(at(tp, truth[0].line) + ": state: missing (a truth file needs the state)");
   std::set<std::string> truth_kps;
   for (const auto& [n, v] : t0.keypoints2d) truth_kps.insert(n);
   for (const auto& [n, v] : t0.keypoints3d) truth_kps.insert(n);
+  // A keypoints-only truth (e.g. a detector's output on a real video): no DOF
+  // errors, the track's state names are not checked, keypoint errors as usual.
+  const bool keypoints_only = t0.state.empty() && !truth_kps.empty();
+  if (t0.state.empty() && !keypoints_only)
+    throw InputError(at(tp, truth[0].line) +
+                     ": state: missing (a truth file needs the state, or keypoints2d/keypoints3d)");
 
   const size_t F = truth.size();
   r.frames = static_cast<int>(F);
@@ -159,7 +163,7 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
         throw InputError(ta + ": state." + n + ": not in the first truth frame (" +
                          at(tp, truth[0].line) + ")");
     for (const auto& [n, v] : e.state)
-      if (!truth_names.count(n))
+      if (!keypoints_only && !truth_names.count(n))
         throw InputError(ea + ": state." + n + ": unknown DOF name (the truth " + tp +
                          " has no such DOF)");
     for (const auto& [n, v] : e.keypoints2d)

@@ -208,6 +208,42 @@ TEST(Eval, MalformedOrMismatchedFilesNameFileAndLine) {
   expectInputError(writeFile("empty.jsonl", ""), tp, {"empty.jsonl", "no frames"});
 }
 
+// A truth without state (a detector's keypoints on a real video, e.g.
+// scripts/asl-eval): keypoint errors as with the full truth, no DOF errors,
+// the track's state names are not checked; no state and no keypoints is an error.
+TEST(Eval, KeypointsOnlyTruthGivesTheKeypointErrors) {
+  std::string kp_truth;
+  for (int i = 0; i < 4; ++i) {
+    auto j = nlohmann::json::parse(truthLine(i));
+    j.erase("state");
+    kp_truth += j.dump() + "\n";
+  }
+  const std::string tp = writeFile("truth_kp.jsonl", kp_truth),
+                    rp = writeFile("track_kp.jsonl", trackText());
+  const EvalResult full = evaluateFiles(writeFile("truth_full.jsonl", truthText()), rp);
+  const EvalResult r = evaluateFiles(tp, rp);
+  EXPECT_TRUE(r.dofs.empty());
+  EXPECT_EQ(r.lost_frames, 1);
+  EXPECT_EQ(r.evaluated_frames, 3);
+  EXPECT_EQ(r.kp2d_px.all.count, 6);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.all.median, 1.5);  // the hand-computed numbers above
+  EXPECT_DOUBLE_EQ(r.kp2d_px.all.p95, 5.75);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.visible.mean, full.kp2d_px.visible.mean);
+  EXPECT_DOUBLE_EQ(r.kp3d_mm.all.mean, 7.0 / 6);
+  EXPECT_DOUBLE_EQ(r.jitter_px.all.mean, full.jitter_px.all.mean);
+  const std::string dir = (fs::path(testing::TempDir()) / "eval_plots_kp").string();
+  EXPECT_EQ(writeEvalPlots(r, dir).size(), 1u);  // errors.png only
+  // Unknown keypoints are still errors.
+  std::string kp = trackText();
+  kp.replace(kp.find("\"wrist\": [100, 100]"), 7, "\"wrist2\"");
+  expectInputError(tp, writeFile("kp_kp.jsonl", kp),
+                   {"kp_kp.jsonl:2", "keypoints2d.wrist2", "unknown keypoint"});
+  // Neither state nor keypoints.
+  expectInputError(writeFile("bare.jsonl", "{\"frame\": 0}\n"),
+                   writeFile("one.jsonl", oneLine(kTrack[0]) + "\n"),
+                   {"bare.jsonl:1", "state: missing"});
+}
+
 TEST(Eval, PlotsAreWrittenWithTruthAndEstimate) {
   const std::string tp = writeFile("truth_p.jsonl", truthText()),
                     rp = writeFile("track_p.jsonl", trackText());

@@ -3,7 +3,7 @@
 // a video, the output disk filling up (a 64 KiB tmpfs, /dev/full, a file size
 // limit), SIGINT and SIGTERM mid-run, and a live source that stalls mid-stream
 // (through the pipeline: capture thread, ring, tracker thread, JSON-lines
-// sink). What must hold: the run keeps going or stops cleanly with a message
+// sink; and through `digiteyes track` itself with --stall-timeout). What must hold: the run keeps going or stops cleanly with a message
 // that names the problem, and what was already written is intact: every line
 // complete and parsable, frames in order. The camera vanishing mid-stream is
 // tested in the VM (tests/vm, vm_device_removed).
@@ -508,4 +508,61 @@ TEST(Faults, LiveSourceStallsMidStream) {
   EXPECT_GE(written, 20);
   ASSERT_FALSE(recs.empty());
   EXPECT_GE(recs.back().frame, 22);
+}
+
+// The same through `digiteyes track` itself: synth: is a live source, here
+// paced at 0.2 frames/s, so after frame 0 the next frame is 5 s away, longer
+// than --stall-timeout 1 -- to the capture thread exactly a camera that stopped
+// delivering. The run must end at the timeout (not wait for the frame: with
+// --max-frames 2 a missed stall would end normally, exit 0, two lines), exit 2
+// with the message naming the source, and leave frame 0's line whole.
+TEST(Faults, TrackEndsOnAStalledLiveSource) {
+  TempDir dir;
+  const fs::path out = dir.path / "stall.jsonl";
+  std::string log;
+  const auto t0 = std::chrono::steady_clock::now();
+  const int st = test::run(test::bin() +
+                               " track --source synth:seed-curl --size 160x120 --fps 0.2 --stall-timeout 1"
+                               " --pyramid 2 --max-frames 2 --out " + out.string(),
+                           &log);
+  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(st, 2) << log;
+  EXPECT_NE(log.find("digiteyes: error: synth:seed-curl (160x120"), std::string::npos) << log;
+  EXPECT_NE(log.find("no frame for 1.0 s (device stalled)"), std::string::npos) << log;
+  EXPECT_NE(log.find("ended after 1 frames; every frame up to there is in the output"), std::string::npos) << log;
+  EXPECT_LT(wall_s, 4.5) << "the stall timeout must end the run before the next frame (5 s)";
+  const auto recs = strictLines(out, false);
+  ASSERT_EQ(recs.size(), 1u) << log;
+  EXPECT_EQ(recs[0].frame, 0);
+}
+
+TEST(Faults, TrackStallTimeoutBadValues) {
+  for (const char* v : {"0", "-1", "nan", "1e9"}) {
+    std::string log;
+    EXPECT_EQ(test::run(test::bin() + " track --source synth:seed-curl --stall-timeout " + v, &log), 2) << v << log;
+    EXPECT_NE(log.find("--stall-timeout: expected seconds in (0, 3600]"), std::string::npos) << v << log;
+  }
+}
+
+// `track` hands a folder's frames to the tracker in gray, converted on the
+// capture thread (with --overlay-dir it keeps the colour frames the overlay
+// draws on): the tracking must be the same to the last digit either way.
+TEST(Faults, GrayFramesFromTheCaptureThreadTrackLikeColour) {
+  TempDir dir;
+  const fs::path gray = dir.path / "gray.jsonl", colour = dir.path / "colour.jsonl";
+  std::string log;
+  ASSERT_EQ(test::run(track(sequence(), gray.string()), &log), 0) << log;
+  ASSERT_EQ(test::run(track(sequence(), colour.string(), "--overlay-dir " + (dir.path / "ov").string()), &log), 0)
+      << log;
+  EXPECT_EQ(framesOf(dir.path / "ov").size(), static_cast<size_t>(kFrames));
+  const auto a = strictLines(gray), b = strictLines(colour);
+  ASSERT_EQ(a.size(), static_cast<size_t>(kFrames));
+  ASSERT_EQ(b.size(), a.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].state, b[i].state) << "frame " << i;
+    EXPECT_EQ(a[i].residual, b[i].residual) << "frame " << i;
+    EXPECT_EQ(a[i].iterations, b[i].iterations) << "frame " << i;
+    EXPECT_EQ(a[i].lost, b[i].lost) << "frame " << i;
+    EXPECT_EQ(a[i].visibility_order, b[i].visibility_order) << "frame " << i;
+  }
 }

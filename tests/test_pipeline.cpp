@@ -1,7 +1,8 @@
 // The app pipeline (app/pipeline.hpp): every file frame processed in order with
 // latency measured, the latest-value slot, the shutdown order (flush after the
 // last sink call), SIGINT stopping a live run with complete output lines, a
-// failing processing callback, and a source error surfacing in the summary.
+// failing processing callback, a source error surfacing in the summary, and
+// the bounded latency sample that keeps memory flat on endless runs.
 #include <atomic>
 #include <chrono>
 #include <csignal>
@@ -349,6 +350,37 @@ TEST(Pipeline, SynthSourceIsLiveAndEnds) {
     m = e.what();
   }
   EXPECT_NE(m.find("no-such-scenario"), std::string::npos) << m;
+}
+
+// The summary statistics of endless runs (the soak's 10^6 frames) live in
+// fixed memory: exact up to kSize values, then a uniform sample of them all
+// (not the first kSize: the second half of the run below must show up).
+TEST(BoundedSample, ExactThenUniformInFixedMemory) {
+  BoundedSample small;
+  for (int i = 1; i <= 1000; ++i) small.add(i);
+  EXPECT_EQ(small.count(), 1000);
+  EXPECT_DOUBLE_EQ(small.mean(), 500.5);
+  EXPECT_DOUBLE_EQ(small.max(), 1000);
+  EXPECT_DOUBLE_EQ(small.quantile(0.5), 501);
+  EXPECT_DOUBLE_EQ(small.quantile(0.95), 951);
+  EXPECT_DOUBLE_EQ(BoundedSample().quantile(0.5), 0);
+
+  BoundedSample big;
+  const int64_t n = 10 * static_cast<int64_t>(BoundedSample::kSize);
+  const size_t cap = big.capacity();
+  for (int64_t i = 0; i < n; ++i) big.add(i < n / 2 ? 0.0 : 1000.0);
+  EXPECT_EQ(big.count(), n);
+  EXPECT_EQ(big.stored(), BoundedSample::kSize);
+  EXPECT_EQ(big.capacity(), cap) << "no growth after kSize values";
+  EXPECT_DOUBLE_EQ(big.mean(), 500);
+  EXPECT_DOUBLE_EQ(big.max(), 1000);
+  EXPECT_EQ(big.quantile(0.45), 0);
+  EXPECT_EQ(big.quantile(0.55), 1000) << "the later half of the run is in the sample";
+
+  BoundedSample ramp;
+  for (int64_t i = 0; i < n; ++i) ramp.add(static_cast<double>(i % 1000));
+  EXPECT_NEAR(ramp.quantile(0.5), 500, 15);
+  EXPECT_NEAR(ramp.quantile(0.95), 950, 15);
 }
 
 }  // namespace

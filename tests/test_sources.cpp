@@ -1,12 +1,19 @@
 // Frame sources that run without a camera: image folders (numeric order, a
 // corrupt frame in the middle), video files (MJPG AVI written here), the URI
 // parser and its errors, the capture thread (end marker, stall, stop) and the
-// V4L2 errors reachable on any machine (missing node, a non-V4L2 node).
+// V4L2 errors reachable on any machine (missing node, a non-V4L2 node), and
+// the PNG fast path of image folders against libpng (cv::imdecode).
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstdint>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <string>
+#include <vector>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -15,6 +22,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "capture/capture_thread.hpp"
+#include "capture/png_decode.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 
@@ -291,6 +299,264 @@ TEST(CaptureThread, StallEndsWithClearError) {
   EXPECT_LT(dt, std::chrono::seconds(2));
   cap.stop();
   EXPECT_EQ(cap.error().find("v4l2:/dev/video7"), 0u);
+}
+
+// ---- The PNG fast path (capture/png_decode.hpp) against libpng ----
+
+// What the image folder would have returned before the fast path.
+cv::Mat libpngColor(const std::vector<uint8_t>& png) { return cv::imdecode(png, cv::IMREAD_COLOR); }
+
+void expectSameAsLibpng(const std::vector<uint8_t>& png, const std::string& what) {
+  const cv::Mat ref = libpngColor(png);
+  ASSERT_FALSE(ref.empty()) << what;
+  PngFastDecoder dec;
+  cv::Mat got;
+  ASSERT_TRUE(dec.decode(png, got)) << what << ": the fast path must handle this file";
+  ASSERT_EQ(got.type(), CV_8UC3) << what;
+  ASSERT_EQ(got.size(), ref.size()) << what;
+  EXPECT_EQ(cv::norm(got, ref, cv::NORM_INF), 0.0) << what;
+  // Gray: exactly the tracker's own conversion of the colour image.
+  cv::Mat ref_gray, got_gray;
+  cv::cvtColor(ref, ref_gray, cv::COLOR_BGR2GRAY);
+  ASSERT_TRUE(dec.decode(png, got_gray, true)) << what;
+  ASSERT_EQ(got_gray.type(), CV_8UC1) << what;
+  EXPECT_EQ(cv::norm(got_gray, ref_gray, cv::NORM_INF), 0.0) << what << " (gray)";
+}
+
+// Test images: noise (every filter loses), smooth ramps (filters win), edges.
+cv::Mat testImage(int w, int h, int channels, int kind, unsigned seed) {
+  cv::Mat m(h, w, CV_8UC(channels));
+  cv::RNG rng(seed);
+  if (kind == 0) {
+    rng.fill(m, cv::RNG::UNIFORM, 0, 256);
+  } else {
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        for (int c = 0; c < channels; ++c)
+          m.ptr<uint8_t>(y)[x * channels + c] = static_cast<uint8_t>(
+              kind == 1 ? (x * 3 + y * 2 + c * 40) : ((x / 5 + y / 3) % 2 ? 250 - c * 30 : 5 + c * 60));
+  }
+  return m;
+}
+
+TEST(PngFast, EqualsLibpngOnOpenCvWrittenPngs) {
+  const std::vector<cv::Size> sizes = {{1, 1}, {3, 2}, {7, 5}, {64, 48}, {641, 17}};
+  const int strategies[] = {cv::IMWRITE_PNG_STRATEGY_DEFAULT, cv::IMWRITE_PNG_STRATEGY_FILTERED,
+                            cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY, cv::IMWRITE_PNG_STRATEGY_RLE,
+                            cv::IMWRITE_PNG_STRATEGY_FIXED};
+  int n = 0;
+  for (int channels : {1, 3, 4})
+    for (const auto& sz : sizes)
+      for (int kind = 0; kind < 3; ++kind)
+        for (int level : {0, 1, 6, 9})
+          for (int strategy : strategies) {
+            std::vector<uint8_t> png;
+            ASSERT_TRUE(cv::imencode(".png", testImage(sz.width, sz.height, channels, kind, static_cast<unsigned>(n)),
+                                     png, {cv::IMWRITE_PNG_COMPRESSION, level, cv::IMWRITE_PNG_STRATEGY, strategy}));
+            expectSameAsLibpng(png, std::to_string(channels) + " channels " + std::to_string(sz.width) + "x" +
+                                        std::to_string(sz.height) + " kind " + std::to_string(kind) + " level " +
+                                        std::to_string(level) + " strategy " + std::to_string(strategy));
+            ++n;
+          }
+  // A frame as `digiteyes synth` writes it (compression 1).
+  std::vector<uint8_t> png;
+  cv::Mat frame = testImage(640, 480, 3, 1, 7);
+  cv::circle(frame, {320, 240}, 100, cv::Scalar(30, 200, 90), cv::FILLED);
+  ASSERT_TRUE(cv::imencode(".png", frame, png, {cv::IMWRITE_PNG_COMPRESSION, 1}));
+  expectSameAsLibpng(png, "640x480 frame");
+}
+
+// A PNG written by hand, so that every filter type (libpng's writer picks
+// its own) and odd chunk layouts are covered: zlib stored blocks, CRC-32 and
+// Adler-32 computed here, independently of the decoder's libdeflate.
+uint32_t crc32Of(const uint8_t* p, size_t n, uint32_t crc = 0) {
+  crc = ~crc;
+  for (size_t i = 0; i < n; ++i) {
+    crc ^= p[i];
+    for (int k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+  }
+  return ~crc;
+}
+void putBe32(std::vector<uint8_t>& v, uint32_t x) {
+  for (int s = 24; s >= 0; s -= 8) v.push_back(static_cast<uint8_t>(x >> s));
+}
+void putChunk(std::vector<uint8_t>& png, const char* type, const std::vector<uint8_t>& body) {
+  putBe32(png, static_cast<uint32_t>(body.size()));
+  const size_t at = png.size();
+  png.insert(png.end(), type, type + 4);
+  png.insert(png.end(), body.begin(), body.end());
+  putBe32(png, crc32Of(png.data() + at, body.size() + 4));
+}
+// The zlib stream of `data` in stored (uncompressed) deflate blocks.
+std::vector<uint8_t> zlibStored(const std::vector<uint8_t>& data) {
+  std::vector<uint8_t> z = {0x78, 0x01};
+  size_t i = 0;
+  do {
+    const size_t n = std::min<size_t>(65535, data.size() - i);
+    z.push_back(i + n == data.size() ? 1 : 0);
+    z.push_back(static_cast<uint8_t>(n & 0xff));
+    z.push_back(static_cast<uint8_t>(n >> 8));
+    z.push_back(static_cast<uint8_t>(~n & 0xff));
+    z.push_back(static_cast<uint8_t>((~n >> 8) & 0xff));
+    z.insert(z.end(), data.begin() + static_cast<std::ptrdiff_t>(i), data.begin() + static_cast<std::ptrdiff_t>(i + n));
+    i += n;
+  } while (i < data.size());
+  uint32_t a = 1, b = 0;
+  for (uint8_t x : data) a = (a + x) % 65521, b = (b + a) % 65521;
+  putBe32(z, (b << 16) | a);
+  return z;
+}
+// The spec's predictor for filter `type`, from left a, up b, up-left c.
+int predictor(int type, int a, int b, int c) {
+  switch (type) {
+    case 1: return a;
+    case 2: return b;
+    case 3: return (a + b) / 2;
+    case 4: {
+      const int p = a + b - c, pa = std::abs(p - a), pb = std::abs(p - b), pc = std::abs(p - c);
+      return pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+    }
+    default: return 0;
+  }
+}
+struct HandPng {
+  int color_type = 2, bit_depth = 8, interlace = 0;
+  int idat_chunks = 1;          // the zlib stream split over this many IDATs
+  bool text_between = false;    // a tEXt chunk between IHDR and IDAT
+};
+// `img` holds the samples in PNG order (grey, RGB or RGBA); row y uses filter filters(y).
+std::vector<uint8_t> handPng(const cv::Mat& img, const std::function<int(int)>& filters, const HandPng& o = {}) {
+  const int w = img.cols, h = img.rows, bpp = img.channels();
+  const size_t row = static_cast<size_t>(w * bpp);
+  std::vector<uint8_t> raw;
+  for (int y = 0; y < h; ++y) {
+    const int f = filters(y);
+    raw.push_back(static_cast<uint8_t>(f));
+    const uint8_t* cur = img.ptr<uint8_t>(y);
+    const uint8_t* up = y > 0 ? img.ptr<uint8_t>(y - 1) : nullptr;
+    for (size_t i = 0; i < row; ++i) {
+      const int a = i >= static_cast<size_t>(bpp) ? cur[i - bpp] : 0;
+      const int b = up ? up[i] : 0;
+      const int c = up && i >= static_cast<size_t>(bpp) ? up[i - bpp] : 0;
+      raw.push_back(static_cast<uint8_t>(cur[i] - predictor(f, a, b, c)));
+    }
+  }
+  std::vector<uint8_t> png = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  std::vector<uint8_t> ihdr;
+  putBe32(ihdr, static_cast<uint32_t>(w));
+  putBe32(ihdr, static_cast<uint32_t>(h));
+  ihdr.insert(ihdr.end(), {static_cast<uint8_t>(o.bit_depth), static_cast<uint8_t>(o.color_type), 0, 0,
+                           static_cast<uint8_t>(o.interlace)});
+  putChunk(png, "IHDR", ihdr);
+  if (o.text_between) putChunk(png, "tEXt", {'C', 'o', 'm', 'm', 'e', 'n', 't', 0, 'h', 'i'});
+  const std::vector<uint8_t> z = zlibStored(raw);
+  const size_t part = (z.size() + static_cast<size_t>(o.idat_chunks) - 1) / static_cast<size_t>(o.idat_chunks);
+  for (size_t i = 0; i < z.size(); i += part)
+    putChunk(png, "IDAT", std::vector<uint8_t>(z.begin() + static_cast<std::ptrdiff_t>(i),
+                                               z.begin() + static_cast<std::ptrdiff_t>(std::min(z.size(), i + part))));
+  putChunk(png, "IEND", {});
+  return png;
+}
+
+TEST(PngFast, EveryFilterTypeEqualsLibpng) {
+  for (int channels : {1, 3, 4})
+    for (int w : {1, 2, 5, 33})
+      for (int kind = 0; kind < 3; ++kind) {
+        const cv::Mat img = testImage(w, 11, channels, kind, static_cast<unsigned>(w * 7 + kind));
+        const int color_type = channels == 1 ? 0 : channels == 3 ? 2 : 6;
+        const std::string what = std::to_string(channels) + " channels, width " + std::to_string(w) + ", kind " +
+                                 std::to_string(kind);
+        for (int f = 0; f < 5; ++f)  // one filter type for every row
+          expectSameAsLibpng(handPng(img, [f](int) { return f; }, {color_type}), what + ", filter " + std::to_string(f));
+        // Mixed rows, the stream split over several IDATs, a tEXt chunk before them.
+        HandPng o;
+        o.color_type = color_type;
+        o.idat_chunks = 3;
+        o.text_between = true;
+        expectSameAsLibpng(handPng(img, [](int y) { return (y * 3 + 1) % 5; }, o), what + ", mixed filters");
+      }
+}
+
+TEST(PngFast, LeavesEverythingElseToLibpngAndOutUntouched) {
+  const cv::Mat img = testImage(9, 6, 3, 1, 3);
+  const auto sub = [](int) { return 1; };
+  const std::vector<uint8_t> good = handPng(img, sub);
+  PngFastDecoder dec;
+  cv::Mat out(2, 2, CV_8UC3, cv::Scalar(1, 2, 3));
+  const uint8_t* before = out.data;
+  auto refused = [&](const std::vector<uint8_t>& png, const std::string& what) {
+    EXPECT_FALSE(dec.decode(png, out)) << what;
+    EXPECT_EQ(out.data, before) << what;
+    EXPECT_EQ(out.size(), cv::Size(2, 2)) << what;
+    EXPECT_EQ(out.at<cv::Vec3b>(1, 1), cv::Vec3b(1, 2, 3)) << what;
+  };
+  // Not for the fast path, but fine for libpng: it decodes them as before.
+  HandPng interlaced;
+  interlaced.interlace = 1;
+  refused(handPng(img, sub, interlaced), "interlaced");
+  std::vector<uint8_t> png16;
+  cv::Mat img16;
+  img.convertTo(img16, CV_16UC3, 256.0);
+  ASSERT_TRUE(cv::imencode(".png", img16, png16));
+  refused(png16, "16-bit");
+  EXPECT_FALSE(libpngColor(png16).empty());
+  // Broken files: refused here, and libpng rejects them too (the frame is skipped).
+  std::vector<uint8_t> bad_crc = good;
+  bad_crc[bad_crc.size() - 20] ^= 0x40;  // a byte of the IDAT data
+  refused(bad_crc, "IDAT byte flipped (CRC)");
+  EXPECT_TRUE(libpngColor(bad_crc).empty());
+  refused(std::vector<uint8_t>(good.begin(), good.begin() + static_cast<std::ptrdiff_t>(good.size() - 30)),
+          "truncated");
+  refused(handPng(img, [](int y) { return y == 3 ? 5 : 0; }), "filter type 5");
+  EXPECT_TRUE(libpngColor(handPng(img, [](int y) { return y == 3 ? 5 : 0; })).empty());
+  refused(std::vector<uint8_t>(good.begin(), good.begin() + 8), "signature only");
+  refused({'n', 'o', 't', ' ', 'a', ' ', 'p', 'n', 'g'}, "not a png");
+  std::vector<uint8_t> jpg;
+  ASSERT_TRUE(cv::imencode(".jpg", img, jpg));
+  refused(jpg, "jpeg");
+  // And the good one decodes (into out's buffer when the size matches).
+  cv::Mat same(img.rows, img.cols, CV_8UC3);
+  const uint8_t* buf = same.data;
+  ASSERT_TRUE(dec.decode(good, same));
+  EXPECT_EQ(same.data, buf) << "the frame buffer is reused";
+  EXPECT_EQ(cv::norm(same, libpngColor(good), cv::NORM_INF), 0.0);
+}
+
+// SourceOptions::gray: every frame of a folder (fast-path PNGs, a JPEG
+// through OpenCV, a grey and an RGBA PNG) is exactly BGR2GRAY of the colour
+// frame; an unreadable one is still skipped.
+TEST(ImageFolder, GrayFramesAreTheColourFramesBgr2Gray) {
+  TempDir dir;
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(cv::imwrite((dir.path / ("f" + std::to_string(i) + ".png")).string(), numbered(i)));
+  ASSERT_TRUE(cv::imwrite((dir.path / "f4.jpg").string(), numbered(4)));
+  cv::Mat g5;
+  cv::cvtColor(numbered(5), g5, cv::COLOR_BGR2GRAY);
+  ASSERT_TRUE(cv::imwrite((dir.path / "f5.png").string(), g5));
+  cv::Mat a6;
+  cv::cvtColor(numbered(6), a6, cv::COLOR_BGR2BGRA);
+  ASSERT_TRUE(cv::imwrite((dir.path / "f6.png").string(), a6));
+  std::ofstream((dir.path / "f7.png").string()) << "not a png";
+  SourceOptions color_opts, gray_opts;
+  gray_opts.gray = true;
+  auto color = openSource(dir.path.string(), color_opts);
+  auto gray = openSource(dir.path.string(), gray_opts);
+  Frame c, g;
+  int n = 0;
+  while (color->read(c, std::chrono::milliseconds(100)) == ReadStatus::kFrame) {
+    ASSERT_EQ(gray->read(g, std::chrono::milliseconds(100)), ReadStatus::kFrame);
+    EXPECT_EQ(g.skipped, c.skipped) << n;
+    EXPECT_EQ(g.index, c.index);
+    if (!c.skipped) {
+      ASSERT_EQ(g.image.type(), CV_8UC1) << n;
+      cv::Mat want;
+      cv::cvtColor(c.image, want, cv::COLOR_BGR2GRAY);
+      EXPECT_EQ(cv::norm(g.image, want, cv::NORM_INF), 0.0) << "frame " << n;
+    }
+    ++n;
+  }
+  EXPECT_EQ(n, 8);
+  EXPECT_TRUE(c.skipped) << "the last one is not an image";
+  EXPECT_EQ(gray->read(g, std::chrono::milliseconds(100)), ReadStatus::kEnd);
 }
 
 }  // namespace
