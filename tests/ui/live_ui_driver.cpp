@@ -384,6 +384,9 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
         if (close(px, rgbs[i], 14)) ++pc.boundary_ok;
         for (double off : {-7.0, 7.0}) {
           cv::Vec3b c;
+          // A control must itself be clear of every line: in a link seen
+          // end-on the opposite side of its own outline is within 7 px.
+          if (nearOverlay(m + off * n, 4)) continue;
           if (!pixelAt(m + off * n, c)) continue;
           ++pc.control_n;
           if (close(c, rgbs[i], 14)) ++pc.control_ok;
@@ -806,10 +809,13 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       const DofErrors ref_err = compare(trackLines(ref), truth, dofs);
       d << "RMS (max) rad, live from the dragged pose vs track from the truth:";
       for (const auto& n : dofs) {
-        // Where `track` itself is off by more than 0.15 rad RMS (the curling
-        // index's PIP/DIP, docs/tracking.md) two wrong tracks are compared:
+        // Gated where `track` itself meets the core issue's bar (0.05 rad RMS:
+        // the middle finger, the index MCP). Elsewhere (the curling index's
+        // PIP/DIP, 0.08-0.18 rad, docs/tracking.md) two tracks of a finger the
+        // tracker does not follow are compared, and where they end up
+        // depends on the start (the dragged pose against the exact truth):
         // reported, not gated.
-        const bool gated = ref_err.rms.at(n) <= 0.15;
+        const bool gated = ref_err.rms.at(n) <= 0.05;
         d << " " << n << " "
           << fmt("%.3f (%.3f) vs %.3f (%.3f)", live_err.rms.at(n), live_err.max.at(n),
                  ref_err.rms.at(n), ref_err.max.at(n))
@@ -819,7 +825,7 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       // RMS, not max: the tracker's worst frames switch branch on tiny
       // differences; where it is poor itself (a large RMS) it is also less
       // repeatable, hence the relative slack.
-      d << " bar: each RMS within 1.15 x track's + 0.03 where track's is within 0.15";
+      d << " bar: each RMS within 1.15 x track's + 0.03 where track's is within 0.05";
     } else {
       d << "digiteyes track failed (" << work << "/track.log)";
     }
