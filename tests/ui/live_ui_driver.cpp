@@ -278,6 +278,7 @@ std::optional<digiteyes::FrameRecord> lastInitLine(const std::string& path) {
 struct PixelCheck {
   int boundary_ok = 0, boundary_n = 0;
   int control_ok = 0, control_n = 0;
+  std::string control_examples;  // image pixels of the first controls that look like the line
   int frame_ok = 0, frame_n = 0;
   int tint_ok = 0, tint_n = 0;
   std::string detail;
@@ -382,14 +383,25 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
         if (!pixelAt(m, px)) continue;
         ++pc.boundary_n;
         if (close(px, rgbs[i], 14)) ++pc.boundary_ok;
+        // Controls only for coloured lines: the palm's grey outline cannot be
+        // told from a grey floor or the palm's own grey template beside it.
+        const bool coloured = rgbs[i].maxCoeff() - rgbs[i].minCoeff() >= 40;
         for (double off : {-7.0, 7.0}) {
+          if (!coloured) break;
           cv::Vec3b c;
           // A control must itself be clear of every line: in a link seen
           // end-on the opposite side of its own outline is within 7 px.
           if (nearOverlay(m + off * n, 4)) continue;
           if (!pixelAt(m + off * n, c)) continue;
           ++pc.control_n;
-          if (close(c, rgbs[i], 14)) ++pc.control_ok;
+          if (close(c, rgbs[i], 14)) {
+            ++pc.control_ok;
+            if (pc.control_ok <= 4) {
+              const Eigen::Vector2d q = m + off * n;
+              pc.control_examples += " " + names[i] + "@(" + std::to_string(int(q.x())) + "," +
+                                     std::to_string(int(q.y())) + ")";
+            }
+          }
         }
       }
     }
@@ -441,7 +453,8 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
   }
   std::ostringstream o;
   o << "points on the boundaries with its colour: " << pc.boundary_ok << "/" << pc.boundary_n
-    << "; 7 px off the boundary: " << pc.control_ok << "/" << pc.control_n;
+    << "; 7 px off the boundary: " << pc.control_ok << "/" << pc.control_n
+    << (pc.control_examples.empty() ? "" : " (e.g." + pc.control_examples + ")");
   if (check_frame)
     o << "; frame pixels as the source (x brightness): " << pc.frame_ok << "/" << pc.frame_n
       << "; palm tint as expected: " << pc.tint_ok << "/" << pc.tint_n;
