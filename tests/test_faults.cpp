@@ -530,7 +530,16 @@ TEST(Faults, TrackEndsOnAStalledLiveSource) {
   EXPECT_NE(log.find("digiteyes: error: synth:seed-curl (160x120"), std::string::npos) << log;
   EXPECT_NE(log.find("no frame for 1.0 s (device stalled)"), std::string::npos) << log;
   EXPECT_NE(log.find("ended after 1 frames; every frame up to there is in the output"), std::string::npos) << log;
-  EXPECT_LT(wall_s, 4.5) << "the stall timeout must end the run before the next frame (5 s)";
+  // Exit 2 with the message and one line already show the stall ended the run
+  // (a missed stall exits 0 with two lines); the wall time also bounds it
+  // before the next frame (5 s) where start-up is quick. Under the sanitizers
+  // start-up and frame 0 alone take seconds: there it only bounds a hang.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  const double wall_bar_s = 30;
+#else
+  const double wall_bar_s = 4.5;
+#endif
+  EXPECT_LT(wall_s, wall_bar_s) << "the stall timeout must end the run before the next frame (5 s)";
   const auto recs = strictLines(out, false);
   ASSERT_EQ(recs.size(), 1u) << log;
   EXPECT_EQ(recs[0].frame, 0);
