@@ -81,7 +81,8 @@ Camera loadCamera(const std::string& path) {
   c.fy = K.at<double>(1, 1);
   c.cx = K.at<double>(0, 2);
   c.cy = K.at<double>(1, 2);
-  if (!(c.fx > 0) || !(c.fy > 0) || !std::isfinite(c.cx) || !std::isfinite(c.cy))
+  if (!(c.fx > 0) || !(c.fy > 0) || !std::isfinite(c.fx) || !std::isfinite(c.fy) || !std::isfinite(c.cx) ||
+      !std::isfinite(c.cy))
     throw InputError(o + "camera_matrix: focal lengths must be positive and finite");
   cv::FileNode dn = fs["distortion_coefficients"];
   if (!dn.empty()) {

@@ -251,6 +251,12 @@ TEST(LoaderMessages, CameraNumbersOutOfRange) {
                              "   data: [ .nan, 0., 0., 0., 0. ]\n");
   EXPECT_NE(messageOf([&] { loadCamera(g.path.string()); }).find("distortion_coefficients: not finite"),
             std::string::npos);
+  // fuzz_camera: a focal length that overflows a float matrix (dt: f) became
+  // +inf and loaded as a camera (tests/fuzz/regressions/camera/infinite-fy-float-matrix.yaml).
+  TempFile h("inf.yaml", "image_width: 320\nimage_height: 240\ncamera_matrix: !!opencv-matrix\n   rows: 3\n"
+                         "   cols: 3\n   dt: f\n   data: [ 277.1, 0., 159.5, 0., 277.1e3081, 119.5, 0., 0., 1. ]\n");
+  EXPECT_NE(messageOf([&] { loadCamera(h.path.string()); }).find("camera_matrix: focal lengths must be positive and finite"),
+            std::string::npos);
 }
 
 // A zero-size distortion matrix made reshape() throw cv::Exception: now it means no distortion.
