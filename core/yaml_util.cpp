@@ -32,7 +32,10 @@ bool quoteOpensAt(std::string_view line, size_t i) {
   while (j > 0 && (line[j - 1] == ' ' || line[j - 1] == '\t')) --j;
   if (j == 0) return true;
   const char p = line[j - 1];
-  return p == ':' || p == '-' || p == '[' || p == '{' || p == ',';
+  // A '-' starts an entry only with a blank after it ("- 'x'"); in "--'" it
+  // is part of a plain scalar (tests/fuzz/regressions/templates/dash-quote-nesting.yml).
+  if (p == '-') return j < i;
+  return p == ':' || p == '[' || p == '{' || p == ',';
 }
 
 }  // namespace
