@@ -20,7 +20,10 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--log-sigma", log_sigma, "LoG sigma, px")->capture_default_str();
   c.add_option("--gd-step", gd_step, "Gradient-descent step")->capture_default_str();
   c.add_flag("--background", background, "Capture a background template from the first frame");
-  c.add_flag("--no-views", no_views, "One template view per link (no views captured while tracking)");
+  c.add_flag("--views", views,
+             "Capture more template views while tracking (off by default: a view taken at a slightly wrong "
+             "state confirms that state; docs/tracking.md)");
+  c.add_flag("--no-views", no_views, "One template view per link (the default; kept for old command lines)");
   c.add_flag("--no-finger-search", no_finger_search,
              "No finger re-search (each frame one finger tried open and bent; ablation)");
   c.add_option("--prior", prior, "Temporal prior weight (fraction of the image curvature; 0 = off)")->capture_default_str();
@@ -59,7 +62,8 @@ TrackerConfig TrackingOptions::config() const {
   if (!(gd_step > 0 && gd_step <= 2)) throw InputError("--gd-step: expected (0, 2]");
   cfg.gd_step = gd_step;
   cfg.background_template = background;
-  cfg.template_views = !no_views;
+  if (views && no_views) throw InputError("--views and --no-views: give one of them");
+  cfg.template_views = views;
   cfg.finger_search = !no_finger_search;
   if (prior < 0 || prior > 10) throw InputError("--prior: expected 0..10");
   cfg.temporal_prior = prior;

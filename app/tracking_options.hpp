@@ -26,6 +26,7 @@ struct TrackingOptions {
   bool background = false;
   std::string order = "kinematic";
   std::string ambiguity = "error";
+  bool views = false;
   bool no_views = false;
   bool no_finger_search = false;
   double prior = 0.02;

@@ -226,6 +226,13 @@ HandModel parseModel(const std::string& text, const std::string& origin) {
       else
         throw InputError(w + ".template: '" + t + "' is not one of plane, axial");
     }
+    if (!n["template_tilt"].empty()) {
+      l.template_tilt = readNumber(n["template_tilt"], w + ".template_tilt");
+      if (!(l.template_tilt >= 0 && l.template_tilt <= 0.95))
+        throw InputError(w + ".template_tilt: must lie in [0, 0.95]");
+      if (l.template_tilt > 0 && l.template_plane != TemplatePlane::Axial)
+        throw InputError(w + ".template_tilt: only an axial template (template: axial) tilts");
+    }
     cv::FileNode js = n["joints"];
     if (!js.empty()) {
       if (!js.isSeq()) throw InputError(w + ".joints: expected a list");

@@ -32,7 +32,9 @@ struct Keypoint {
 // Plane: the link's x-y plane, fixed to the link (the report's templates).
 // Axial: the plane holds the link's long axis (+y) and turns about it to face
 // the camera, like a billboard: a roughly cylindrical finger link looks the same
-// when it rolls about its axis, and a fixed plane would narrow as cos(roll).
+// when it rolls about its axis, and a fixed plane would narrow as cos(roll);
+// with `template_tilt` it also tilts about its own u axis toward the camera
+// when the link is foreshortened (see Link::template_tilt).
 enum class TemplatePlane { Plane, Axial };
 
 struct Link {
@@ -50,6 +52,13 @@ struct Link {
   // link's template plane z = 0, mm.
   std::vector<Eigen::Vector2d> boundary;
   TemplatePlane template_plane = TemplatePlane::Plane;  // `template: plane|axial`
+  // Axial templates only: how far the plane also tilts toward the camera when
+  // the link is foreshortened (`template_tilt: k`, 0..1). A link seen at angle
+  // theta to its axis projects a plane through the axis as sin(theta), but a
+  // rounded solid keeps about its width in view (a finger pointing at the
+  // camera is a disc, not a sliver); the tilt makes the template's foreshortening
+  // k + (1 - k) sin(theta) instead. 0: no tilt.
+  double template_tilt = 0;
   std::vector<Keypoint> keypoints;
 };
 

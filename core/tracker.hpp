@@ -69,7 +69,9 @@ struct TrackerConfig {
   // Several views per link (method.md §2): when a well-tracked, mostly visible
   // link is seen from a direction more than view_step_deg from all its views,
   // a new view is captured from the current frame at the tracked state.
-  bool template_views = true;
+  // Off by default: a view captured at a slightly wrong state makes that state
+  // look right, and the error then grows (docs/tracking.md, measured).
+  bool template_views = false;
   double view_step_deg = 20;
   int max_views = 8;
   double view_min_visible = 0.7;

@@ -68,8 +68,12 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
     // captured from); the offset then always goes toward the camera.
     double alpha = 0;
     Eigen::RowVectorXd dalpha;  // d alpha / d delta
+    double beta = 0;
+    Eigen::RowVectorXd dbeta;  // d beta / d delta
+    double vc = 0;             // the tilt's pivot: the middle of the template along v
     Eigen::Matrix3d Rp = R;
     const bool axial = l.template_plane == TemplatePlane::Axial;
+    const double ktilt = l.template_tilt;
     if (axial) {
       const Eigen::Vector3d c = -(R.transpose() * t);  // the camera centre in link coordinates
       const double r2 = c.x() * c.x() + c.z() * c.z();
@@ -83,15 +87,44 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
         pointJacobianCamera(model, state, pose, static_cast<int>(j), Eigen::Vector3d::Zero(), V);
         const Matrix3X dc = -(R.transpose() * V);
         dalpha = (c.z() * dc.row(0) - c.x() * dc.row(2)) / r2;
+        if (ktilt > 0) {
+          double vlo = l.boundary[0].y(), vhi = vlo;
+          for (const auto& b : l.boundary) vlo = std::min(vlo, b.y()), vhi = std::max(vhi, b.y());
+          vc = (vlo + vhi) / 2;
+          // psi: direction from the pivot to the camera in the turned (y, z') plane.
+          const double rho = std::sqrt(r2);
+          const double gy = c.y() - vc, gz = sz * rho;
+          const double psi = std::atan2(gz, gy);
+          const Eigen::RowVectorXd dgz = sz * (c.x() * dc.row(0) + c.z() * dc.row(2)) / rho;
+          const Eigen::RowVectorXd dpsi = (gy * dgz - gz * dc.row(1)) / (gy * gy + gz * gz);
+          // Target foreshortening |sin psi*| = k + (1 - k) |sin psi|.
+          const double sp = std::abs(std::sin(psi));
+          const double st = std::min(ktilt + (1 - ktilt) * sp, 1.0);
+          const double as = std::asin(st);
+          const double sg = psi >= 0 ? 1.0 : -1.0;
+          const double psit = std::abs(psi) <= M_PI / 2 ? sg * as : sg * (M_PI - as);
+          // d psi* / d psi = (1 - k) cos psi / cos psi*  (same sign logic on both sides)
+          const double cpt = std::sqrt(std::max(1 - st * st, 0.0));
+          double dpt;
+          if (cpt > 1e-9) dpt = (1 - ktilt) * std::cos(psi) / (std::abs(psi) <= M_PI / 2 ? cpt : -cpt);
+          else dpt = std::sqrt(1 - ktilt);
+          beta = psi - psit;
+          dbeta = (1 - dpt) * dpsi;
+        }
       }
       const double ca = std::cos(alpha), sa = std::sin(alpha);
       Eigen::Matrix3d Ry;
       Ry << ca, 0, sa, 0, 1, 0, -sa, 0, ca;
       Rp = R * Ry;
     }
-    w.P0 = t + Rp.col(2) * offset;
+    const double cb = std::cos(beta), sb = std::sin(beta);
+    Eigen::Matrix3d Rx;
+    Rx << 1, 0, 0, 0, cb, -sb, 0, sb, cb;
+    // p(u, v) = t + Rp [(0, vc, 0) + Rx (u, v - vc, offset)]
+    const Eigen::Vector3d a0 = Eigen::Vector3d(0, vc, 0) + Rx * Eigen::Vector3d(0, -vc, offset);
+    w.P0 = t + Rp * a0;
     w.Pu = Rp.col(0);
-    w.Pv = Rp.col(1);
+    w.Pv = Rp * Rx.col(1);
     // Every boundary vertex must be in front of the camera (1 mm margin).
     bool front = true;
     for (const auto& b : l.boundary) front = front && (w.P0 + b.x() * w.Pu + b.y() * w.Pv).z() > 1.0;
@@ -104,11 +137,19 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
     w.B[1] = Ju - J0;
     w.B[2] = Jv - J0;
     if (dalpha.size() == n) {
-      // p(u, v) = t + R Ry(alpha) (u, v, offset): the turn adds
-      // R dRy/dalpha (u, v, offset) dalpha/ddelta (v lies on the axis).
+      // The turn adds R dRy/dalpha (...) dalpha/ddelta, the tilt R Ry dRx/dbeta (...) dbeta/ddelta.
       const double ca = std::cos(alpha), sa = std::sin(alpha);
-      w.B[0] += (R * Eigen::Vector3d(offset * ca, 0, -offset * sa)) * dalpha;
-      w.B[1] += (R * Eigen::Vector3d(-sa, 0, -ca)) * dalpha;
+      Eigen::Matrix3d dRy;
+      dRy << -sa, 0, ca, 0, 0, 0, -ca, 0, -sa;
+      w.B[0] += (R * dRy * a0) * dalpha;
+      w.B[1] += (R * dRy.col(0)) * dalpha;
+      w.B[2] += (R * dRy * Rx.col(1)) * dalpha;
+      if (dbeta.size() == n) {
+        Eigen::Matrix3d dRx;
+        dRx << 0, 0, 0, 0, -sb, -cb, 0, cb, -sb;
+        w.B[0] += (Rp * dRx * Eigen::Vector3d(0, -vc, offset)) * dbeta;
+        w.B[2] += (Rp * dRx.col(1)) * dbeta;
+      }
     }
     Eigen::Matrix3d K;
     K << pin.fx, 0, pin.cx, 0, pin.fy, pin.cy, 0, 0, 1;

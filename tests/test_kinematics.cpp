@@ -134,9 +134,13 @@ TEST_P(JacobianTest, AffineMapJacobianMatchesCentralDifferences) {
 // plane turns with the viewing direction, so its turn enters df/dq), in both
 // deformation modes, with template-plane offsets on either side.
 TEST_P(JacobianTest, WarpJacobianMatchesCentralDifferencesForPlaneAndAxialTemplates) {
-  for (TemplatePlane kind : {TemplatePlane::Plane, TemplatePlane::Axial}) {
+  for (int variant = 0; variant < 3; ++variant) {
+    const TemplatePlane kind = variant == 0 ? TemplatePlane::Plane : TemplatePlane::Axial;
     HandModel m = loadModel(test::data("models/" + GetParam()));
-    for (size_t l = 1; l < m.links.size(); ++l) m.links[l].template_plane = kind;
+    for (size_t l = 1; l < m.links.size(); ++l) {
+      m.links[l].template_plane = kind;
+      m.links[l].template_tilt = variant == 2 ? 0.3 + 0.1 * (l % 6) : 0.0;  // 0.3 .. 0.8
+    }
     const Camera cam = Camera::fromFov(60, 640, 480);
     std::vector<double> offsets;
     for (size_t l = 0; l < m.links.size(); ++l) offsets.push_back(l % 2 ? 7.0 : -5.0);
@@ -162,12 +166,56 @@ TEST_P(JacobianTest, WarpJacobianMatchesCentralDifferencesForPlaneAndAxialTempla
               ASSERT_TRUE(wp[l].valid && wm[l].valid);
               Eigen::Vector2d num = (wp[l].toImage(q) - wm[l].toImage(q)) / (2 * h);
               EXPECT_LT((num - J.col(k)).norm(), 1e-4 * (1 + num.norm()))
-                  << (kind == TemplatePlane::Axial ? "axial" : "plane") << " link " << m.links[l].name
+                  << (variant == 0 ? "plane" : variant == 1 ? "axial" : "tilted axial") << " link " << m.links[l].name
                   << " dof " << m.updateNames()[k];
             }
           }
         }
       }
+    }
+  }
+}
+
+// A tilted axial template keeps part of its length in view when its link
+// points at the camera (a rounded finger is then a disc): foreshortened as
+// k + (1 - k) sin(theta) instead of sin(theta); without the tilt it shrinks to
+// a sliver. Side-on (theta = 90 degrees) both have the full length.
+TEST(Warp, TiltedAxialTemplateKeepsItsLengthWhenTheLinkPointsAtTheCamera) {
+  HandModel m = loadModel(test::data("models/two-finger.yaml"));
+  const Camera cam = Camera::fromFov(60, 640, 480);
+  const int link = m.linkIndex("index_middle");
+  ASSERT_GE(link, 0);
+  const double L = m.links[link].length_mm;
+  // Image length of the template's middle 80 % and the angle theta between the
+  // link's axis and the ray to its middle.
+  auto measure = [&](double tilt, double pitch_deg, double* sin_theta) {
+    HandModel mm = m;
+    mm.links[link].template_plane = TemplatePlane::Axial;
+    mm.links[link].template_tilt = tilt;
+    HandState s = HandState::rest(mm);
+    s.camera_t_palm_mm = Eigen::Vector3d(0, 0, 500);
+    // Pitch the hand about its x axis so the fingers turn toward the camera.
+    s.camera_R_palm = Eigen::Quaterniond(Eigen::AngleAxisd(-pitch_deg * M_PI / 180, Eigen::Vector3d::UnitX()));
+    const Pose pose = forwardKinematics(mm, s);
+    const Eigen::Isometry3d& T = pose.camera_T_link[link];
+    const Eigen::Vector3d axis = T.linear().col(1), mid = T * Eigen::Vector3d(0, L / 2, 0);
+    if (sin_theta) *sin_theta = axis.cross(mid.normalized()).norm();
+    auto w = computeWarps(mm, cam, s, Deformation::Perspective, 1.0);
+    EXPECT_TRUE(w[link].valid);
+    return (w[link].toImage(Eigen::Vector2d(0, 0.9 * L)) - w[link].toImage(Eigen::Vector2d(0, 0.1 * L))).norm();
+  };
+  double st0 = 0;
+  measure(0, 0, &st0);
+  ASSERT_GT(st0, 0.9);
+  const double k = 0.8;
+  for (double pitch : {0.0, 30.0, 60.0, 75.0, 85.0}) {
+    double st = 0;
+    const double plain = measure(0, pitch, &st), tilted = measure(k, pitch, nullptr);
+    // Perspective scales both alike (the link comes nearer as it turns): compare their ratio.
+    const double want = (k + (1 - k) * st) / st;
+    EXPECT_NEAR(tilted / plain, want, 0.05 * want) << pitch;
+    if (st < 0.5) {
+      EXPECT_GT(tilted, 2 * plain) << pitch;
     }
   }
 }

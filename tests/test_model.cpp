@@ -99,6 +99,14 @@ TEST(Model, TemplatePlaneKindParsesAndBadOnesAreNamed) {
   for (size_t l = 1; l < full.links.size(); ++l)
     EXPECT_EQ(full.links[l].template_plane, TemplatePlane::Axial) << full.links[l].name;
   EXPECT_EQ(full.links[0].template_plane, TemplatePlane::Plane);
+  // template_tilt: axial templates only, within [0, 0.95].
+  m = parseModel(replace(kGood, "    length: 40\n", "    length: 40\n    template: axial\n    template_tilt: 0.5\n"), "m.yaml");
+  EXPECT_DOUBLE_EQ(m.links[1].template_tilt, 0.5);
+  e = parseError(replace(kGood, "    length: 40\n", "    length: 40\n    template_tilt: 0.5\n"));
+  EXPECT_NE(e.find("link 'f1'.template_tilt: only an axial template"), std::string::npos) << e;
+  e = parseError(replace(kGood, "    length: 40\n", "    length: 40\n    template: axial\n    template_tilt: 1.5\n"));
+  EXPECT_NE(e.find("link 'f1'.template_tilt: must lie in [0, 0.95]"), std::string::npos) << e;
+  for (size_t l = 1; l < full.links.size(); ++l) EXPECT_GT(full.links[l].template_tilt, 0) << full.links[l].name;
 }
 
 TEST(Model, BadInputNamesFileFieldAndProblem) {

@@ -86,14 +86,13 @@ TEST(SeedCurl, LevenbergMarquardtKeepsTheMiddleFingerWithin003Radian) {
   Errors e = run(cfg);
   EXPECT_EQ(e.lost, 0);
   for (const char* n : {"middle_mcp", "middle_pip", "middle_dip"}) EXPECT_LT(e.max_abs[n], 0.03) << n;
-  // The curling finger, seen end-on as it curls toward the camera: a
-  // regression guard at the level reached (docs/tracking.md: with axial
-  // templates, the finger re-search and the pyramid, index RMS 0.044 / 0.18 /
-  // 0.084 rad at MCP / PIP / DIP); the bar of 0.05 rad RMS is met
-  // by the MCP only.
-  EXPECT_LT(e.rms["index_mcp"], 0.08);
-  EXPECT_LT(e.rms["index_pip"], 0.3);
-  EXPECT_LT(e.rms["index_dip"], 0.15);
+  // The curling finger, its middle and distal links turning to point along the
+  // line of sight as it curls: the issue's bar, 0.05 rad RMS at every joint
+  // (met with the tilted axial templates of the shipped model and one view per
+  // link; docs/tracking.md).
+  EXPECT_LT(e.rms["index_mcp"], 0.05);
+  EXPECT_LT(e.rms["index_pip"], 0.05);
+  EXPECT_LT(e.rms["index_dip"], 0.05);
 }
 
 // The finger re-search (TrackerConfig::finger_search): a finger the tracker
@@ -133,14 +132,14 @@ TEST(SeedCurl, FingerReSearchRecoversAFingerStuckCurled) {
 
 // full-hand (240 frames: the palm rolls +-40 degrees and translates, each
 // finger curls in turn, the thumb crosses the palm) with the defaults (LM,
-// axial templates, pyramid 2, finger re-search): 2D keypoint error against
-// the truth. No lost frame and a median under 3 px are the bars and
-// are met; the 95th percentile is a regression guard at the level reached,
-// which is not the bar of 8 px: one or two fingers are off for
-// stretches of frames, and which ones depends on floating-point details
-// (19 px from `digiteyes track` in Release with -march=native, 23 px from the
-// same frames in-process there, 44 px in this test's -O2 build): docs/tracking.md.
-TEST(FullHand, DefaultsHoldEveryFrameWithMedianUnder3Px) {
+// tilted axial templates, one view per link, pyramid 2, finger re-search): 2D
+// keypoint error against the truth. No lost frame and a median under 3 px are
+// the bars (held here to 2 px; about 1 px is reached). The 95th
+// percentile is a regression guard, not the bar of 8 px: it depends on
+// floating-point details (5.3 px in-process in Release with -march=native,
+// 14 px in this test's -O2 build; docs/tracking.md), since for some stretches
+// of frames one finger is off.
+TEST(FullHand, DefaultsHoldEveryFrameWithMedianUnder2Px) {
   SyntheticSequence seq("full-hand", cv::Size(640, 480), 1, DIGITEYES_DATA_DIR);
   Tracker tr(seq.model(), seq.camera(), TrackerConfig{});
   const Camera cam = seq.camera();
@@ -164,6 +163,6 @@ TEST(FullHand, DefaultsHoldEveryFrameWithMedianUnder3Px) {
   std::printf("full-hand: lost %d, 2D keypoints median %.2f px, p95 %.2f px, max %.1f px\n", lost, median, p95,
               err.back());
   EXPECT_EQ(lost, 0);
-  EXPECT_LT(median, 3.0);
-  EXPECT_LT(p95, 60.0);
+  EXPECT_LT(median, 2.0);
+  EXPECT_LT(p95, 30.0);
 }

@@ -24,6 +24,7 @@ links:
   - name: thumb_metacarpal
     parent: palm
     template: axial
+    template_tilt: 0.8
     chain: thumb
     anchor: [22, 22, 8]
     rest_y: [0.55, 0.75, 0.35]
@@ -39,6 +40,7 @@ links:
   - name: thumb_proximal
     parent: thumb_metacarpal
     template: axial
+    template_tilt: 0.8
     chain: thumb
     anchor: [0, 45, 0]
     joints:
@@ -52,6 +54,7 @@ links:
   - name: thumb_distal
     parent: thumb_proximal
     template: axial
+    template_tilt: 0.8
     chain: thumb
     anchor: [0, 33, 0]
     joints:
@@ -65,6 +68,7 @@ links:
   - name: index_proximal
     parent: palm
     template: axial
+    template_tilt: 0.8
     chain: index
     anchor: [25, 90, 0]
     rest_rpy_deg: [0, 0, -6]
@@ -79,6 +83,7 @@ links:
   - name: index_middle
     parent: index_proximal
     template: axial
+    template_tilt: 0.8
     chain: index
     anchor: [0, 43, 0]
     joints:
@@ -91,6 +96,7 @@ links:
   - name: index_distal
     parent: index_middle
     template: axial
+    template_tilt: 0.8
     chain: index
     anchor: [0, 25, 0]
     joints:
@@ -104,6 +110,7 @@ links:
   - name: middle_proximal
     parent: palm
     template: axial
+    template_tilt: 0.8
     chain: middle
     anchor: [5, 95, 0]
     rest_rpy_deg: [0, 0, 0]
@@ -118,6 +125,7 @@ links:
   - name: middle_middle
     parent: middle_proximal
     template: axial
+    template_tilt: 0.8
     chain: middle
     anchor: [0, 47, 0]
     joints:
@@ -130,6 +138,7 @@ links:
   - name: middle_distal
     parent: middle_middle
     template: axial
+    template_tilt: 0.8
     chain: middle
     anchor: [0, 29, 0]
     joints:
@@ -143,6 +152,7 @@ links:
   - name: ring_proximal
     parent: palm
     template: axial
+    template_tilt: 0.8
     chain: ring
     anchor: [-14, 90, 0]
     rest_rpy_deg: [0, 0, 6]
@@ -157,6 +167,7 @@ links:
   - name: ring_middle
     parent: ring_proximal
     template: axial
+    template_tilt: 0.8
     chain: ring
     anchor: [0, 44, 0]
     joints:
@@ -169,6 +180,7 @@ links:
   - name: ring_distal
     parent: ring_middle
     template: axial
+    template_tilt: 0.8
     chain: ring
     anchor: [0, 28, 0]
     joints:
@@ -182,6 +194,7 @@ links:
   - name: pinky_proximal
     parent: palm
     template: axial
+    template_tilt: 0.8
     chain: pinky
     anchor: [-31, 80, 0]
     rest_rpy_deg: [0, 0, 14]
@@ -196,6 +209,7 @@ links:
   - name: pinky_middle
     parent: pinky_proximal
     template: axial
+    template_tilt: 0.8
     chain: pinky
     anchor: [0, 35, 0]
     joints:
@@ -208,6 +222,7 @@ links:
   - name: pinky_distal
     parent: pinky_middle
     template: axial
+    template_tilt: 0.8
     chain: pinky
     anchor: [0, 20, 0]
     joints:

@@ -24,6 +24,7 @@ links:
   - name: index_proximal
     parent: palm
     template: axial
+    template_tilt: 0.8
     chain: index
     anchor: [25, 90, 0]
     rest_rpy_deg: [0, 0, -4]
@@ -37,6 +38,7 @@ links:
   - name: index_middle
     parent: index_proximal
     template: axial
+    template_tilt: 0.8
     chain: index
     anchor: [0, 43, 0]
     joints:
@@ -49,6 +51,7 @@ links:
   - name: index_distal
     parent: index_middle
     template: axial
+    template_tilt: 0.8
     chain: index
     anchor: [0, 25, 0]
     joints:
@@ -62,6 +65,7 @@ links:
   - name: middle_proximal
     parent: palm
     template: axial
+    template_tilt: 0.8
     chain: middle
     anchor: [5, 95, 0]
     rest_rpy_deg: [0, 0, 0]
@@ -75,6 +79,7 @@ links:
   - name: middle_middle
     parent: middle_proximal
     template: axial
+    template_tilt: 0.8
     chain: middle
     anchor: [0, 47, 0]
     joints:
@@ -87,6 +92,7 @@ links:
   - name: middle_distal
     parent: middle_middle
     template: axial
+    template_tilt: 0.8
     chain: middle
     anchor: [0, 29, 0]
     joints:

@@ -822,12 +822,11 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
       const DofErrors ref_err = compare(trackLines(ref), truth, dofs);
       d << "RMS (max) rad, live from the dragged pose vs track from the truth:";
       for (const auto& n : dofs) {
-        // Gated where `track` itself meets the core issue's bar (0.05 rad RMS:
-        // the middle finger, the index MCP). Elsewhere (the curling index's
-        // PIP/DIP, 0.08-0.18 rad, docs/tracking.md) two tracks of a finger the
-        // tracker does not follow are compared, and where they end up
-        // depends on the start (the dragged pose against the exact truth):
-        // reported, not gated.
+        // Gated where `track` itself meets the core issue's bar (0.05 rad RMS;
+        // on seed-curl every joint does since the tilted axial templates,
+        // docs/tracking.md). A joint `track` misses it on would compare two
+        // tracks of a finger the tracker does not follow, whose end depends on
+        // the start (the dragged pose against the exact truth): reported, not gated.
         const bool gated = ref_err.rms.at(n) <= 0.05;
         d << " " << n << " "
           << fmt("%.3f (%.3f) vs %.3f (%.3f)", live_err.rms.at(n), live_err.max.at(n),
@@ -845,21 +844,18 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     result("ui_accuracy_vs_track", ok ? "PASS" : "FAIL", d.str());
   }
   {
-    // The core issue's bars that the tracker meets on seed-curl (LM, as
-    // tests/test_tracking.cpp): middle finger max within 0.03 rad, index MCP
-    // RMS under 0.1, nothing lost. The curling index's PIP/DIP miss their bar
-    // in the tracker itself (docs/tracking.md); they are reported, not gated.
+    // The core issue's bars on seed-curl (LM, as tests/test_tracking.cpp):
+    // the middle finger's max within 0.03 rad, the curling index's RMS within
+    // 0.05 rad at every joint, nothing lost.
     bool ok = live_err.lost == 0;
     std::ostringstream d;
     d << live_err.frames << " frames, " << live_err.lost << " lost;";
     for (const auto& n : dofs) {
       const bool middle = n.rfind("middle", 0) == 0;
       const double v = middle ? live_err.max.at(n) : live_err.rms.at(n);
-      const bool gated = middle || n == "index_mcp";
-      const double bar = middle ? 0.03 : 0.1;
-      if (gated) ok = ok && v <= bar;
-      d << " " << n << (middle ? " max " : " RMS ") << fmt("%.3f", v)
-        << (!gated ? " (not gated)" : v <= bar ? "" : " (over bar)") << ";";
+      const double bar = middle ? 0.03 : 0.05;
+      ok = ok && v <= bar;
+      d << " " << n << (middle ? " max " : " RMS ") << fmt("%.3f", v) << (v <= bar ? "" : " (over bar)") << ";";
     }
     result("ui_accuracy_bars", ok ? "PASS" : "FAIL", d.str());
   }
