@@ -300,7 +300,7 @@ PassOutput Tracker::evaluate(const HandState& s, int level, bool jacobian,
 }
 
 HandState Tracker::solveLevel(int level, HandState s, int iterations, const std::vector<int>& order,
-                              TrackOutput& out) {
+                              TrackOutput& out, PassOutput* final_pass) {
   const int n = model_.numDofs();
   const int jo = model_.jointOffset();
   double lambda = cfg_.lm_lambda;
@@ -319,6 +319,9 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
   // LM: an accepted trial's Jacobian pass is the next iteration's linearisation
   // (one pass per accepted iteration instead of two).
   std::optional<PassOutput> linearised;
+  // The pass at the current s, when one was run there (its segmentation is
+  // what `final_pass` asks for: no extra pass at the end).
+  std::optional<PassOutput> at_s;
   for (int it = 0; it < iterations; ++it) {
     auto t0 = Clock::now();
     PassOutput po;
@@ -353,6 +356,7 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
         coupling_w[c] = cfg_.coupling_prior * classMean(jo, nj) * std::pow(0.1 / model_.couplings[c].sigma_rad, 2);
     }
     const double E_now = po.ne.E + priorEnergy(s);
+    if (final_pass) at_s = std::move(po);
     {
       Eigen::VectorXd d = stateDifference(model_, prior_state_, s);
       H.diagonal() += prior_w;
@@ -423,8 +427,12 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
         const bool last = it + 1 >= iterations;
         std::optional<PassOutput> full;
         double E_trial;
-        if (last) {
+        if (last && !final_pass) {
           E_trial = passEnergy(passInput(tw, level, order, trial));
+        } else if (last) {
+          // E and the segmentation: the frame's final evaluation if accepted.
+          full = runPass(passInput(tw, level, order, trial), false);
+          E_trial = full->ne.E;
         } else {
           full = runPass(passInput(tw, level, order, trial), true);
           E_trial = full->ne.E;
@@ -434,7 +442,12 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
         if (E_trial + priorEnergy(trial) < E_now) {
           next = trial;
           accepted = true;
-          if (full) linearised = std::move(full);
+          if (full && last) {
+            at_s = std::move(full);
+          } else if (full) {
+            linearised = std::move(full);
+            at_s.reset();
+          }
           lambda = std::max(lambda / 3, 1e-6);
           stop = scaledNorm(d) < cfg_.convergence;
         } else {
@@ -445,8 +458,22 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
     }
     out.timings.solve_ms += msSince(t1);
     if (!next.allFinite()) break;
+    if (cfg_.optimizer != Optimizer::LevenbergMarquardt) at_s.reset();  // s moved without a pass
     s = next;
     if (stop) break;
+  }
+  if (final_pass) {
+    if (linearised) {
+      *final_pass = std::move(*linearised);
+    } else if (at_s) {
+      *final_pass = std::move(*at_s);
+    } else {
+      auto t0 = Clock::now();
+      auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
+      *final_pass = runPass(passInput(warps, level, order, s), false);
+      out.passes++;
+      out.timings.pass_ms += msSince(t0);
+    }
   }
   return s;
 }
@@ -478,15 +505,12 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   prior_state_ = start;
   HandState s = start;
   const int levels = static_cast<int>(log_.size());
+  // The level-0 solve also gives the final evaluation: residual,
+  // segmentation, confidence at s.
+  PassOutput fin;
   for (int l = levels - 1; l >= 0; --l)
-    s = solveLevel(l, s, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, out.order, out);
-
-  // Final evaluation at level 0: residual, segmentation, confidence.
-  t0 = Clock::now();
+    s = solveLevel(l, s, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, out.order, out, l == 0 ? &fin : nullptr);
   auto warps = computeWarps(model_, level_cams_[0], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-  PassOutput fin = runPass(passInput(warps, 0, out.order, s), false);
-  out.passes++;
-  out.timings.pass_ms += msSince(t0);
   bool researched = false;
   if (searching && s.allFinite()) {
     // The finger re-search: a hypothesis whose (data) error beats the solved
@@ -504,13 +528,10 @@ TrackOutput Tracker::track(const cv::Mat& image) {
       if (!(e0 < best * (1 + cfg_.finger_search_slack))) continue;
       // Refined without the pull of the temporal prior back to the prediction.
       prior_state_ = h0;
-      const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, ho, out);
+      PassOutput hf;
+      const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, ho, out, &hf);
       prior_state_ = start;
-      auto t3 = Clock::now();
       auto rw = computeWarps(model_, level_cams_[0], h, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      PassOutput hf = runPass(passInput(rw, 0, ho, h), false);
-      out.passes++;
-      out.timings.pass_ms += msSince(t3);
       if (h.allFinite() && hf.ne.E < best) {
         best = hf.ne.E;
         s = h;

@@ -176,8 +176,10 @@ class Tracker {
                       const HandState& s) const;
   PassOutput runPass(const PassInput& in, bool jacobian) const;
   double passEnergy(const PassInput& in) const;  // E alone (the kernel's residual-only mode)
+  // `final_pass` (optional): E and the segmentation at the returned state,
+  // from the iterations' own passes where one ran there.
   HandState solveLevel(int level, HandState s, int iterations, const std::vector<int>& order,
-                       TrackOutput& out);
+                       TrackOutput& out, PassOutput* final_pass = nullptr);
 
   HandModel model_;
   Camera camera_;        // as calibrated (with distortion)
