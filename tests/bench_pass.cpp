@@ -171,9 +171,15 @@ struct TrackLoop {
   const Scene& sc;
   std::unique_ptr<Tracker> tracker;
   size_t i = 1;
-  explicit TrackLoop(int threads) : sc(trackScene()) {
+  explicit TrackLoop(int threads, bool issue_frame = false) : sc(trackScene()) {
     TrackerConfig cfg;
     cfg.threads = threads;
+    if (issue_frame) {
+      // The issue's frame: LoG over the hand's region, the order, 5 LM
+      // iterations at full size (no pyramid, no finger re-search).
+      cfg.pyramid_levels = 1;
+      cfg.finger_search = false;
+    }
     tracker = std::make_unique<Tracker>(sc.model, sc.camera, cfg);
     tracker->initialise(sc.frames[0], sc.truth[0]);
   }
@@ -199,8 +205,8 @@ double threadCpuMs() {
   return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
-void BM_FrameFullHand(benchmark::State& st) {
-  TrackLoop loop(1);
+void frameBench(benchmark::State& st, bool issue_frame) {
+  TrackLoop loop(1, issue_frame);
   std::vector<double> total, cpu, filter, order, pass, solve;
   double iterations = 0, passes = 0, lost = 0;
   for (auto _ : st) {
@@ -228,6 +234,9 @@ void BM_FrameFullHand(benchmark::State& st) {
   st.counters["passes"] = passes / n;
   st.counters["lost"] = lost / n;
 }
+// The defaults (pyramid 2, finger re-search), and the issue's frame definition.
+void BM_FrameFullHand(benchmark::State& st) { frameBench(st, false); }
+void BM_FrameIssueSettings(benchmark::State& st) { frameBench(st, true); }
 
 // The parts alone, at frame 45 of full-hand 640x480 around its truth.
 struct FrameParts {
@@ -308,6 +317,7 @@ BENCHMARK(BM_PassResidualOnly)->Apply(passArgs);
 BENCHMARK(BM_Warps)->Apply(passArgs);
 BENCHMARK(BM_Evaluate)->Apply(passArgs);
 BENCHMARK(BM_FrameFullHand)->Unit(benchmark::kMillisecond)->Iterations(2 * kTrackFrames);
+BENCHMARK(BM_FrameIssueSettings)->Unit(benchmark::kMillisecond)->Iterations(2 * kTrackFrames);
 BENCHMARK(BM_FrameLoG)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FramePrepare)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FrameOrder)->Unit(benchmark::kMicrosecond);
