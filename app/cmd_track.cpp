@@ -297,7 +297,8 @@ class TrackSession {
     if (!o_.templates_in.empty()) {
       tracker_->setState(init_state);
       TemplateSet loaded = loadTemplates(o_.templates_in);
-      checkTemplatesFit(loaded, static_cast<int>(model_.links.size()), cam_.width, cam_.height,
+      checkTemplatesFit(loaded, static_cast<int>(model_.links.size()), tracker_->workCamera().width,
+                        tracker_->workCamera().height,
                         std::clamp(cfg_.pyramid_levels, 1, 5), o_.templates_in);
       tracker_->setTemplates(std::move(loaded));
     } else {

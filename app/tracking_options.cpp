@@ -9,6 +9,10 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--optimizer", optimizer, "gd (the report's gradient descent), gn or lm")->capture_default_str();
   c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)");
   c.add_option("--pyramid", pyramid, "Pyramid levels, coarse to fine (1 = none)")->capture_default_str();
+  c.add_option("--max-width", max_width,
+               "Track frames wider than this at half size (or a quarter...): the scale the tracker is tuned "
+               "for; keypoints stay in the frame's pixels (0 = full size)")
+      ->capture_default_str();
   c.add_option("--deformation", deformation, "affine (the report's) or perspective")->capture_default_str();
   c.add_option("--pass", pass, "reference (list-priority) or onepass (scan-line)")->capture_default_str();
   c.add_option("--threads", threads, "Threads of the one-pass kernel's row bands (results do not depend on it)")
@@ -43,6 +47,9 @@ TrackerConfig TrackingOptions::config() const {
   if (iterations == 0 || iterations > 100) throw InputError("--iterations: expected 1..100");
   if (pyramid < 1 || pyramid > 5) throw InputError("--pyramid: expected 1..5 levels");
   cfg.pyramid_levels = pyramid;
+  if (max_width != 0 && (max_width < 64 || max_width > 100000))
+    throw InputError("--max-width: expected 0 (full size) or 64..100000 px");
+  cfg.max_width = max_width;
   if (deformation == "affine") cfg.deformation = Deformation::Affine;
   else if (deformation == "perspective") cfg.deformation = Deformation::Perspective;
   else throw InputError("--deformation: expected affine or perspective, got '" + deformation + "'");

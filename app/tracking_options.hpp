@@ -14,6 +14,7 @@ struct TrackingOptions {
   std::string optimizer = "lm";
   int iterations = -1;  // -1: the optimizer's default (gd 2, as the report; gn/lm 5)
   int pyramid = 2;
+  int max_width = 640;
   std::string deformation = "perspective";
   std::string pass = "onepass";
   int threads = 1;  // one-pass kernel row bands (TrackerConfig::threads)

@@ -57,16 +57,22 @@ std::vector<int> depthOrder(const HandModel& model, const HandState& s) {
 
 Tracker::Tracker(HandModel model, Camera camera, TrackerConfig cfg)
     : model_(std::move(model)), camera_(camera), cfg_(std::move(cfg)) {
-  pinhole_ = camera_;
+  // The working resolution: frames wider than max_width are halved (as often
+  // as needed) before anything else; the tracker's cameras are scaled with them.
+  work_camera_ = camera_;
+  if (cfg_.max_width > 0)
+    while (work_camera_.width > cfg_.max_width && work_camera_.width >= 64 && work_camera_.height >= 64)
+      work_camera_ = work_camera_.scaled(0.5);
+  pinhole_ = work_camera_;
   pinhole_.k1 = pinhole_.k2 = pinhole_.p1 = pinhole_.p2 = pinhole_.k3 = 0;
-  if (camera_.hasDistortion()) {
+  if (work_camera_.hasDistortion()) {
     // Map from the undistorted (pinhole) image to the distorted frame, once.
-    undistort_x_.create(camera_.height, camera_.width, CV_32F);
-    undistort_y_.create(camera_.height, camera_.width, CV_32F);
-    for (int y = 0; y < camera_.height; ++y)
-      for (int x = 0; x < camera_.width; ++x) {
+    undistort_x_.create(work_camera_.height, work_camera_.width, CV_32F);
+    undistort_y_.create(work_camera_.height, work_camera_.width, CV_32F);
+    for (int y = 0; y < work_camera_.height; ++y)
+      for (int x = 0; x < work_camera_.width; ++x) {
         Eigen::Vector3d ray((x - pinhole_.cx) / pinhole_.fx, (y - pinhole_.cy) / pinhole_.fy, 1);
-        Eigen::Vector2d d = camera_.project(ray);
+        Eigen::Vector2d d = work_camera_.project(ray);
         undistort_x_.at<float>(y, x) = float(d.x());
         undistort_y_.at<float>(y, x) = float(d.y());
       }
@@ -185,6 +191,11 @@ void Tracker::filterFrame(const cv::Mat& image, const HandState& around, const s
                      " differs from the camera's " + std::to_string(camera_.width) + "x" +
                      std::to_string(camera_.height));
   toGrayFloat(image, gray_);
+  if (gray_.cols != work_camera_.width || gray_.rows != work_camera_.height) {
+    cv::Mat small;
+    cv::resize(gray_, small, cv::Size(work_camera_.width, work_camera_.height), 0, 0, cv::INTER_AREA);
+    gray_ = small;
+  }
   if (!undistort_x_.empty()) {
     cv::Mat u;
     cv::remap(gray_, u, undistort_x_, undistort_y_, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
@@ -240,8 +251,8 @@ void Tracker::initialise(const cv::Mat& image, const HandState& state) {
   cfg_.roi_margin_px = saved_margin;
   templates_ = TemplateSet{};
   templates_.model_name = model_.name;
-  templates_.image_width = camera_.width;
-  templates_.image_height = camera_.height;
+  templates_.image_width = work_camera_.width;
+  templates_.image_height = work_camera_.height;
   templates_.levels.resize(pyr_.size());
   const std::vector<int> order =
       vis_ ? vis_->update(pinhole_, state, Eigen::VectorXd::Zero(model_.numDofs())).order

@@ -40,6 +40,12 @@ struct TrackerConfig {
   int iterations = 5;            // at the finest level, per frame
   int coarse_iterations = 2;     // per coarser pyramid level
   int pyramid_levels = 2;        // 1 = no pyramid; 2: one half-size level first (docs/tracking.md)
+  // Working resolution: frames wider than this are tracked at half size (or
+  // a quarter, ...): the LoG, the pyramid and the motion per frame in pixels
+  // then stay at the scale the tracker is tuned for (docs/tracking.md:
+  // full-hand at 1280x720 loses 40 frames at full size, none at half).
+  // Output keypoints are in the frame's pixels. 0 = always full size.
+  int max_width = 640;
   double gd_step = 0.5;          // gradient descent step (per DOF, scaled by diag(J^T J))
   double lm_lambda = 1e-2;       // initial Levenberg-Marquardt damping
   double convergence = 1e-4;     // stop when the scaled step is below this
@@ -142,6 +148,9 @@ class Tracker {
   const HandState& state() const { return state_; }
   const HandModel& model() const { return model_; }
   const Camera& camera() const { return camera_; }
+  // The camera of the working resolution (TrackerConfig::max_width): the size
+  // of the tracker's images and of its template sets.
+  const Camera& workCamera() const { return work_camera_; }
   const TrackerConfig& config() const { return cfg_; }
   bool initialised() const { return !templates_.empty(); }
   // Per-link template plane offsets along z (mm), fixed at initialise().
@@ -183,6 +192,7 @@ class Tracker {
 
   HandModel model_;
   Camera camera_;        // as calibrated (with distortion)
+  Camera work_camera_;   // camera_ at the working resolution (with distortion)
   Camera pinhole_;       // the tracker's undistorted camera
   TrackerConfig cfg_;
   TemplateSet templates_;

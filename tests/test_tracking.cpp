@@ -166,3 +166,39 @@ TEST(FullHand, DefaultsHoldEveryFrameWithMedianUnder2Px) {
   EXPECT_LT(median, 2.0);
   EXPECT_LT(p95, 30.0);
 }
+
+// A 1280x720 camera: the tracker works at half size (TrackerConfig::max_width,
+// 640 by default), where its LoG and pyramid are tuned, and reports keypoints
+// in the frame's pixels. The first 60 frames of full-hand (the palm turning,
+// the index curling): nothing lost, keypoints within the bars at 720p.
+TEST(FullHand, HighResolutionFramesAreTrackedAtTheWorkingSize) {
+  SyntheticSequence seq("full-hand", cv::Size(1280, 720), 1, DIGITEYES_DATA_DIR);
+  Tracker tr(seq.model(), seq.camera(), TrackerConfig{});
+  EXPECT_EQ(tr.workCamera().width, 640);
+  EXPECT_EQ(tr.workCamera().height, 360);
+  std::vector<double> err;
+  int lost = 0;
+  for (int i = 0; i < 60; ++i) {
+    RenderedFrame f = seq.render(i);
+    if (i == 0) {
+      tr.initialise(f.image, seq.frame(0).state);
+      EXPECT_EQ(tr.templates().image_width, 640);
+      continue;
+    }
+    TrackOutput out = tr.track(f.image);
+    lost += out.lost;
+    const FrameRecord r = tr.record(out, i, i / 30.0);
+    for (const auto& [name, px] : r.keypoints2d) {
+      const auto it = std::find_if(f.truth.keypoints2d.begin(), f.truth.keypoints2d.end(),
+                                   [&](const auto& kv) { return kv.first == name; });
+      ASSERT_NE(it, f.truth.keypoints2d.end()) << name;
+      err.push_back((px - it->second).norm());
+    }
+  }
+  std::sort(err.begin(), err.end());
+  const double median = err[err.size() / 2], p95 = err[err.size() * 95 / 100];
+  std::printf("full-hand 1280x720, 60 frames: lost %d, 2D keypoints median %.2f px, p95 %.2f px\n", lost, median, p95);
+  EXPECT_EQ(lost, 0);
+  EXPECT_LT(median, 3.0);
+  EXPECT_LT(p95, 16.0);
+}
