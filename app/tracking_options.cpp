@@ -1,5 +1,8 @@
 #include "app/tracking_options.hpp"
 
+#include <algorithm>
+#include <thread>
+
 #include "core/error.hpp"
 #include "core/visibility.hpp"
 
@@ -15,7 +18,9 @@ void TrackingOptions::add(CLI::App& c) {
       ->capture_default_str();
   c.add_option("--deformation", deformation, "affine (the report's) or perspective")->capture_default_str();
   c.add_option("--pass", pass, "reference (list-priority) or onepass (scan-line)")->capture_default_str();
-  c.add_option("--threads", threads, "Threads of the one-pass kernel's row bands (results do not depend on it)")
+  c.add_option("--threads", threads,
+               "Threads of the one-pass kernel's row bands (results do not depend on it; 0 = 2 where the "
+               "machine has 2 or more cores, else 1)")
       ->capture_default_str();
   c.add_flag("--no-boundary", no_boundary, "Drop the occlusion-boundary term (ablation)");
   c.add_flag("--no-windows", no_windows, "No window functions: every template fully visible (ablation)");
@@ -56,8 +61,8 @@ TrackerConfig TrackingOptions::config() const {
   if (pass == "reference") cfg.pass = PassKind::Reference;
   else if (pass == "onepass") cfg.pass = PassKind::OnePass;
   else throw InputError("--pass: expected reference or onepass, got '" + pass + "'");
-  if (threads < 1 || threads > 64) throw InputError("--threads: expected 1..64");
-  cfg.threads = threads;
+  if (threads < 0 || threads > 64) throw InputError("--threads: expected 0 (automatic) or 1..64");
+  cfg.threads = threads > 0 ? threads : std::clamp(static_cast<int>(std::thread::hardware_concurrency()), 1, 2);
   cfg.pass_config.boundary_term = !no_boundary;
   cfg.pass_config.windows = !no_windows;
   if (huber < 0) throw InputError("--huber: must be >= 0");

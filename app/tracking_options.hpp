@@ -17,7 +17,7 @@ struct TrackingOptions {
   int max_width = 640;
   std::string deformation = "perspective";
   std::string pass = "onepass";
-  int threads = 1;  // one-pass kernel row bands (TrackerConfig::threads)
+  int threads = 0;  // one-pass kernel row bands (TrackerConfig::threads); 0 = min(2, cores)
   bool no_boundary = false;
   bool no_windows = false;
   double huber = 0;

@@ -90,8 +90,9 @@ TEST(Cli, BadInputExitsNonZeroNamingTheProblem) {
 
 TEST(Cli, TrackThreadsOutOfRangeExitsNonZero) {
   // --threads goes to the one-pass kernel's row bands (TrackerConfig::threads).
-  expectError(bin() + " track --source synth:full-hand --threads 0", {"--threads", "1..64"});
+  expectError(bin() + " track --source synth:full-hand --threads -1", {"--threads", "1..64"});
   expectError(bin() + " track --source synth:full-hand --threads 65", {"--threads", "1..64"});
+  expectError(bin() + " track --source synth:full-hand --max-width 10", {"--max-width", "64..100000"});
   expectError(bin() + " track --source synth:full-hand --ambiguity maybe", {"--ambiguity", "error or graph", "maybe"});
   expectError(bin() + " track --source synth:full-hand --coupling -1", {"--coupling", "0..100"});
 }
