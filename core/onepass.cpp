@@ -142,6 +142,7 @@ struct BandAcc {
   long pixels = 0;
   // Segmentation, dense: occ[hidden * L + occluder].
   std::vector<double> area, visible, occ;
+  std::vector<double> lii, ltt, lit;  // per link match sums (Segmentation::link_*)
   double sum_ii = 0, sum_cc = 0, sum_ic = 0;
   long modelled = 0;
   std::vector<Span> spans;  // scratch of the band's rows
@@ -155,6 +156,9 @@ struct BandAcc {
     if (mode != Mode::Residual) {
       area.assign(L, 0);
       visible.assign(L, 0);
+      lii.assign(L, 0);
+      ltt.assign(L, 0);
+      lit.assign(L, 0);
       occ.assign(size_t(L) * L, 0);
     }
     if (mode == Mode::Jacobian) {
@@ -697,6 +701,9 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
       acc.sum_ic += sic;
       acc.modelled += len;
       acc.visible[link] += len;
+      acc.lii[link] += sii;
+      acc.ltt[link] += scc;
+      acc.lit[link] += sic;
     }
     return true;
   };
@@ -866,6 +873,9 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
                 acc.sum_cc += double(T) * T;
                 acc.sum_ic += Iv * T;
                 acc.modelled++;
+                acc.lii[ly.link] += ly.M * Iv * Iv;
+                acc.ltt[ly.link] += ly.M * double(T) * T;
+                acc.lit[ly.link] += ly.M * Iv * T;
               }
               if constexpr (kJac) {
                 const Vec q = ly.M * psi[0];
@@ -906,7 +916,14 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
           acc.sum_cc += Ic * Ic;
           acc.sum_ic += Iv * Ic;
           acc.modelled++;
-          for (int i = 0; i < m; ++i) acc.visible[stack[vis_links[i]].link] += tau[i] * stack[vis_links[i]].M;
+          for (int i = 0; i < m; ++i) {
+            const int lk = stack[vis_links[i]].link;
+            const double wv = tau[i] * stack[vis_links[i]].M;
+            acc.visible[lk] += wv;
+            acc.lii[lk] += wv * Iv * Iv;
+            acc.ltt[lk] += wv * double(Tv[i]) * Tv[i];
+            acc.lit[lk] += wv * Iv * Tv[i];
+          }
           if constexpr (kJac) {
             for (int i = 0; i < m; ++i) {
               const Lay& ly = stack[vis_links[i]];
@@ -945,6 +962,9 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
   if constexpr (kSeg) {
     out.seg.area.assign(L, 0);
     out.seg.visible.assign(L, 0);
+    out.seg.link_ii.assign(L, 0);
+    out.seg.link_tt.assign(L, 0);
+    out.seg.link_it.assign(L, 0);
     out.seg.occluders.assign(L, {});
   }
   std::vector<Mat> C(kJac ? L : 0, Mat::Zero());
@@ -959,6 +979,9 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
       for (int j = 0; j < L; ++j) {
         out.seg.area[j] += acc.area[j];
         out.seg.visible[j] += acc.visible[j];
+        out.seg.link_ii[j] += acc.lii[j];
+        out.seg.link_tt[j] += acc.ltt[j];
+        out.seg.link_it[j] += acc.lit[j];
       }
       for (size_t k = 0; k < occ.size(); ++k) occ[k] += acc.occ[k];
       out.seg.sum_ii += acc.sum_ii;

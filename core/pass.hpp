@@ -48,7 +48,14 @@ struct Segmentation {
   std::vector<std::map<int, double>> occluders;  // per link: occluding link -> hidden area
   double sum_ii = 0, sum_cc = 0, sum_ic = 0;     // over modelled pixels, for confidence
   long modelled_pixels = 0;
+  // Per link, over its visible pixels weighted by its visibility there
+  // (transmittance times window): sums of I^2, T^2 and I T with the link's own
+  // template value T, for the match score of one link.
+  std::vector<double> link_ii, link_tt, link_it;
   double confidence() const;     // normalised correlation of image and composite
+  // Normalised correlation of image and link j's template over its visible
+  // pixels; 0 where too little of it is visible (under min_visible_px) or flat.
+  double linkConfidence(int j, double min_visible_px = 20) const;
 };
 
 struct PassOutput {

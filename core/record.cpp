@@ -55,7 +55,10 @@ std::string toJsonLine(const FrameRecord& r) {
   j["ms"] = num(r.ms);
   j["lost"] = r.lost;
   json links = json::object();
-  for (const auto& [n, v] : r.links) links[n] = {{"visible", num(v.visible)}, {"occluded_by", v.occluded_by}};
+  for (const auto& [n, v] : r.links) {
+    links[n] = {{"visible", num(v.visible)}, {"occluded_by", v.occluded_by}};
+    if (v.match && std::isfinite(*v.match)) links[n]["match"] = num(*v.match);
+  }
   j["links"] = links;
   json kv = json::object();
   for (const auto& [n, v] : r.keypoints_visible) kv[n] = v;
@@ -136,6 +139,7 @@ FrameRecord parseJsonLine(const std::string& line, const std::string& origin) {
       if (v.contains("occluded_by") && v["occluded_by"].is_array())
         for (auto& x : v["occluded_by"])
           if (x.is_string()) lv.occluded_by.push_back(x.get<std::string>());
+      if (v.contains("match")) lv.match = getNum(v["match"], o + "links." + n + ".match");
       r.links.emplace_back(n, lv);
     }
   }

@@ -5,6 +5,7 @@
 
 #include <cstdio>
 #include <map>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -16,6 +17,9 @@ namespace digiteyes {
 struct LinkVisibility {
   double visible = 1.0;                  // fraction of the link's template area visible
   std::vector<std::string> occluded_by;  // link names
+  // Normalised correlation of the image and the link's template over its
+  // visible pixels (-1..1); absent where too little of the link is visible.
+  std::optional<double> match;
 };
 
 struct FrameRecord {

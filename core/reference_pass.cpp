@@ -16,6 +16,15 @@ double Segmentation::confidence() const {
   return sum_ic / std::sqrt(sum_ii * sum_cc);
 }
 
+double Segmentation::linkConfidence(int j, double min_visible_px) const {
+  if (j < 0 || static_cast<size_t>(j) >= link_ii.size() || static_cast<size_t>(j) >= visible.size()) return 0;
+  if (visible[j] < min_visible_px) return 0;
+  constexpr double kMinEnergyPerPixel = 1e-4;  // as confidence()
+  const double floor = kMinEnergyPerPixel * visible[j];
+  if (link_ii[j] <= floor || link_tt[j] <= floor) return 0;
+  return link_it[j] / std::sqrt(link_ii[j] * link_tt[j]);
+}
+
 namespace {
 
 struct Layer {
@@ -78,6 +87,9 @@ PassOutput referencePass(const PassInput& in, const PassConfig& cfg, bool want_j
   out.ne.reset(n);
   out.seg.area.assign(L, 0);
   out.seg.visible.assign(L, 0);
+  out.seg.link_ii.assign(L, 0);
+  out.seg.link_tt.assign(L, 0);
+  out.seg.link_it.assign(L, 0);
   out.seg.occluders.assign(L, {});
   if (composite) composite->create(roi.size(), CV_32F);
   if (labels) labels->create(roi.size(), CV_16S);
@@ -148,6 +160,9 @@ PassOutput referencePass(const PassInput& in, const PassConfig& cfg, bool want_j
           out.seg.sum_cc += double(T) * T;
           out.seg.sum_ic += Iv * T;
           out.seg.modelled_pixels++;
+          out.seg.link_ii[ly.link] += ly.M * Iv * Iv;
+          out.seg.link_tt[ly.link] += ly.M * double(T) * T;
+          out.seg.link_it[ly.link] += ly.M * Iv * T;
           c_sum += T;
         }
         if (composite) composite->at<float>(y - roi.y, x - roi.x) = float(c_sum / st.size());
@@ -187,7 +202,11 @@ PassOutput referencePass(const PassInput& in, const PassConfig& cfg, bool want_j
       row.tau.assign(m, 1.0);
       for (int i = 1; i < m; ++i) row.tau[i] = row.tau[i - 1] * (1 - Ms[i - 1]);
       for (int i = 0; i < m; ++i) {
-        out.seg.visible[row.links[i]] += row.tau[i] * Ms[i];
+        const double wv = row.tau[i] * Ms[i];
+        out.seg.visible[row.links[i]] += wv;
+        out.seg.link_ii[row.links[i]] += wv * Iv * Iv;
+        out.seg.link_tt[row.links[i]] += wv * row.T[i] * row.T[i];
+        out.seg.link_it[row.links[i]] += wv * Iv * row.T[i];
         if (want_jacobian) row.J -= row.tau[i] * Ms[i] * dTs[i];  // region term (Eq. 16)
       }
       row.r = Iv - Ic;

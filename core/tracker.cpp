@@ -89,7 +89,39 @@ Tracker::Tracker(HandModel model, Camera camera, TrackerConfig cfg)
     const double up = jt.max_rad - jt.rest_rad, down = jt.rest_rad - jt.min_rad;
     if (c != model_.links[0].chain && up > 0.3 && up > 2 * down) chains[c].push_back(static_cast<int>(j));
   }
-  for (auto& [c, js] : chains) search_chains_.push_back(js);
+  for (auto& [c, js] : chains) {
+    search_chains_.push_back(js);
+    std::vector<int> links;
+    for (size_t i = 0; i < model_.links.size(); ++i)
+      if (model_.links[i].chain == c) links.push_back(static_cast<int>(i));
+    search_chain_links_.push_back(links);
+  }
+}
+
+std::vector<int> Tracker::searchChains() {
+  const int nc = static_cast<int>(search_chains_.size());
+  // Every other frame the chain whose visible templates matched the image
+  // worst in the last frame (a finger left behind by a fast move), when that
+  // match is poor; otherwise, and in between, each chain in turn. (Searching
+  // the worst chain besides the next in turn, every frame, lost more frames
+  // of the synthetic suite: docs/tracking.md.)
+  if (cfg_.finger_search_worst > 0 && (search_tick_++ & 1) && !last_seg_.link_ii.empty()) {
+    int worst = -1;
+    double worst_score = cfg_.finger_search_worst;
+    for (int c = 0; c < nc; ++c) {
+      double ii = 0, tt = 0, it = 0, vis = 0;
+      for (int l : search_chain_links_[c]) {
+        if (static_cast<size_t>(l) >= last_seg_.link_ii.size()) continue;
+        ii += last_seg_.link_ii[l], tt += last_seg_.link_tt[l], it += last_seg_.link_it[l];
+        vis += last_seg_.visible[l];
+      }
+      if (vis < 20 || ii <= 1e-4 * vis || tt <= 1e-4 * vis) continue;
+      const double score = it / std::sqrt(ii * tt);
+      if (score < worst_score) worst_score = score, worst = c;
+    }
+    if (worst >= 0) return {worst};
+  }
+  return {search_next_++ % nc};
 }
 
 Tracker::~Tracker() = default;
@@ -168,19 +200,22 @@ void Tracker::setState(const HandState& s) {
   last_good_ = state_;
   have_prev_ = false;
   lost_ = false;
+  have_follow_ = false;
+  last_seg_ = Segmentation{};
   if (vis_) vis_->reset();
 }
 
-std::vector<HandState> Tracker::fingerHypotheses(const HandState& s, int chain) const {
+std::vector<HandState> Tracker::fingerHypotheses(const HandState& s, const std::vector<int>& chains) const {
   std::vector<HandState> out;
-  for (double f : {0.0, cfg_.finger_search_bend}) {
-    HandState h = s;
-    for (int j : search_chains_[chain]) {
-      const Joint& jt = model_.joints[j];
-      h.joints_rad[j] = jt.rest_rad + f * (jt.max_rad - jt.rest_rad);
+  for (int chain : chains)
+    for (double f : {0.0, cfg_.finger_search_bend}) {
+      HandState h = s;
+      for (int j : search_chains_[chain]) {
+        const Joint& jt = model_.joints[j];
+        h.joints_rad[j] = jt.rest_rad + f * (jt.max_rad - jt.rest_rad);
+      }
+      out.push_back(h);
     }
-    out.push_back(h);
-  }
   return out;
 }
 
@@ -504,9 +539,15 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   // This frame's finger re-search: one chain in turn, its hypotheses at the
   // predicted state (the filtered region covers them too).
   const bool searching = cfg_.finger_search && !search_chains_.empty() && !lost_;
-  const int chain = searching ? search_next_++ % static_cast<int>(search_chains_.size()) : -1;
+  const std::vector<int> chains = searching ? searchChains() : std::vector<int>{};
+  // While lost, two starts: the last good state (re-acquisition where the
+  // hand was) and the state the lost frames followed (the hand may still be
+  // there, its look changed: a turn, shading, blur).
+  const bool following = cfg_.follow_when_lost && lost_ && have_follow_;
   auto t0 = Clock::now();
-  filterFrame(image, start, searching ? fingerHypotheses(start, chain) : std::vector<HandState>{});
+  filterFrame(image, start,
+              searching ? fingerHypotheses(start, chains)
+                        : (following ? std::vector<HandState>{follow_} : std::vector<HandState>{}));
   out.timings.filter_ms = msSince(t0);
   t0 = Clock::now();
   out.order = frameOrder(start, velocity, out);
@@ -521,13 +562,30 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   PassOutput fin;
   for (int l = levels - 1; l >= 0; --l)
     s = solveLevel(l, s, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, out.order, out, l == 0 ? &fin : nullptr);
+  if (following) {
+    // The followed start, under its own order; kept if it matches the image better.
+    const std::vector<int> fo = orderFor(follow_, Eigen::VectorXd::Zero(n));
+    prior_state_ = follow_;
+    HandState f = follow_;
+    PassOutput ff;
+    for (int l = levels - 1; l >= 0; --l)
+      f = solveLevel(l, f, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, fo, out, l == 0 ? &ff : nullptr);
+    prior_state_ = start;
+    if (f.allFinite() && ff.seg.confidence() > fin.seg.confidence()) {
+      s = f;
+      fin = std::move(ff);
+      out.order = fo;
+    }
+  }
   auto warps = computeWarps(model_, level_cams_[0], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-  bool researched = false;
-  if (searching && s.allFinite()) {
+  std::vector<int> researched;  // chains moved by the re-search
+  for (int chain : chains) {
+    if (!s.allFinite()) break;
     // The finger re-search: a hypothesis whose (data) error beats the solved
     // state's is refined at level 0 and kept if it still wins.
     double best = fin.ne.E;
-    for (const HandState& h0 : fingerHypotheses(s, chain)) {
+    bool moved = false;
+    for (const HandState& h0 : fingerHypotheses(s, {chain})) {
       // Each hypothesis under its own visibility order: a finger opened from
       // behind its neighbour is in front of it.
       auto t2 = Clock::now();
@@ -548,22 +606,25 @@ TrackOutput Tracker::track(const cv::Mat& image) {
         s = h;
         warps = std::move(rw);
         fin = std::move(hf);
-        researched = true;
+        moved = true;
         out.order = ho;
       }
     }
-    if (researched) {
+    if (moved) {
+      researched.push_back(chain);
       std::string e = "finger re-search: " + model_.links[model_.joints[search_chains_[chain][0]].link].chain +
                       " moved to a lower error";
       out.events.push_back(e);
     }
   }
   out.seg = fin.seg;
+  last_seg_ = fin.seg;
   out.residual = fin.ne.pixels ? std::sqrt(2 * fin.ne.E / double(fin.ne.pixels)) : 0;
   out.confidence = fin.seg.confidence();
   double area = 0, vis = 0;
   for (size_t j = 0; j < fin.seg.area.size(); ++j) area += fin.seg.area[j], vis += fin.seg.visible[j];
   const double vis_frac = area > 0 ? vis / area : 0;
+  bool report_follow = false;
   const bool bad = !s.allFinite() || area < 20 || vis_frac < cfg_.lost_visible_fraction ||
                    out.confidence < (lost_ ? cfg_.regain_confidence : cfg_.lost_confidence);
   if (bad) {
@@ -574,19 +635,27 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     state_ = last_good_;
     have_prev_ = false;
     if (vis_) vis_->reset();  // the tie-breaks of a lost track mean nothing
+    // The next frame also starts from this frame's fit (have_follow_). The
+    // output of a lost frame is that fit (flagged lost) where the image still
+    // supports it somewhat, else the held state, not a guess from pixels
+    // without the hand.
+    have_follow_ = s.allFinite() && area >= 20;
+    follow_ = have_follow_ ? s : last_good_;
+    report_follow = cfg_.follow_when_lost && have_follow_ && out.confidence >= cfg_.follow_min_confidence;
   } else {
     if (lost_) out.events.push_back("regained");
     if (cfg_.template_views) maybeAddViews(s, out);
     lost_ = false;
+    have_follow_ = false;
     prev_state_ = state_;
     have_prev_ = true;
     state_ = s;
     last_good_ = s;
     // A re-searched finger jumped: no velocity from the jump.
-    if (researched)
+    for (int chain : researched)
       for (int j : search_chains_[chain]) prev_state_.joints_rad[j] = state_.joints_rad[j];
   }
-  out.state = state_;
+  out.state = out.lost && report_follow ? follow_ : state_;
   // Keypoint visibility: occluded when a link other than its own (or a
   // neighbour along its chain) is on top at its pixel.
   const Pose pose = forwardKinematics(model_, out.state);
@@ -656,6 +725,7 @@ FrameRecord Tracker::record(const TrackOutput& out, int64_t frame, double t_s) c
     if (a > 0)
       for (const auto& [k, hidden] : out.seg.occluders[j])
         if (hidden > 0.01 * a) lv.occluded_by.push_back(model_.links[k].name);
+    if (j < out.seg.link_ii.size() && out.seg.visible[j] >= 20) lv.match = out.seg.linkConfidence(static_cast<int>(j));
     r.links.emplace_back(model_.links[j].name, lv);
   }
   r.extra["confidence"] = out.confidence;

@@ -87,6 +87,11 @@ struct TrackerConfig {
   double lost_confidence = 0.25;
   double lost_visible_fraction = 0.15;
   double regain_confidence = 0.35;
+  // While lost, each frame is solved from the last good state and from the
+  // last lost frame's fit; the better fit is the frame's output (flagged
+  // lost) when its confidence reaches this, else the last good state.
+  bool follow_when_lost = true;  // false: hold the last good state only (the earlier policy)
+  double follow_min_confidence = 0.1;
   // Per-frame visibility order (method.md §6). Kinematic: the occlusion graph
   // of core/visibility, built at initialise() with the template planes where
   // the tracker put them; Depth: link template centres sorted by depth (the
@@ -100,6 +105,10 @@ struct TrackerConfig {
   double finger_search_bend = 0.6;
   int finger_search_iterations = 2;
   double finger_search_slack = 0.05;  // refine a hypothesis whose error is within this of the solved one's
+  // Every other frame, the chain whose templates matched worst in the last
+  // frame (Segmentation::linkConfidence pooled over the chain) is searched
+  // instead of the next in turn, when that match is under this (0 = off).
+  double finger_search_worst = 0;
   OrderKind order = OrderKind::Kinematic;
   // Ambiguity policy (kinematic order): for the occlusion ambiguities whose
   // outlines overlap by at least ambiguity_min_overlap_px (level 0 pixels),
@@ -178,7 +187,7 @@ class Tracker {
  private:
   void filterFrame(const cv::Mat& image, const HandState& around,
                    const std::vector<HandState>& also = {});
-  std::vector<HandState> fingerHypotheses(const HandState& s, int chain) const;
+  std::vector<HandState> fingerHypotheses(const HandState& s, const std::vector<int>& chains) const;
   std::vector<int> frameOrder(const HandState& start, const Eigen::VectorXd& velocity, TrackOutput& out);
   void maybeAddViews(const HandState& s, const TrackOutput& out);
   PassInput passInput(const std::vector<LinkWarp>& warps, int level, const std::vector<int>& order,
@@ -200,10 +209,15 @@ class Tracker {
   HandState prior_state_;  // the frame's predicted state (temporal prior)
   bool have_prev_ = false;
   bool lost_ = false;
+  HandState follow_;        // while lost: the best fit of the last frame (the second start)
+  bool have_follow_ = false;
   std::vector<int> prev_order_;
   std::vector<double> plane_z_;
   std::vector<std::vector<int>> search_chains_;  // per finger chain: its one-sided (flexion) joints
-  int search_next_ = 0;
+  std::vector<std::vector<int>> search_chain_links_;  // per finger chain: its links
+  int search_next_ = 0, search_tick_ = 0;
+  Segmentation last_seg_;  // the last frame's, for the choice of chain
+  std::vector<int> searchChains();  // this frame's chains to re-search
   cv::Mat undistort_x_, undistort_y_;
   cv::Mat gray_;
   std::vector<cv::Mat> pyr_, log_;

@@ -4,6 +4,8 @@
 // fire; the residual-only mode gives the same E; and the result does not
 // depend on the thread count.
 #include <gtest/gtest.h>
+
+#include <cmath>
 #include <opencv2/imgproc.hpp>
 
 #include "core/onepass.hpp"
@@ -74,6 +76,13 @@ void compareAt(const std::string& model_file, Deformation mode, bool windows, bo
       for (size_t j = 0; j < m.links.size(); ++j) {
         EXPECT_NEAR(one.seg.area[j], ref.seg.area[j], 1e-6 * (1 + ref.seg.area[j]));
         EXPECT_NEAR(one.seg.visible[j], ref.seg.visible[j], 1e-6 * (1 + ref.seg.area[j]));
+        // The per-link match sums and score (Segmentation::linkConfidence).
+        EXPECT_NEAR(one.seg.link_ii[j], ref.seg.link_ii[j], 1e-5 * (1 + ref.seg.link_ii[j])) << "link " << j;
+        EXPECT_NEAR(one.seg.link_tt[j], ref.seg.link_tt[j], 1e-5 * (1 + ref.seg.link_tt[j])) << "link " << j;
+        EXPECT_NEAR(one.seg.link_it[j], ref.seg.link_it[j],
+                    1e-5 * (1 + std::sqrt(ref.seg.link_ii[j] * ref.seg.link_tt[j]))) << "link " << j;
+        EXPECT_NEAR(one.seg.linkConfidence(static_cast<int>(j)), ref.seg.linkConfidence(static_cast<int>(j)), 1e-4)
+            << "link " << j;
         for (const auto& [k2, v] : ref.seg.occluders[j]) {
           overlap += v;
           EXPECT_NEAR(one.seg.occluders[j][static_cast<int>(k2)], v, 1e-6 * (1 + v));

@@ -202,3 +202,95 @@ TEST(FullHand, HighResolutionFramesAreTrackedAtTheWorkingSize) {
   EXPECT_LT(median, 3.0);
   EXPECT_LT(p95, 16.0);
 }
+
+// The per-link match score (Segmentation::linkConfidence, `links.NAME.match`
+// in the JSON lines): at the true state of a frame every well-visible finger
+// link matches the image; with the index finger bent away from the image, its
+// links match far worse while the other fingers' scores barely move.
+TEST(LinkMatch, AMisplacedFingerMatchesWorseThanThePlacedOnes) {
+  SyntheticSequence seq("full-hand", cv::Size(640, 480), 1, DIGITEYES_DATA_DIR);
+  Tracker tr(seq.model(), seq.camera(), TrackerConfig{});
+  tr.initialise(seq.render(0).image, seq.frame(0).state);
+  const HandModel& m = tr.model();
+  const HandState truth = seq.frame(2).state;
+  HandState bent = truth;
+  const int mcp = m.jointIndex("index_mcp"), pip = m.jointIndex("index_pip");
+  ASSERT_GE(mcp, 0);
+  ASSERT_GE(pip, 0);
+  bent.joints_rad[mcp] = std::min(m.joints[mcp].max_rad, truth.joints_rad[mcp] + 0.7);
+  bent.joints_rad[pip] = std::min(m.joints[pip].max_rad, truth.joints_rad[pip] + 0.7);
+  tr.prepare(seq.render(2).image, truth);
+  const PassOutput at = tr.evaluate(truth, 0, false);
+  const PassOutput off = tr.evaluate(bent, 0, false);
+  int checked = 0;
+  for (const char* name : {"index_proximal", "index_middle"}) {
+    const int l = m.linkIndex(name);
+    ASSERT_GE(l, 0) << name;
+    ASSERT_GE(at.seg.visible[l], 20) << name;
+    EXPECT_GT(at.seg.linkConfidence(l), 0.7) << name;
+    EXPECT_LT(off.seg.linkConfidence(l), at.seg.linkConfidence(l) - 0.3) << name;
+    ++checked;
+  }
+  for (const char* name : {"middle_proximal", "ring_proximal", "pinky_proximal"}) {
+    const int l = m.linkIndex(name);
+    ASSERT_GE(l, 0) << name;
+    if (at.seg.visible[l] < 20) continue;
+    EXPECT_GT(at.seg.linkConfidence(l), 0.7) << name;
+    EXPECT_NEAR(off.seg.linkConfidence(l), at.seg.linkConfidence(l), 0.1) << name;
+    ++checked;
+  }
+  EXPECT_GE(checked, 4);
+  // In the frame's record: a score per visible link, within -1..1.
+  TrackOutput out = tr.track(seq.render(1).image);
+  const FrameRecord r = tr.record(out, 1, 1 / 30.0);
+  int with_match = 0;
+  for (const auto& [name, lv] : r.links)
+    if (lv.match) {
+      EXPECT_GE(*lv.match, -1.0) << name;
+      EXPECT_LE(*lv.match, 1.0) << name;
+      ++with_match;
+    }
+  EXPECT_GE(with_match, 8);
+}
+
+// While lost, the tracker also starts from the last lost frame's fit (the
+// hand may still be there, its look changed) and reports that fit where the
+// image supports it. Forced here: with a loss threshold of 0.9 every frame
+// after the first few is "lost" on full-hand's turning, translating palm.
+// Following, the reported keypoints stay on the hand; holding the last good
+// state (follow_when_lost = false) they stay where the hand was.
+TEST(LostTrack, FollowsTheHandWhileLost) {
+  SyntheticSequence seq("full-hand", cv::Size(640, 480), 1, DIGITEYES_DATA_DIR);
+  std::vector<cv::Mat> frames;
+  for (int i = 0; i < 40; ++i) frames.push_back(seq.render(i).image);
+  const Camera cam = seq.camera();
+  auto run = [&](bool follow, int* lost) {
+    TrackerConfig cfg;
+    cfg.lost_confidence = 0.9;
+    cfg.regain_confidence = 0.95;
+    cfg.follow_when_lost = follow;
+    Tracker tr(seq.model(), cam, cfg);
+    tr.initialise(frames[0], seq.frame(0).state);
+    std::vector<double> err;
+    *lost = 0;
+    for (int i = 1; i < static_cast<int>(frames.size()); ++i) {
+      TrackOutput out = tr.track(frames[i]);
+      EXPECT_TRUE(out.state.allFinite());
+      *lost += out.lost;
+      if (i < 20) continue;  // the last 20 frames
+      auto a = keypoints3d(tr.model(), forwardKinematics(tr.model(), out.state));
+      auto b = keypoints3d(tr.model(), forwardKinematics(tr.model(), seq.frame(i).state));
+      for (size_t k = 0; k < a.size(); ++k) err.push_back((cam.project(a[k]) - cam.project(b[k])).norm());
+    }
+    std::sort(err.begin(), err.end());
+    return err[err.size() / 2];
+  };
+  int lost_follow = 0, lost_hold = 0;
+  const double follow = run(true, &lost_follow), hold = run(false, &lost_hold);
+  std::printf("frames 20-39, median 2D keypoint error: following %.2f px (%d lost), holding %.2f px (%d lost)\n",
+              follow, lost_follow, hold, lost_hold);
+  EXPECT_GE(lost_follow, 20);
+  EXPECT_GE(lost_hold, 20);
+  EXPECT_LT(follow, 3.0);
+  EXPECT_GT(hold, 2 * follow + 3.0);
+}
