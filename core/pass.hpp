@@ -58,6 +58,12 @@ struct Segmentation {
   double linkConfidence(int j, double min_visible_px = 20) const;
 };
 
+// Normalised correlation it / sqrt(ii tt) of sums over `n` pixels; 0 where
+// either energy is at rounding-noise level (the LoG of a flat frame: ~1e-10
+// per pixel, real texture 0.1..100), whose correlation is anything in [-1, 1]
+// (tests/test_guards.cpp).
+double normalisedCorrelation(double ii, double tt, double it, double n);
+
 struct PassOutput {
   NormalEquations ne;
   Segmentation seg;

@@ -6,23 +6,21 @@
 
 namespace digiteyes {
 
-double Segmentation::confidence() const {
-  // Energies at rounding-noise level carry no signal (the LoG of a flat frame,
-  // templates captured from one: ~1e-10 per pixel, real texture 0.1..100), and
-  // their normalised correlation is anything in [-1, 1] (tests/test_guards.cpp).
+double normalisedCorrelation(double ii, double tt, double it, double n) {
   constexpr double kMinEnergyPerPixel = 1e-4;  // LoG units squared
-  const double floor = kMinEnergyPerPixel * static_cast<double>(std::max<long>(modelled_pixels, 1));
-  if (sum_ii <= floor || sum_cc <= floor) return 0;
-  return sum_ic / std::sqrt(sum_ii * sum_cc);
+  const double floor = kMinEnergyPerPixel * std::max(n, 1.0);
+  if (ii <= floor || tt <= floor) return 0;
+  return it / std::sqrt(ii * tt);
+}
+
+double Segmentation::confidence() const {
+  return normalisedCorrelation(sum_ii, sum_cc, sum_ic, static_cast<double>(modelled_pixels));
 }
 
 double Segmentation::linkConfidence(int j, double min_visible_px) const {
   if (j < 0 || static_cast<size_t>(j) >= link_ii.size() || static_cast<size_t>(j) >= visible.size()) return 0;
   if (visible[j] < min_visible_px) return 0;
-  constexpr double kMinEnergyPerPixel = 1e-4;  // as confidence()
-  const double floor = kMinEnergyPerPixel * visible[j];
-  if (link_ii[j] <= floor || link_tt[j] <= floor) return 0;
-  return link_it[j] / std::sqrt(link_ii[j] * link_tt[j]);
+  return normalisedCorrelation(link_ii[j], link_tt[j], link_it[j], visible[j]);
 }
 
 namespace {

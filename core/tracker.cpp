@@ -98,7 +98,7 @@ Tracker::Tracker(HandModel model, Camera camera, TrackerConfig cfg)
   }
 }
 
-std::vector<int> Tracker::searchChains() {
+int Tracker::searchChain() {
   const int nc = static_cast<int>(search_chains_.size());
   // Every other frame the chain whose visible templates matched the image
   // worst in the last frame (a finger left behind by a fast move), when that
@@ -111,17 +111,16 @@ std::vector<int> Tracker::searchChains() {
     for (int c = 0; c < nc; ++c) {
       double ii = 0, tt = 0, it = 0, vis = 0;
       for (int l : search_chain_links_[c]) {
-        if (static_cast<size_t>(l) >= last_seg_.link_ii.size()) continue;
         ii += last_seg_.link_ii[l], tt += last_seg_.link_tt[l], it += last_seg_.link_it[l];
         vis += last_seg_.visible[l];
       }
-      if (vis < 20 || ii <= 1e-4 * vis || tt <= 1e-4 * vis) continue;
-      const double score = it / std::sqrt(ii * tt);
-      if (score < worst_score) worst_score = score, worst = c;
+      if (vis < 20) continue;
+      const double score = normalisedCorrelation(ii, tt, it, vis);
+      if (score != 0 && score < worst_score) worst_score = score, worst = c;
     }
-    if (worst >= 0) return {worst};
+    if (worst >= 0) return worst;
   }
-  return {search_next_++ % nc};
+  return search_next_++ % nc;
 }
 
 Tracker::~Tracker() = default;
@@ -205,17 +204,16 @@ void Tracker::setState(const HandState& s) {
   if (vis_) vis_->reset();
 }
 
-std::vector<HandState> Tracker::fingerHypotheses(const HandState& s, const std::vector<int>& chains) const {
+std::vector<HandState> Tracker::fingerHypotheses(const HandState& s, int chain) const {
   std::vector<HandState> out;
-  for (int chain : chains)
-    for (double f : {0.0, cfg_.finger_search_bend}) {
-      HandState h = s;
-      for (int j : search_chains_[chain]) {
-        const Joint& jt = model_.joints[j];
-        h.joints_rad[j] = jt.rest_rad + f * (jt.max_rad - jt.rest_rad);
-      }
-      out.push_back(h);
+  for (double f : {0.0, cfg_.finger_search_bend}) {
+    HandState h = s;
+    for (int j : search_chains_[chain]) {
+      const Joint& jt = model_.joints[j];
+      h.joints_rad[j] = jt.rest_rad + f * (jt.max_rad - jt.rest_rad);
     }
+    out.push_back(h);
+  }
   return out;
 }
 
@@ -539,14 +537,14 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   // This frame's finger re-search: one chain in turn, its hypotheses at the
   // predicted state (the filtered region covers them too).
   const bool searching = cfg_.finger_search && !search_chains_.empty() && !lost_;
-  const std::vector<int> chains = searching ? searchChains() : std::vector<int>{};
+  const int chain = searching ? searchChain() : -1;
   // While lost, two starts: the last good state (re-acquisition where the
   // hand was) and the state the lost frames followed (the hand may still be
   // there, its look changed: a turn, shading, blur).
   const bool following = cfg_.follow_when_lost && lost_ && have_follow_;
   auto t0 = Clock::now();
   filterFrame(image, start,
-              searching ? fingerHypotheses(start, chains)
+              searching ? fingerHypotheses(start, chain)
                         : (following ? std::vector<HandState>{follow_} : std::vector<HandState>{}));
   out.timings.filter_ms = msSince(t0);
   t0 = Clock::now();
@@ -559,17 +557,19 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   const int levels = static_cast<int>(log_.size());
   // The level-0 solve also gives the final evaluation: residual,
   // segmentation, confidence at s.
+  auto solvePyramid = [&](HandState x, const std::vector<int>& order, PassOutput* final_pass) {
+    for (int l = levels - 1; l >= 0; --l)
+      x = solveLevel(l, x, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, order, out, l == 0 ? final_pass : nullptr);
+    return x;
+  };
   PassOutput fin;
-  for (int l = levels - 1; l >= 0; --l)
-    s = solveLevel(l, s, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, out.order, out, l == 0 ? &fin : nullptr);
+  s = solvePyramid(s, out.order, &fin);
   if (following) {
     // The followed start, under its own order; kept if it matches the image better.
     const std::vector<int> fo = orderFor(follow_, Eigen::VectorXd::Zero(n));
     prior_state_ = follow_;
-    HandState f = follow_;
     PassOutput ff;
-    for (int l = levels - 1; l >= 0; --l)
-      f = solveLevel(l, f, l == 0 ? cfg_.iterations : cfg_.coarse_iterations, fo, out, l == 0 ? &ff : nullptr);
+    const HandState f = solvePyramid(follow_, fo, &ff);
     prior_state_ = start;
     if (f.allFinite() && ff.seg.confidence() > fin.seg.confidence()) {
       s = f;
@@ -578,14 +578,12 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     }
   }
   auto warps = computeWarps(model_, level_cams_[0], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-  std::vector<int> researched;  // chains moved by the re-search
-  for (int chain : chains) {
-    if (!s.allFinite()) break;
+  bool researched = false;
+  if (searching && s.allFinite()) {
     // The finger re-search: a hypothesis whose (data) error beats the solved
     // state's is refined at level 0 and kept if it still wins.
     double best = fin.ne.E;
-    bool moved = false;
-    for (const HandState& h0 : fingerHypotheses(s, {chain})) {
+    for (const HandState& h0 : fingerHypotheses(s, chain)) {
       // Each hypothesis under its own visibility order: a finger opened from
       // behind its neighbour is in front of it.
       auto t2 = Clock::now();
@@ -606,12 +604,11 @@ TrackOutput Tracker::track(const cv::Mat& image) {
         s = h;
         warps = std::move(rw);
         fin = std::move(hf);
-        moved = true;
+        researched = true;
         out.order = ho;
       }
     }
-    if (moved) {
-      researched.push_back(chain);
+    if (researched) {
       std::string e = "finger re-search: " + model_.links[model_.joints[search_chains_[chain][0]].link].chain +
                       " moved to a lower error";
       out.events.push_back(e);
@@ -652,7 +649,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     state_ = s;
     last_good_ = s;
     // A re-searched finger jumped: no velocity from the jump.
-    for (int chain : researched)
+    if (researched)
       for (int j : search_chains_[chain]) prev_state_.joints_rad[j] = state_.joints_rad[j];
   }
   out.state = out.lost && report_follow ? follow_ : state_;

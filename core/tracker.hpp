@@ -187,7 +187,7 @@ class Tracker {
  private:
   void filterFrame(const cv::Mat& image, const HandState& around,
                    const std::vector<HandState>& also = {});
-  std::vector<HandState> fingerHypotheses(const HandState& s, const std::vector<int>& chains) const;
+  std::vector<HandState> fingerHypotheses(const HandState& s, int chain) const;
   std::vector<int> frameOrder(const HandState& start, const Eigen::VectorXd& velocity, TrackOutput& out);
   void maybeAddViews(const HandState& s, const TrackOutput& out);
   PassInput passInput(const std::vector<LinkWarp>& warps, int level, const std::vector<int>& order,
@@ -217,7 +217,7 @@ class Tracker {
   std::vector<std::vector<int>> search_chain_links_;  // per finger chain: its links
   int search_next_ = 0, search_tick_ = 0;
   Segmentation last_seg_;  // the last frame's, for the choice of chain
-  std::vector<int> searchChains();  // this frame's chains to re-search
+  int searchChain();  // this frame's chain to re-search
   cv::Mat undistort_x_, undistort_y_;
   cv::Mat gray_;
   std::vector<cv::Mat> pyr_, log_;
