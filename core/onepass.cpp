@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <condition_variable>
 #include <cstring>
@@ -50,9 +51,27 @@ struct LinkSetup {
   std::vector<Eigen::Vector2d> hn;  // half-planes n.x <= c, n outward, unit
   std::vector<double> hc;
   std::vector<int> hedge;           // polygon edge of each half-plane
+  // The half-planes as bounds on x along a row y (rowSpans), per pass (its
+  // ramp): right bounds x <= c + k y, left bounds x >= c + k y, outer (window
+  // > 0) and inner (window = 1) offsets; rows (nearly) parallel to an edge: 
+  // the row is out when c + k y < 0.
+  struct RowBounds {
+    std::vector<double> k, co, ci;
+    void clear() { k.clear(), co.clear(), ci.clear(); }
+  } right, left, flat;
   std::vector<int> dofs;            // columns of the link's chain
   Eigen::MatrixXd Phi;              // P x dofs.size()
   std::vector<Eigen::Matrix<double, 2, 3>> vert_jpi;  // perspective: Jpi at vertices
+  // Back to a fresh setup, keeping the vectors' storage (no allocation per pass).
+  void reset() {
+    LinkSetup fresh;
+    fresh.hn.swap(hn), fresh.hc.swap(hc), fresh.hedge.swap(hedge), fresh.dofs.swap(dofs), fresh.vert_jpi.swap(vert_jpi);
+    fresh.hn.clear(), fresh.hc.clear(), fresh.hedge.clear(), fresh.dofs.clear(), fresh.vert_jpi.clear();
+    std::swap(fresh.right, right), std::swap(fresh.left, left), std::swap(fresh.flat, flat);
+    fresh.right.clear(), fresh.left.clear(), fresh.flat.clear();
+    fresh.Phi.swap(Phi);
+    *this = std::move(fresh);
+  }
   cv::Rect box;                     // bbox & roi
   double orientation = 1;           // sign of the polygon's area
   // Template sampling.
@@ -129,12 +148,15 @@ void accumulateBlock(const float (*psi)[kBlock], const float* w, const float* wr
 }
 
 template <int P>
-struct BandAcc {
+struct alignas(64) BandAcc {  // own cache lines: bands on different threads
   using Mat = Eigen::Matrix<double, P, P>;
   using Vec = Eigen::Matrix<double, P, 1>;
   std::vector<Mat> C;  // per link, P x P (upper triangle accumulated)
   std::vector<Vec> beta;
-  std::vector<Block<P>> blocks;     // per link
+  std::vector<char> used;  // per link: C, beta touched (only those are cleared and merged)
+  // Per link: the pending blocks, scratch of the thread running the band
+  // (flushed at the band's end), so they stay in that core's cache.
+  std::vector<Block<P>>* blocks = nullptr;
   std::vector<int> cross_index;     // L x L (a < b) -> index into cross, -1 none
   std::vector<Mat> cross;
   std::vector<std::pair<int, int>> cross_pairs;
@@ -145,9 +167,6 @@ struct BandAcc {
   std::vector<double> lii, ltt, lit;  // per link match sums (Segmentation::link_*)
   double sum_ii = 0, sum_cc = 0, sum_ic = 0;
   long modelled = 0;
-  std::vector<Span> spans;  // scratch of the band's rows
-  std::vector<int> cuts, cover;
-  std::vector<Lay> stack;
   void init(int L, Mode mode) {
     E = 0;
     pixels = 0;
@@ -162,10 +181,15 @@ struct BandAcc {
       occ.assign(size_t(L) * L, 0);
     }
     if (mode == Mode::Jacobian) {
-      C.assign(L, Mat::Zero());
-      beta.assign(L, Vec::Zero());
-      blocks.resize(L);
-      for (auto& b : blocks) b.n = b.nr = 0;
+      if (static_cast<int>(C.size()) != L) {
+        C.assign(L, Mat::Zero());
+        beta.assign(L, Vec::Zero());
+        used.assign(L, 0);
+      }
+      for (int j = 0; j < L; ++j)
+        if (used[j]) C[j].setZero(), beta[j].setZero(), used[j] = 0;
+      blocks->resize(L);
+      for (auto& b : *blocks) b.n = b.nr = 0;
       cross_index.assign(size_t(L) * L, -1);
       cross.clear();
       cross_pairs.clear();
@@ -183,7 +207,7 @@ struct BandAcc {
   std::vector<std::array<float, 2>> focal;  // per link (fx, fy), for the fast-path blocks
   // Sums link j's pending general-path block into its moments.
   void flush(int j) {
-    Block<P>& bk = blocks[j];
+    Block<P>& bk = (*blocks)[j];
     const int n = bk.n;
     if (n == 0) return;
     const int n4 = (n + 3) & ~3;
@@ -192,11 +216,12 @@ struct BandAcc {
       for (int a = 0; a < P; ++a) bk.psi[a][k] = 0;
     }
     accumulateBlock<P>(bk.psi, bk.w, bk.wr, n4, C[j], beta[j]);
+    used[j] = 1;
     bk.n = 0;
   }
   template <typename V>
   void push(int j, const V& psi, double w, double wr) {
-    Block<P>& bk = blocks[j];
+    Block<P>& bk = (*blocks)[j];
     const int k = bk.n;
     for (int a = 0; a < P; ++a) bk.psi[a][k] = float(psi[a]);
     bk.w[k] = float(w);
@@ -205,7 +230,7 @@ struct BandAcc {
   }
   // The fast-path block: psi formed 4 pixels at a time, then summed.
   void flushRaw(int j) {
-    Block<P>& bk = blocks[j];
+    Block<P>& bk = (*blocks)[j];
     const int n = bk.nr;
     if (n == 0) return;
     const int n4 = (n + 3) & ~3;
@@ -236,10 +261,11 @@ struct BandAcc {
       }
     }
     accumulateBlock<P>(psi, bk.rw, bk.rwr, n4, C[j], beta[j]);
+    used[j] = 1;
     bk.nr = 0;
   }
   void pushRaw(int j, double su, double sv, double g0, double g1, double xc, double yc, double w, double wr) {
-    Block<P>& bk = blocks[j];
+    Block<P>& bk = (*blocks)[j];
     const int k = bk.nr;
     bk.su[k] = float(su);
     bk.sv[k] = float(sv);
@@ -252,7 +278,7 @@ struct BandAcc {
     if (++bk.nr == kBlock) flushRaw(j);
   }
   void flushAll() {
-    for (size_t j = 0; j < blocks.size(); ++j) {
+    for (size_t j = 0; j < blocks->size(); ++j) {
       flush(static_cast<int>(j));
       flushRaw(static_cast<int>(j));
     }
@@ -281,23 +307,24 @@ bool convex(const std::vector<Eigen::Vector2d>& p) {
 
 // The spans of x on row y where all half-planes offset by +delta (outer) and
 // by -delta (inner) hold; as rowSpan twice, in one loop.
-void rowSpans(const LinkSetup& L, double y, double delta, double& lo, double& hi, double& ilo, double& ihi) {
+void rowSpans(const LinkSetup& L, double y, double& lo, double& hi, double& ilo, double& ihi) {
   lo = ilo = -1e18;
   hi = ihi = 1e18;
+  const auto& R = L.right;
+  for (size_t i = 0; i < R.k.size(); ++i) {
+    hi = std::min(hi, R.co[i] + R.k[i] * y);
+    ihi = std::min(ihi, R.ci[i] + R.k[i] * y);
+  }
+  const auto& Lf = L.left;
+  for (size_t i = 0; i < Lf.k.size(); ++i) {
+    lo = std::max(lo, Lf.co[i] + Lf.k[i] * y);
+    ilo = std::max(ilo, Lf.ci[i] + Lf.k[i] * y);
+  }
   bool outer_empty = false, inner_empty = false;
-  for (size_t i = 0; i < L.hn.size(); ++i) {
-    const double a = L.hn[i].x();
-    const double ro = L.hc[i] + delta - L.hn[i].y() * y, ri = L.hc[i] + -delta - L.hn[i].y() * y;
-    if (a > 1e-12) {
-      hi = std::min(hi, ro / a);
-      ihi = std::min(ihi, ri / a);
-    } else if (a < -1e-12) {
-      lo = std::max(lo, ro / a);
-      ilo = std::max(ilo, ri / a);
-    } else {
-      outer_empty = outer_empty || ro < 0;
-      inner_empty = inner_empty || ri < 0;
-    }
+  const auto& F = L.flat;
+  for (size_t i = 0; i < F.k.size(); ++i) {
+    outer_empty = outer_empty || F.co[i] + F.k[i] * y < 0;
+    inner_empty = inner_empty || F.ci[i] + F.k[i] * y < 0;
   }
   if (outer_empty) lo = 1e18, hi = -1e18;
   if (inner_empty) ilo = 1e18, ihi = -1e18;
@@ -412,65 +439,94 @@ inline bool texCoords(const LinkSetup& S, double su, double sv, double& fx, doub
 }
 
 // A persistent pool: run(n, f) calls f(0..n-1) on the workers and the caller.
+// A frame is a dozen passes a few hundred microseconds apart, and waking a
+// sleeping thread costs tens of microseconds on a virtual machine (the idle
+// vCPU halts): so a worker spins for a short while after each job before it
+// sleeps on the condition variable, and the caller spins for the workers'
+// last bands. Between frames (or when the machine is busy) the workers sleep.
 class Pool {
  public:
   explicit Pool(int threads) {
-    for (int t = 1; t < threads; ++t) workers_.emplace_back([this] { loop(); });
+    for (int t = 1; t < threads; ++t) workers_.emplace_back([this, t] { loop(t); });
   }
   ~Pool() {
     {
       std::lock_guard<std::mutex> lk(m_);
-      quit_ = true;
+      quit_.store(true);
     }
     cv_.notify_all();
     for (auto& w : workers_) w.join();
   }
-  void run(int n, const std::function<void(int)>& f) {
+  // f(i, t): item i on thread t (0 the caller, 1.. the workers).
+  void run(int n, const std::function<void(int, int)>& f) {
     if (workers_.empty() || n < 2) {
-      for (int i = 0; i < n; ++i) f(i);
+      for (int i = 0; i < n; ++i) f(i, 0);
       return;
     }
+    job_ = &f;
+    njobs_ = n;
+    next_.store(0);
+    active_.store(static_cast<int>(workers_.size()));
     {
       std::lock_guard<std::mutex> lk(m_);
-      job_ = &f;
-      njobs_ = n;
-      next_.store(0);
-      active_ = static_cast<int>(workers_.size());
-      ++gen_;
+      gen_.fetch_add(1, std::memory_order_release);
     }
     cv_.notify_all();
-    work(f, n);
-    std::unique_lock<std::mutex> lk(m_);
-    done_.wait(lk, [this] { return active_ == 0; });
+    work(f, n, 0);
+    // The workers hold f until they have seen the job through.
+    for (int i = 0; active_.load(std::memory_order_acquire) != 0; ++i) {
+      if (i % 16 == 15) std::this_thread::yield();
+      else pause();
+    }
   }
 
  private:
-  void work(const std::function<void(int)>& f, int n) {
-    for (int i = next_++; i < n; i = next_++) f(i);
+  static void pause() {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#else
+    std::this_thread::yield();
+#endif
   }
-  void loop() {
-    uint64_t seen = 0;
-    std::unique_lock<std::mutex> lk(m_);
+  void work(const std::function<void(int, int)>& f, int n, int t) {
+    for (int i = next_++; i < n; i = next_++) f(i, t);
+  }
+  // Spins up to kSpin for a new generation; true if one came.
+  bool spinFor(uint64_t seen) const {
+    constexpr auto kSpin = std::chrono::microseconds(400);
+    const auto t0 = std::chrono::steady_clock::now();
     while (true) {
-      cv_.wait(lk, [&] { return quit_ || gen_ != seen; });
-      if (quit_) return;
-      seen = gen_;
-      const std::function<void(int)>* f = job_;
-      const int n = njobs_;
-      lk.unlock();
-      work(*f, n);
-      lk.lock();
-      if (--active_ == 0) done_.notify_one();
+      for (int i = 0; i < 16; ++i) {
+        if (gen_.load(std::memory_order_acquire) != seen || quit_.load()) return true;
+        pause();
+      }
+      // Another thread of the process (the capture thread decoding the next
+      // frame) gets the core if it wants it.
+      std::this_thread::yield();
+      if (std::chrono::steady_clock::now() - t0 > kSpin) return false;
+    }
+  }
+  void loop(int t) {
+    uint64_t seen = 0;
+    while (true) {
+      if (!spinFor(seen)) {
+        std::unique_lock<std::mutex> lk(m_);
+        cv_.wait(lk, [&] { return quit_.load() || gen_.load() != seen; });
+      }
+      if (quit_.load()) return;
+      seen = gen_.load(std::memory_order_acquire);
+      work(*job_, njobs_, t);
+      active_.fetch_sub(1, std::memory_order_release);
     }
   }
   std::vector<std::thread> workers_;
   std::mutex m_;
-  std::condition_variable cv_, done_;
-  const std::function<void(int)>* job_ = nullptr;
-  int njobs_ = 0, active_ = 0;
-  std::atomic<int> next_{0};
-  uint64_t gen_ = 0;
-  bool quit_ = false;
+  std::condition_variable cv_;
+  const std::function<void(int, int)>* job_ = nullptr;
+  int njobs_ = 0;
+  std::atomic<int> next_{0}, active_{0};
+  std::atomic<uint64_t> gen_{0};
+  std::atomic<bool> quit_{false};
 };
 
 }  // namespace
@@ -480,7 +536,23 @@ struct OnePassKernel::Impl {
   std::unique_ptr<Pool> pool;
   std::vector<BandAcc<6>> bands6;
   std::vector<BandAcc<9>> bands9;
+  // Per thread: the pending blocks of the band it runs, and row scratch.
+  template <int P>
+  struct alignas(64) Scratch {  // own cache lines: no false sharing of the vectors' ends
+    std::vector<Block<P>> blocks;
+    std::vector<Span> spans;
+    std::vector<int> cuts, cover;
+    std::vector<Lay> stack;
+  };
+  std::vector<Scratch<6>> scratch6;
+  std::vector<Scratch<9>> scratch9;
+  template <int P>
+  std::vector<Scratch<P>>& scratch() {
+    if constexpr (P == 6) return scratch6;
+    else return scratch9;
+  }
   std::vector<LinkSetup> links;
+  Eigen::MatrixXd dq_scratch, cphi, hphi;  // per-link setup and assembly scratch
   template <int P>
   std::vector<BandAcc<P>>& bands() {
     if constexpr (P == 6) return bands6;
@@ -530,8 +602,9 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
   const double huber_k = cfg.huber_k;
 
   // Per-link setup: half-planes, chain DOFs, Phi, flattened warp and template.
+  const double span_delta = 0.5 * ramp + 1e-7;  // rowSpans' outer/inner offsets
   links.resize(L);
-  for (int j = 0; j < L; ++j) links[j] = LinkSetup{};
+  for (int j = 0; j < L; ++j) links[j].reset();
   for (size_t r = 0; r < in.order.size(); ++r) links[in.order[r]].rank = static_cast<int>(r);
   for (int j = 0; j < L; ++j) {
     LinkSetup& S = links[j];
@@ -558,9 +631,18 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
       S.hn.push_back(nrm);
       S.hc.push_back(nrm.dot(a));
       S.hedge.push_back(static_cast<int>(k));
+      // n.x x + n.y y <= c widened by +-delta, solved for x on row y.
+      const double na = nrm.x(), nb = nrm.y(), c = S.hc.back();
+      auto& rb = na > 1e-12 ? S.right : na < -1e-12 ? S.left : S.flat;
+      if (&rb == &S.flat) {
+        rb.k.push_back(-nb), rb.co.push_back(c + span_delta), rb.ci.push_back(c - span_delta);
+      } else {
+        rb.k.push_back(-nb / na), rb.co.push_back((c + span_delta) / na), rb.ci.push_back((c - span_delta) / na);
+      }
     }
     if (kJac) {
-      Eigen::MatrixXd full(P, n);
+      Eigen::MatrixXd& full = dq_scratch;
+      full.resize(P, n);
       if (affine) {
         for (int k = 0; k < 3; ++k) full.middleRows(2 * k, 2) = W.D[k];
       } else {
@@ -741,19 +823,23 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
     }
   };
 
-  auto processBand = [&](int band) {
+  auto& thread_scratch = scratch<P>();
+  if (static_cast<int>(thread_scratch.size()) < threads) thread_scratch.resize(threads);
+  auto processBand = [&](int band, int thread) {
     BandAcc<P>& acc = band_acc[band];
+    auto& ts = thread_scratch[thread];
+    acc.blocks = &ts.blocks;
     acc.init(L, kMode);
     if constexpr (kJac) {
       acc.focal.resize(L);
       for (int j = 0; j < L; ++j) acc.focal[j] = {float(links[j].fx), float(links[j].fy)};
     }
     const int y0 = roi.y + band * kBandRows, y1 = std::min(roi.y + roi.height, y0 + kBandRows);
-    // Scratch kept with the band's accumulator (no allocation per pass).
-    std::vector<Span>& spans = acc.spans;
-    std::vector<int>& cuts = acc.cuts;
-    std::vector<int>& cover = acc.cover;
-    std::vector<Lay>& stack = acc.stack;
+    // Row scratch of the thread (no allocation per pass).
+    std::vector<Span>& spans = ts.spans;
+    std::vector<int>& cuts = ts.cuts;
+    std::vector<int>& cover = ts.cover;
+    std::vector<Lay>& stack = ts.stack;
     Vec psi[8], psib;
     float Tv[8];
     double below[8], tau[8];
@@ -769,7 +855,7 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
         const LinkSetup& S = links[j];
         if (!S.usable || y < S.box.y || y >= S.box.y + S.box.height) continue;
         double lo, hi, ilo, ihi;
-        rowSpans(S, y, 0.5 * ramp + 1e-7, lo, hi, ilo, ihi);
+        rowSpans(S, y, lo, hi, ilo, ihi);
         Span sp{j, std::max(int(std::ceil(lo)), roi.x), std::min(int(std::floor(hi)), roi.x + roi.width - 1), 1, 0};
         if (sp.o0 > sp.o1) continue;
         lo = ilo, hi = ihi;
@@ -950,10 +1036,10 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
   };
 
   if (pool && nbands >= 2) {
-    const std::function<void(int)> f = std::ref(processBand);
+    const std::function<void(int, int)> f = std::ref(processBand);
     pool->run(nbands, f);
   } else {
-    for (int b = 0; b < nbands; ++b) processBand(b);
+    for (int b = 0; b < nbands; ++b) processBand(b, 0);
   }
 
   // Merge bands in order (deterministic), then assemble H and b once.
@@ -990,10 +1076,11 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
       out.seg.modelled_pixels += acc.modelled;
     }
     if constexpr (kJac) {
-      for (int j = 0; j < L; ++j) {
-        C[j] += acc.C[j];
-        beta[j] += acc.beta[j];
-      }
+      for (int j = 0; j < L; ++j)
+        if (acc.used[j]) {
+          C[j] += acc.C[j];
+          beta[j] += acc.beta[j];
+        }
       for (size_t k = 0; k < acc.cross.size(); ++k) {
         auto it = cross.find(acc.cross_pairs[k]);
         if (it == cross.end()) cross.emplace(acc.cross_pairs[k], acc.cross[k]);
@@ -1012,11 +1099,11 @@ PassOutput OnePassKernel::Impl::run(const PassInput& in, const PassConfig& cfg) 
       const LinkSetup& S = links[j];
       if (!S.usable || S.dofs.empty()) continue;
       const Mat Cj = C[j].template selfadjointView<Eigen::Upper>();
-      Eigen::MatrixXd h = S.Phi.transpose() * Cj * S.Phi;
-      Eigen::VectorXd g = S.Phi.transpose() * beta[j];
+      cphi.noalias() = Cj.lazyProduct(S.Phi);
+      hphi.noalias() = S.Phi.transpose().lazyProduct(cphi);
       for (size_t a = 0; a < S.dofs.size(); ++a) {
-        out.ne.b[S.dofs[a]] += g[a];
-        for (size_t c = 0; c < S.dofs.size(); ++c) H(S.dofs[a], S.dofs[c]) += h(a, c);
+        out.ne.b[S.dofs[a]] += S.Phi.col(a).dot(beta[j]);
+        for (size_t c = 0; c < S.dofs.size(); ++c) H(S.dofs[a], S.dofs[c]) += hphi(a, c);
       }
     }
     for (const auto& [ab, Cab] : cross) {

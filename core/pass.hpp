@@ -64,6 +64,15 @@ struct Segmentation {
 // (tests/test_guards.cpp).
 double normalisedCorrelation(double ii, double tt, double it, double n);
 
+// Where the composites of two pass inputs over the same image can differ: the
+// bounding box of every link whose window or template differs between them
+// (both positions), and of the overlap of every pair of links whose order is
+// flipped. Outside it the two passes see the same pixels, so E(a) - E(b)
+// equals the difference of their energies over the returned rectangle alone
+// (the ambiguity trials and the finger re-search compare inputs this way).
+// Empty when the composites are the same.
+cv::Rect changedRegion(const PassInput& a, const PassInput& b);
+
 struct PassOutput {
   NormalEquations ne;
   Segmentation seg;

@@ -44,7 +44,11 @@ WindowSample window(const LinkWarp& W, const Eigen::Vector2d& w, double ramp, bo
     s.dM.setZero(n);
     if (s.M > 0 && s.M < 1) {
       const int a = bd.edge, b = (bd.edge + 1) % static_cast<int>(W.poly.size());
-      Matrix2X V = (1 - bd.t) * W.poly_vel[a] + bd.t * W.poly_vel[b];
+      // df/dq at the edge's two vertices, interpolated along it.
+      Matrix2X Va, Vb;
+      W.dfdq(W.poly_uv[a], Va);
+      W.dfdq(W.poly_uv[b], Vb);
+      Matrix2X V = (1 - bd.t) * Va + bd.t * Vb;
       s.dM = (bd.normal.transpose() * V) / ramp;
     }
   }
@@ -247,6 +251,54 @@ PassOutput referencePass(const PassInput& in, const PassConfig& cfg, bool want_j
     else out.ne.addResidualOnly(row.r, row.w);
   }
   return out;
+}
+
+namespace {
+bool sameWarp(const LinkWarp& a, const LinkWarp& b) {
+  return a.valid == b.valid && a.mode == b.mode && a.bbox == b.bbox && a.H_inv == b.H_inv && a.A == b.A &&
+         a.poly == b.poly;
+}
+}  // namespace
+
+cv::Rect changedRegion(const PassInput& a, const PassInput& b) {
+  const auto& wa = *a.warps;
+  const auto& wb = *b.warps;
+  const size_t L = std::max(wa.size(), wb.size());
+  // Rank in each order of the links that composite (-1: not drawn).
+  auto ranks = [&](const PassInput& in) {
+    std::vector<int> r(L, -1);
+    for (size_t k = 0; k < in.order.size(); ++k) {
+      const int j = in.order[k];
+      if (j >= 0 && size_t(j) < in.warps->size() && size_t(j) < in.tpl.size() && (*in.warps)[j].valid && in.tpl[j])
+        r[j] = static_cast<int>(k);
+    }
+    return r;
+  };
+  const std::vector<int> ra = ranks(a), rb = ranks(b);
+  cv::Rect region;
+  auto add = [&](const cv::Rect& r) {
+    if (r.empty()) return;
+    region = region.empty() ? r : (region | r);
+  };
+  std::vector<char> same(L, 0);
+  for (size_t j = 0; j < L; ++j) {
+    const bool da = ra[j] >= 0, db = rb[j] >= 0;
+    if (!da && !db) {
+      same[j] = 1;
+      continue;
+    }
+    if (da && db && a.tpl[j] == b.tpl[j] && sameWarp(wa[j], wb[j])) {
+      same[j] = 1;
+      continue;
+    }
+    if (da) add(wa[j].bbox);
+    if (db) add(wb[j].bbox);
+  }
+  for (size_t i = 0; i < L; ++i)
+    for (size_t k = i + 1; k < L; ++k)
+      if (same[i] && same[k] && ra[i] >= 0 && ra[k] >= 0 && (ra[i] < ra[k]) != (rb[i] < rb[k]))
+        add(wa[i].bbox & wa[k].bbox);
+  return region;
 }
 
 }  // namespace digiteyes

@@ -158,19 +158,41 @@ std::vector<int> Tracker::frameOrder(const HandState& start, const Eigen::Vector
     if (static_cast<int>(amb.size()) > cfg_.max_ambiguity_trials) amb.resize(cfg_.max_ambiguity_trials);
     if (!amb.empty()) {
       auto warps = computeWarps(model_, level_cams_[0], start, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      auto energy = [&](const std::vector<int>& o) {
-        const double e = passEnergy(passInput(warps, 0, o, start));
-        out.passes++;
-        return e;
-      };
-      double best = energy(order);
-      int chosen = -1;
-      std::vector<int> best_order = order;
+      const PassInput base = passInput(warps, 0, order, start);
+      std::vector<PassInput> trials;
+      std::vector<size_t> trial_amb;
       for (size_t k = 0; k < amb.size(); ++k) {
         auto alt = alternativeOrder(vo, amb[k].a, amb[k].b);
         if (!alt || *alt == order) continue;
-        const double e = energy(*alt);
-        if (std::isfinite(e) && e < best * (1 - 1e-6)) best = e, best_order = *alt, chosen = static_cast<int>(k);
+        trials.push_back(base);
+        trials.back().order = *alt;
+        trial_amb.push_back(k);
+      }
+      // The orders differ only where two links whose order flips both cover
+      // a pixel: the energies are compared over those pixels alone
+      // (changedRegion; the rest of the composite is the same in every trial).
+      cv::Rect region;
+      for (const PassInput& t : trials) {
+        const cv::Rect r = changedRegion(base, t);
+        if (!r.empty()) region = region.empty() ? r : (region | r);
+      }
+      region &= base.roi;
+      auto energy = [&](PassInput in) {
+        in.roi = region;
+        const double e = passEnergy(in);
+        out.passes++;
+        return e;
+      };
+      int chosen = -1;
+      std::vector<int> best_order = order;
+      if (!region.empty()) {
+        double best = energy(base);
+        const double margin = 1e-6 * best;  // a decisive difference, not rounding
+        for (size_t t = 0; t < trials.size(); ++t) {
+          const double e = energy(trials[t]);
+          if (std::isfinite(e) && e < best - margin)
+            best = e, best_order = trials[t].order, chosen = static_cast<int>(trial_amb[t]);
+        }
       }
       if (chosen >= 0) {
         const auto& a = amb[chosen];
@@ -223,20 +245,6 @@ void Tracker::filterFrame(const cv::Mat& image, const HandState& around, const s
     throw InputError("frame size " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
                      " differs from the camera's " + std::to_string(camera_.width) + "x" +
                      std::to_string(camera_.height));
-  toGrayFloat(image, gray_);
-  if (gray_.cols != work_camera_.width || gray_.rows != work_camera_.height) {
-    cv::Mat small;
-    cv::resize(gray_, small, cv::Size(work_camera_.width, work_camera_.height), 0, 0, cv::INTER_AREA);
-    gray_ = small;
-  }
-  if (!undistort_x_.empty()) {
-    cv::Mat u;
-    cv::remap(gray_, u, undistort_x_, undistort_y_, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-    gray_ = u;
-  }
-  buildPyramid(gray_, cfg_.pyramid_levels, pyr_);
-  log_.resize(pyr_.size());
-  roi_.resize(pyr_.size());
   // The region the hand can reach: its templates' boxes at `around`, plus a margin.
   auto warps = computeWarps(model_, pinhole_, around, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
   cv::Rect box;
@@ -245,17 +253,44 @@ void Tracker::filterFrame(const cv::Mat& image, const HandState& around, const s
   for (const auto& a : also)
     for (const auto& w : computeWarps(model_, pinhole_, a, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_))
       if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
-  const cv::Rect full(0, 0, gray_.cols, gray_.rows);
+  const cv::Rect full(0, 0, work_camera_.width, work_camera_.height);
   if (box.empty()) box = full;
   const int m = cfg_.roi_margin_px;
   box = cv::Rect(box.x - m, box.y - m, box.width + 2 * m, box.height + 2 * m) & full;
   if (box.empty()) box = cv::Rect(0, 0, 1, 1);
-  for (size_t l = 0; l < pyr_.size(); ++l) {
+  const int levels = std::max(cfg_.pyramid_levels, 1);
+  const std::vector<cv::Rect> stale = roi_;  // what the LoG images hold from the last frame
+  roi_.assign(levels, cv::Rect());
+  cv::Size size = full.size();
+  for (int l = 0; l < levels; ++l) {
     const double s = std::pow(0.5, double(l));
     cv::Rect r(int(std::floor(box.x * s)), int(std::floor(box.y * s)), int(std::ceil(box.width * s)) + 1,
                int(std::ceil(box.height * s)) + 1);
-    roi_[l] = r & cv::Rect(0, 0, pyr_[l].cols, pyr_[l].rows);
-    logFilter(pyr_[l], roi_[l], cfg_.filter, log_[l]);
+    roi_[l] = r & cv::Rect(cv::Point(0, 0), size);
+    size = cv::Size((size.width + 1) / 2, (size.height + 1) / 2);  // cv::pyrDown's
+  }
+  if (image.cols == work_camera_.width && image.rows == work_camera_.height && undistort_x_.empty()) {
+    // Gray conversion and pyramid only where the filters read (the rest of
+    // the frame is never looked at).
+    grayPyramidFor(image, roi_, cfg_.filter, pyr_);
+  } else {
+    toGrayFloat(image, gray_);
+    if (gray_.cols != work_camera_.width || gray_.rows != work_camera_.height) {
+      cv::Mat small;
+      cv::resize(gray_, small, cv::Size(work_camera_.width, work_camera_.height), 0, 0, cv::INTER_AREA);
+      gray_ = small;
+    }
+    if (!undistort_x_.empty()) {
+      cv::Mat u;
+      cv::remap(gray_, u, undistort_x_, undistort_y_, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+      gray_ = u;
+    }
+    buildPyramid(gray_, levels, pyr_);
+  }
+  log_.resize(pyr_.size());
+  for (size_t l = 0; l < pyr_.size(); ++l) {
+    roi_[l] &= cv::Rect(0, 0, pyr_[l].cols, pyr_[l].rows);
+    logFilter(pyr_[l], roi_[l], cfg_.filter, log_[l], l < stale.size() ? &stale[l] : nullptr);
   }
 }
 
@@ -589,8 +624,25 @@ TrackOutput Tracker::track(const cv::Mat& image) {
       auto t2 = Clock::now();
       const std::vector<int> ho = orderFor(h0, Eigen::VectorXd::Zero(n));
       auto hw = computeWarps(model_, level_cams_[0], h0, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      const double e0 = passEnergy(passInput(hw, 0, ho, h0));
-      out.passes++;
+      const PassInput hin = passInput(hw, 0, ho, h0);
+      // Only the finger moved: E(h0) is the solved state's E plus the
+      // difference over the pixels the move (and any order flip) touches
+      // (changedRegion), two passes over that part instead of one over the
+      // hand when it is small.
+      const PassInput sin = passInput(warps, 0, out.order, s);
+      const cv::Rect region = changedRegion(sin, hin) & sin.roi;
+      double e0 = best;
+      if (2 * double(region.area()) < double(sin.roi.area())) {
+        if (!region.empty()) {
+          PassInput a = sin, b = hin;
+          a.roi = b.roi = region;
+          e0 = best + passEnergy(b) - passEnergy(a);
+          out.passes += 2;
+        }
+      } else {
+        e0 = passEnergy(hin);
+        out.passes++;
+      }
       out.timings.pass_ms += msSince(t2);
       if (!(e0 < best * (1 + cfg_.finger_search_slack))) continue;
       // Refined without the pull of the temporal prior back to the prediction.

@@ -104,7 +104,10 @@ struct TrackerConfig {
   bool finger_search = true;
   double finger_search_bend = 0.6;
   int finger_search_iterations = 2;
-  double finger_search_slack = 0.05;  // refine a hypothesis whose error is within this of the solved one's
+  // Refine a hypothesis whose error is within this fraction above the solved
+  // state's; 0: only one whose error is already lower (20 synthetic runs:
+  // 240 lost frames against 419 with 0.05, and a fifth fewer LM iterations).
+  double finger_search_slack = 0.0;
   // Every other frame, the chain whose templates matched worst in the last
   // frame (Segmentation::linkConfidence pooled over the chain) is searched
   // instead of the next in turn, when that match is under this (0 = off).

@@ -184,11 +184,9 @@ std::vector<LinkWarp> computeWarps(const HandModel& model, const Camera& cam, co
     }
     w.poly.resize(l.boundary.size());
     w.poly_uv = l.boundary;
-    w.poly_vel.resize(l.boundary.size());
     double x0 = 1e18, y0 = 1e18, x1 = -1e18, y1 = -1e18;
     for (size_t k = 0; k < l.boundary.size(); ++k) {
       w.poly[k] = w.toImage(l.boundary[k]);
-      w.dfdq(l.boundary[k], w.poly_vel[k]);
       x0 = std::min(x0, w.poly[k].x());
       y0 = std::min(y0, w.poly[k].y());
       x1 = std::max(x1, w.poly[k].x());

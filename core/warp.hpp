@@ -2,8 +2,8 @@
 // link's template plane to image pixels (method.md §2), at one state: the
 // report's affine approximation or exact perspective (pinhole: the tracker
 // works on undistorted images), with everything the passes need per pixel:
-// the inverse map, df/ds, df/dq, and the template boundary in the image with
-// the velocity df/dq of each vertex.
+// the inverse map, df/ds, df/dq, and the template boundary in the image (the
+// velocity of a vertex: dfdq at its template coordinates).
 #pragma once
 
 #include <vector>
@@ -36,10 +36,9 @@ struct LinkWarp {
   // df/dq(s): affine D0 u + D1 v + D2; perspective Jpi(p(s)) (B0 + u B1 + v B2).
   Matrix2X D[3];
   Matrix3X B[3];
-  // Template boundary in the image, and df/dq at each vertex.
+  // Template boundary in the image (df/dq at a vertex: dfdq(poly_uv[k])).
   std::vector<Eigen::Vector2d> poly;
   std::vector<Eigen::Vector2d> poly_uv;  // the same vertices in template coordinates
-  std::vector<Matrix2X> poly_vel;
   cv::Rect bbox;  // pixels the window can touch (includes the ramp)
 
   Eigen::Vector2d toImage(const Eigen::Vector2d& s) const;

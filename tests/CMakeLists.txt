@@ -25,6 +25,7 @@ digiteyes_test(test_calibrate test_calibrate.cpp ../app/calibration.cpp)
 target_link_libraries(test_calibrate PRIVATE opencv_calib3d opencv_videoio)
 digiteyes_test(test_pass_jacobian test_pass_jacobian.cpp)
 digiteyes_test(test_onepass test_onepass.cpp)
+digiteyes_test(test_filter test_filter.cpp)
 digiteyes_test(test_tracking test_tracking.cpp)
 # Reliability (docs/reliability.md): fuzz-found inputs replayed with the fuzz targets' code.
 digiteyes_test(test_regressions test_regressions.cpp fuzz/fuzz_targets.cpp)

@@ -76,6 +76,7 @@ std::unique_ptr<PassSetup> passSetup(int model, int size, int frame) {
   p->sc = &scene(scenarioOf(model), sizeOf(size), 5, true);
   const Scene& s = *p->sc;
   TrackerConfig cfg;
+  cfg.max_width = 0;  // the pass at the frame's own size (the default would halve 1280x720)
   p->tracker = std::make_unique<Tracker>(s.model, s.camera, cfg);
   p->tracker->initialise(s.frames[0], s.truth[0]);
   p->state = s.truth[frame];
@@ -150,6 +151,20 @@ void passBench(benchmark::State& st, Kind kind) {
   st.counters["pixels"] = double(pixels);
   st.counters["dofs"] = p->in.num_dofs;
   st.SetLabel(std::string(model == 0 ? "two-finger" : "full-hand") + " " + (size == 0 ? "640x480" : "1280x720"));
+}
+
+// The one-pass Jacobian and residual-only passes on full-hand 640x480 with
+// the row bands on `threads` threads (wall time: what 2 cores give a pass).
+void BM_PassThreads(benchmark::State& st) {
+  static std::unique_ptr<PassSetup> p;
+  if (!p) p = passSetup(1, 0, 2);
+  const bool jacobian = st.range(0) != 0;
+  OnePassKernel kernel(static_cast<int>(st.range(1)));
+  for (auto _ : st) {
+    if (jacobian) benchmark::DoNotOptimize(kernel.run(p->in, p->pcfg, true).ne.E);
+    else benchmark::DoNotOptimize(kernel.residual(p->in, p->pcfg).E);
+  }
+  st.SetLabel(jacobian ? "full-hand 640x480 Jacobian" : "full-hand 640x480 residual-only");
 }
 
 void BM_PassReference(benchmark::State& st) { passBench(st, Kind::Reference); }
@@ -314,6 +329,8 @@ BENCHMARK(BM_PassReference)->Apply(passArgs);
 BENCHMARK(BM_PassOnePass)->Apply(passArgs);
 BENCHMARK(BM_PassOnePassEnergy)->Apply(passArgs);
 BENCHMARK(BM_PassResidualOnly)->Apply(passArgs);
+BENCHMARK(BM_PassThreads)->ArgNames({"jacobian", "threads"})->Args({1, 1})->Args({1, 2})->Args({0, 1})->Args({0, 2})
+    ->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_Warps)->Apply(passArgs);
 BENCHMARK(BM_Evaluate)->Apply(passArgs);
 BENCHMARK(BM_FrameFullHand)->Unit(benchmark::kMillisecond)->Iterations(2 * kTrackFrames);

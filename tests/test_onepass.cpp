@@ -129,3 +129,74 @@ TEST(OnePass, EqualsReferenceAblations) {
   compareAt("full-hand.yaml", Deformation::Perspective, true, false, c);
   compareAt("full-hand.yaml", Deformation::Perspective, false, false, c);
 }
+
+// changedRegion: two pass inputs over the same image (two visibility orders,
+// or one finger moved with its own order) see the same composite outside the
+// returned rectangle, so their energy difference over it equals the
+// difference over the whole roi. This is what lets the ambiguity trials and
+// the finger re-search compare energies over a small part of the hand.
+TEST(ChangedRegion, EnergyDifferencesAreAllInside) {
+  HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  Camera cam = Camera::fromFov(60, 640, 480);
+  TrackerConfig cfg;
+  std::mt19937 rng(11);
+  int smaller = 0, swaps = 0, moves = 0;
+  for (int trial = 0; trial < 12; ++trial) {
+    HandState s = test::randomState(m, rng);
+    Tracker tr(m, cam, cfg);
+    tr.initialise(texture(640, 480, trial), s);
+    tr.prepare(texture(640, 480, 200 + trial), s);
+    auto makeInput = [&](const std::vector<LinkWarp>& warps, const std::vector<int>& order) {
+      PassInput in;
+      in.image = &tr.filtered(0);
+      in.roi = tr.roi(0);
+      in.warps = &warps;
+      in.order = order;
+      in.num_dofs = m.numDofs();
+      in.tpl.assign(m.links.size(), nullptr);
+      for (size_t j = 0; j < m.links.size(); ++j) in.tpl[j] = &tr.templates().levels[0].views[j][0];
+      return in;
+    };
+    const auto wa = computeWarps(m, cam, s, cfg.deformation, cfg.pass_config.ramp_px, &tr.planeOffsets());
+    const std::vector<int> oa = depthOrder(m, s);
+    const PassInput a = makeInput(wa, oa);
+    // (1) The same warps, two overlapping links swapped in the order.
+    std::vector<int> ob = oa;
+    for (size_t i = 0; i + 1 < ob.size() && ob == oa; ++i)
+      for (size_t k = i + 1; k < ob.size(); ++k)
+        if (!(wa[ob[i]].bbox & wa[ob[k]].bbox).empty()) {
+          std::swap(ob[i], ob[k]);
+          break;
+        }
+    // (2) One finger (the chain of the last link) bent to other angles, under its own order.
+    HandState f = s;
+    const std::string chain = m.links.back().chain;
+    for (const Link& l : m.links)
+      if (l.chain == chain)
+        for (int j : l.joints) f.joints_rad[j] = m.joints[j].min_rad + 0.7 * (m.joints[j].max_rad - m.joints[j].min_rad);
+    const auto wf = computeWarps(m, cam, f, cfg.deformation, cfg.pass_config.ramp_px, &tr.planeOffsets());
+    const PassInput inputs[2] = {makeInput(wa, ob), makeInput(wf, depthOrder(m, f))};
+    OnePassKernel k(1);
+    for (int c = 0; c < 2; ++c) {
+      const PassInput& b = inputs[c];
+      if (c == 0 && ob == oa) continue;
+      (c == 0 ? swaps : moves)++;
+      const cv::Rect region = changedRegion(a, b) & a.roi;
+      const double Ea = k.residual(a, cfg.pass_config).E, Eb = k.residual(b, cfg.pass_config).E;
+      PassInput ar = a, br = b;
+      ar.roi = br.roi = region;
+      const double dR = region.empty() ? 0 : k.residual(ar, cfg.pass_config).E - k.residual(br, cfg.pass_config).E;
+      EXPECT_NEAR(Ea - Eb, dR, 1e-9 * Ea + 1e-9) << "trial " << trial << (c == 0 ? " swap" : " finger");
+      // The reference pass agrees on the restricted difference.
+      if (!region.empty()) {
+        const double dRef = referencePass(ar, cfg.pass_config, false).ne.E - referencePass(br, cfg.pass_config, false).ne.E;
+        EXPECT_NEAR(dRef, dR, 1e-6 * Ea + 1e-9) << "trial " << trial;
+      }
+      if (region.area() < a.roi.area() / 2) smaller++;
+    }
+    EXPECT_TRUE(changedRegion(a, a).empty());
+  }
+  EXPECT_GE(swaps, 6);
+  EXPECT_GE(moves, 12);
+  EXPECT_GE(smaller, 6) << "the region should usually be a small part of the hand";
+}
