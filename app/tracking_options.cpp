@@ -35,6 +35,10 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_flag("--no-views", no_views, "One template view per link (the default; kept for old command lines)");
   c.add_flag("--no-finger-search", no_finger_search,
              "No finger re-search (each frame one finger tried open and bent; ablation)");
+  c.add_option("--finger-search-slack", finger_search_slack,
+               "Refine a re-search hypothesis whose error is at most this fraction above the solved state's "
+               "(0: only one already lower)")
+      ->capture_default_str();
   c.add_option("--prior", prior, "Temporal prior weight (fraction of the image curvature; 0 = off)")->capture_default_str();
   c.add_option("--coupling", coupling,
                "Weight of the model's joint couplings (e.g. DIP ~ 2/3 PIP; 0 = off)")->capture_default_str();
@@ -77,6 +81,8 @@ TrackerConfig TrackingOptions::config() const {
   if (views && no_views) throw InputError("--views and --no-views: give one of them");
   cfg.template_views = views;
   cfg.finger_search = !no_finger_search;
+  if (!(finger_search_slack >= 0 && finger_search_slack <= 1)) throw InputError("--finger-search-slack: expected 0..1");
+  cfg.finger_search_slack = finger_search_slack;
   if (prior < 0 || prior > 10) throw InputError("--prior: expected 0..10");
   cfg.temporal_prior = prior;
   if (!(coupling >= 0 && coupling <= 100)) throw InputError("--coupling: expected 0..100");

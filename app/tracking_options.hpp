@@ -30,6 +30,7 @@ struct TrackingOptions {
   bool views = false;
   bool no_views = false;
   bool no_finger_search = false;
+  double finger_search_slack = TrackerConfig{}.finger_search_slack;
   double prior = 0.02;
   double coupling = 1.0;
 

@@ -104,10 +104,11 @@ struct TrackerConfig {
   bool finger_search = true;
   double finger_search_bend = 0.6;
   int finger_search_iterations = 2;
-  // Refine a hypothesis whose error is within this fraction above the solved
-  // state's; 0: only one whose error is already lower (20 synthetic runs:
-  // 240 lost frames against 419 with 0.05, and a fifth fewer LM iterations).
-  double finger_search_slack = 0.0;
+  // Refine a hypothesis whose error is at most this fraction above the
+  // solved state's (0: only one already lower). 0.02 since 2026-12-22: on 26
+  // synthetic runs 340 lost frames against 464 with 0.05 (351 with 0), and
+  // about 10 % fewer LM iterations per frame (docs/tracking.md item 9).
+  double finger_search_slack = 0.02;
   // Every other frame, the chain whose templates matched worst in the last
   // frame (Segmentation::linkConfidence pooled over the chain) is searched
   // instead of the next in turn, when that match is under this (0 = off).

@@ -95,4 +95,5 @@ TEST(Cli, TrackThreadsOutOfRangeExitsNonZero) {
   expectError(bin() + " track --source synth:full-hand --max-width 10", {"--max-width", "64..100000"});
   expectError(bin() + " track --source synth:full-hand --ambiguity maybe", {"--ambiguity", "error or graph", "maybe"});
   expectError(bin() + " track --source synth:full-hand --coupling -1", {"--coupling", "0..100"});
+  expectError(bin() + " track --source synth:full-hand --finger-search-slack 2", {"--finger-search-slack", "0..1"});
 }
