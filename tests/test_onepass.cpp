@@ -1,14 +1,17 @@
 // The one-pass scan-line kernel equals the list-priority reference: H, b, E
 // and the segmentation, on many random poses of both models and both
 // deformations, including poses where templates overlap and boundary terms
-// fire; the residual-only mode gives the same E; and the result does not
-// depend on the thread count.
+// fire; the residual-only mode gives the same E; the result does not depend
+// on the thread count; tracking through either gives the same states; and
+// energy differences are confined to changedRegion.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <opencv2/imgproc.hpp>
 
 #include "core/onepass.hpp"
+#include "core/scenarios.hpp"
 #include "core/tracker.hpp"
 #include "tests/test_util.hpp"
 
@@ -199,4 +202,42 @@ TEST(ChangedRegion, EnergyDifferencesAreAllInside) {
   EXPECT_GE(swaps, 6);
   EXPECT_GE(moves, 12);
   EXPECT_GE(smaller, 6) << "the region should usually be a small part of the hand";
+}
+
+// Tracking through the one-pass kernel gives the states of tracking through
+// the list-priority reference (the same frames, the tracker's defaults):
+// segments of full-hand with the fingers apart and with the thumb crossing
+// the palm (overlaps, boundary terms, ambiguity trials).
+TEST(OnePass, TracksLikeTheReference) {
+  const SyntheticSequence seq("full-hand", cv::Size(640, 480), 1, DIGITEYES_DATA_DIR);
+  const HandModel& m = seq.model();
+  double worst_joint = 0, worst_t = 0, worst_rot = 0;
+  int frames = 0;
+  for (int start : {0, 170}) {
+    std::vector<TrackOutput> outs[2];
+    for (int k = 0; k < 2; ++k) {
+      TrackerConfig cfg;
+      cfg.pass = k == 0 ? PassKind::Reference : PassKind::OnePass;
+      Tracker tr(m, seq.camera(), cfg);
+      tr.initialise(seq.render(start).image, seq.frame(start).state);
+      for (int i = start + 1; i <= start + 4; ++i) outs[k].push_back(tr.track(seq.render(i).image));
+    }
+    for (size_t f = 0; f < outs[0].size(); ++f) {
+      const HandState& a = outs[0][f].state;
+      const HandState& b = outs[1][f].state;
+      EXPECT_EQ(outs[0][f].lost, outs[1][f].lost) << "frame " << start + 1 + f;
+      EXPECT_EQ(outs[0][f].order, outs[1][f].order) << "frame " << start + 1 + f;
+      worst_joint = std::max(worst_joint, (a.joints_rad - b.joints_rad).cwiseAbs().maxCoeff());
+      worst_t = std::max(worst_t, (a.camera_t_palm_mm - b.camera_t_palm_mm).norm());
+      worst_rot = std::max(worst_rot, a.camera_R_palm.angularDistance(b.camera_R_palm));
+      EXPECT_NEAR(outs[0][f].confidence, outs[1][f].confidence, 1e-4) << "frame " << start + 1 + f;
+      ++frames;
+    }
+  }
+  EXPECT_EQ(frames, 8);
+  EXPECT_LT(worst_joint, 1e-4) << "rad";
+  EXPECT_LT(worst_rot, 1e-5) << "rad";
+  EXPECT_LT(worst_t, 1e-3) << "mm";
+  std::printf("one-pass vs reference tracking, %d frames: joints %.2g rad, palm %.2g rad, %.2g mm\n", frames,
+              worst_joint, worst_rot, worst_t);
 }
