@@ -241,3 +241,55 @@ TEST(OnePass, TracksLikeTheReference) {
   std::printf("one-pass vs reference tracking, %d frames: joints %.2g rad, palm %.2g rad, %.2g mm\n", frames,
               worst_joint, worst_rot, worst_t);
 }
+
+// The same equality on the scenarios' own rendered frames (five frames spread
+// over each scenario, at the truth and near it): real hand images, the
+// scenarios' overlaps (the thumb across the palm, curled fingers), motion
+// blur and clutter.
+TEST(OnePass, EqualsReferenceOnEveryScenario) {
+  int frames = 0, with_overlap = 0;
+  std::mt19937 rng(5);
+  for (const ScenarioInfo& info : scenarios()) {
+    const SyntheticSequence seq(info.name, cv::Size(640, 480), 1, DIGITEYES_DATA_DIR);
+    const HandModel& m = seq.model();
+    TrackerConfig cfg;
+    cfg.pass = PassKind::Reference;
+    Tracker tr(m, seq.camera(), cfg);
+    tr.initialise(seq.render(0).image, seq.frame(0).state);
+    const int n = seq.numFrames();
+    for (int f : {n / 5, 2 * n / 5, 3 * n / 5, 4 * n / 5, n - 1}) {
+      for (int near : {0, 1}) {
+        HandState q = seq.frame(f).state;
+        if (near) q = applyUpdate(m, q, stateDifference(m, q, test::randomState(m, rng)) * 0.02);
+        tr.prepare(seq.render(f).image, q);
+        const std::vector<int> order = tr.orderFor(q, Eigen::VectorXd::Zero(m.numDofs()));
+        const PassOutput ref = tr.evaluate(q, 0, true, &order);
+        auto warps = computeWarps(m, tr.workCamera(), q, cfg.deformation, cfg.pass_config.ramp_px, &tr.planeOffsets());
+        PassInput in;
+        in.image = &tr.filtered(0);
+        in.roi = tr.roi(0);
+        in.warps = &warps;
+        in.order = order;
+        in.num_dofs = m.numDofs();
+        in.tpl.assign(m.links.size(), nullptr);
+        for (size_t j = 0; j < m.links.size(); ++j)
+          if (!tr.templates().levels[0].views[j].empty()) in.tpl[j] = &tr.templates().levels[0].views[j][0];
+        OnePassKernel k(2);
+        const PassOutput one = k.run(in, cfg.pass_config, true);
+        const std::string where = info.name + " frame " + std::to_string(f) + (near ? " near" : " truth");
+        EXPECT_LT(relErr(one.ne.fullH(), ref.ne.fullH()), 1e-4) << where;
+        EXPECT_LT(relErr(one.ne.b, ref.ne.b), 1e-4) << where;
+        EXPECT_NEAR(one.ne.E, ref.ne.E, 1e-6 * ref.ne.E) << where;
+        EXPECT_NEAR(k.residual(in, cfg.pass_config).E, ref.ne.E, 1e-6 * ref.ne.E) << where;
+        double overlap = 0;
+        for (const auto& occ : ref.seg.occluders)
+          for (const auto& [o, v] : occ) overlap += v;
+        with_overlap += overlap > 50;
+        ++frames;
+      }
+    }
+  }
+  EXPECT_EQ(frames, 10 * static_cast<int>(scenarios().size()));
+  EXPECT_GE(with_overlap, frames / 2) << "most of these frames should have overlapping templates";
+  std::printf("%d scenario frames, %d with overlapping templates\n", frames, with_overlap);
+}
