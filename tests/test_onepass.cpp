@@ -34,6 +34,23 @@ double relErr(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
   return (a - b).norm() / std::max(b.norm(), 1e-12);
 }
 
+// The pass input of level 0 of tracker `tr` (its filtered frame, roi and
+// first template view per link) for these warps and order.
+PassInput trackerInput(const Tracker& tr, const HandModel& m, const std::vector<LinkWarp>& warps,
+                       const std::vector<int>& order) {
+  PassInput in;
+  in.image = &tr.filtered(0);
+  in.roi = tr.roi(0);
+  in.warps = &warps;
+  in.order = order;
+  in.num_dofs = m.numDofs();
+  in.tpl.assign(m.links.size(), nullptr);
+  const auto& views = tr.templates().levels[0].views;
+  for (size_t j = 0; j < m.links.size(); ++j)
+    if (!views[j].empty()) in.tpl[j] = &views[j][0];
+  return in;
+}
+
 struct Counts {
   int poses = 0, with_overlap = 0;
 };
@@ -60,14 +77,7 @@ void compareAt(const std::string& model_file, Deformation mode, bool windows, bo
     PassOutput ref = tr.evaluate(q, 0, true, &order);
     // Same inputs through the one-pass kernel.
     auto warps = computeWarps(m, cam, q, mode, cfg.pass_config.ramp_px, &tr.planeOffsets());
-    PassInput in;
-    in.image = &tr.filtered(0);
-    in.roi = tr.roi(0);
-    in.warps = &warps;
-    in.order = order;
-    in.num_dofs = m.numDofs();
-    in.tpl.assign(m.links.size(), nullptr);
-    for (size_t j = 0; j < m.links.size(); ++j) in.tpl[j] = &tr.templates().levels[0].views[j][0];
+    const PassInput in = trackerInput(tr, m, warps, order);
     for (int threads : {1, 2}) {
       OnePassKernel k(threads);
       PassOutput one = k.run(in, cfg.pass_config, true);
@@ -149,20 +159,9 @@ TEST(ChangedRegion, EnergyDifferencesAreAllInside) {
     Tracker tr(m, cam, cfg);
     tr.initialise(texture(640, 480, trial), s);
     tr.prepare(texture(640, 480, 200 + trial), s);
-    auto makeInput = [&](const std::vector<LinkWarp>& warps, const std::vector<int>& order) {
-      PassInput in;
-      in.image = &tr.filtered(0);
-      in.roi = tr.roi(0);
-      in.warps = &warps;
-      in.order = order;
-      in.num_dofs = m.numDofs();
-      in.tpl.assign(m.links.size(), nullptr);
-      for (size_t j = 0; j < m.links.size(); ++j) in.tpl[j] = &tr.templates().levels[0].views[j][0];
-      return in;
-    };
     const auto wa = computeWarps(m, cam, s, cfg.deformation, cfg.pass_config.ramp_px, &tr.planeOffsets());
     const std::vector<int> oa = depthOrder(m, s);
-    const PassInput a = makeInput(wa, oa);
+    const PassInput a = trackerInput(tr, m, wa, oa);
     // (1) The same warps, two overlapping links swapped in the order.
     std::vector<int> ob = oa;
     for (size_t i = 0; i + 1 < ob.size() && ob == oa; ++i)
@@ -178,7 +177,7 @@ TEST(ChangedRegion, EnergyDifferencesAreAllInside) {
       if (l.chain == chain)
         for (int j : l.joints) f.joints_rad[j] = m.joints[j].min_rad + 0.7 * (m.joints[j].max_rad - m.joints[j].min_rad);
     const auto wf = computeWarps(m, cam, f, cfg.deformation, cfg.pass_config.ramp_px, &tr.planeOffsets());
-    const PassInput inputs[2] = {makeInput(wa, ob), makeInput(wf, depthOrder(m, f))};
+    const PassInput inputs[2] = {trackerInput(tr, m, wa, ob), trackerInput(tr, m, wf, depthOrder(m, f))};
     OnePassKernel k(1);
     for (int c = 0; c < 2; ++c) {
       const PassInput& b = inputs[c];
@@ -265,15 +264,7 @@ TEST(OnePass, EqualsReferenceOnEveryScenario) {
         const std::vector<int> order = tr.orderFor(q, Eigen::VectorXd::Zero(m.numDofs()));
         const PassOutput ref = tr.evaluate(q, 0, true, &order);
         auto warps = computeWarps(m, tr.workCamera(), q, cfg.deformation, cfg.pass_config.ramp_px, &tr.planeOffsets());
-        PassInput in;
-        in.image = &tr.filtered(0);
-        in.roi = tr.roi(0);
-        in.warps = &warps;
-        in.order = order;
-        in.num_dofs = m.numDofs();
-        in.tpl.assign(m.links.size(), nullptr);
-        for (size_t j = 0; j < m.links.size(); ++j)
-          if (!tr.templates().levels[0].views[j].empty()) in.tpl[j] = &tr.templates().levels[0].views[j][0];
+        const PassInput in = trackerInput(tr, m, warps, order);
         OnePassKernel k(2);
         const PassOutput one = k.run(in, cfg.pass_config, true);
         const std::string where = info.name + " frame " + std::to_string(f) + (near ? " near" : " truth");
