@@ -82,7 +82,7 @@ void drawTrackOverlay(cv::Mat& image, const HandModel& model, const Camera& came
   auto warps = computeWarps(model, camera, state, Deformation::Perspective, 1.0);
   cv::Rect box;
   for (const auto& w : warps)
-    if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
+    if (w.valid) box |= w.bbox;
   box &= cv::Rect(0, 0, image.cols, image.rows);
   for (int y = box.y; y < box.y + box.height; ++y)
     for (int x = box.x; x < box.x + box.width; ++x) {

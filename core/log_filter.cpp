@@ -109,7 +109,7 @@ void grayPyramidFor(const cv::Mat& image, const std::vector<cv::Rect>& rois, con
     if (l + 1 < levels && !need[l + 1].empty()) {
       const cv::Rect& u = need[l + 1];
       const cv::Rect d(2 * u.x - 4, 2 * u.y - 4, 2 * u.width + 8, 2 * u.height + 8);
-      n = n.empty() ? d : (n | d);
+      n |= d;
     }
     n &= cv::Rect(cv::Point(0, 0), size[l]);
     if (!n.empty()) {
@@ -122,12 +122,9 @@ void grayPyramidFor(const cv::Mat& image, const std::vector<cv::Rect>& rois, con
   for (int l = 0; l < levels; ++l)
     if (pyr[l].size() != size[l] || pyr[l].type() != CV_32F) pyr[l] = cv::Mat::zeros(size[l], CV_32F);
   if (!need[0].empty()) {
-    const cv::Mat src = image(need[0]);
-    cv::Mat dst = pyr[0](need[0]), g;
-    if (image.channels() == 3) cv::cvtColor(src, g, cv::COLOR_BGR2GRAY);
-    else if (image.channels() == 4) cv::cvtColor(src, g, cv::COLOR_BGRA2GRAY);
-    else g = src;
-    g.convertTo(dst, CV_32F);  // into the level's own pixels (same size and type: no new buffer)
+    cv::Mat dst = pyr[0](need[0]);
+    toGrayFloat(image(need[0]), dst);
+    CV_Assert(dst.ptr<float>() == pyr[0].ptr<float>(need[0].y, need[0].x));  // written in place
   }
   for (int l = 1; l < levels; ++l) {
     const cv::Rect& s = need[l - 1];

@@ -276,10 +276,7 @@ cv::Rect changedRegion(const PassInput& a, const PassInput& b) {
   };
   const std::vector<int> ra = ranks(a), rb = ranks(b);
   cv::Rect region;
-  auto add = [&](const cv::Rect& r) {
-    if (r.empty()) return;
-    region = region.empty() ? r : (region | r);
-  };
+  auto add = [&](const cv::Rect& r) { region |= r; };  // |= skips empty rectangles
   std::vector<char> same(L, 0);
   for (size_t j = 0; j < L; ++j) {
     const bool da = ra[j] >= 0, db = rb[j] >= 0;

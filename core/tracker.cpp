@@ -172,10 +172,7 @@ std::vector<int> Tracker::frameOrder(const HandState& start, const Eigen::Vector
       // a pixel: the energies are compared over those pixels alone
       // (changedRegion; the rest of the composite is the same in every trial).
       cv::Rect region;
-      for (const PassInput& t : trials) {
-        const cv::Rect r = changedRegion(base, t);
-        if (!r.empty()) region = region.empty() ? r : (region | r);
-      }
+      for (const PassInput& t : trials) region |= changedRegion(base, t);
       region &= base.roi;
       auto energy = [&](PassInput in) {
         in.roi = region;
@@ -249,10 +246,10 @@ void Tracker::filterFrame(const cv::Mat& image, const HandState& around, const s
   auto warps = computeWarps(model_, pinhole_, around, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
   cv::Rect box;
   for (const auto& w : warps)
-    if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
+    if (w.valid) box |= w.bbox;
   for (const auto& a : also)
     for (const auto& w : computeWarps(model_, pinhole_, a, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_))
-      if (w.valid) box = box.empty() ? w.bbox : (box | w.bbox);
+      if (w.valid) box |= w.bbox;
   const cv::Rect full(0, 0, work_camera_.width, work_camera_.height);
   if (box.empty()) box = full;
   const int m = cfg_.roi_margin_px;
