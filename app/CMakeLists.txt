@@ -7,6 +7,7 @@ add_executable(digiteyes
   pipeline.cpp
   source_schemes.cpp
   cmd_track.cpp
+  cmd_detect.cpp
   tracking_options.cpp
   calibration.cpp
   cmd_calibrate.cpp
@@ -14,7 +15,7 @@ add_executable(digiteyes
   cmd_eval.cpp
   cmd_metagraph.cpp
 )
-target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_capture CLI11::CLI11)
+target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteyes_capture CLI11::CLI11)
 # synth writes sequence.json.
 target_link_libraries(digiteyes PRIVATE nlohmann_json::nlohmann_json)
 # Calibration (calibration.cpp) is the one user of calib3d; core may not link it.

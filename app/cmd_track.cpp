@@ -32,6 +32,7 @@
 #include "app/source_schemes.hpp"
 #include "app/tracking_options.hpp"
 #include "capture/source.hpp"
+#include "core/detect/guided_tracker.hpp"
 #include "core/draw.hpp"
 #include "core/error.hpp"
 #include "core/ik.hpp"
@@ -149,7 +150,16 @@ class TrackSession {
       throw InputError(
           "no camera: pass --camera FILE (OpenCV calibration YAML; `digiteyes calibrate` makes one) or --fov DEG");
     if (!cam_path_.empty() && !(o_.fov > 0)) file_camera_ = loadCamera(cam_path_);
-    if (!o_.init.empty()) {
+    use_detector_ = o_.tracking.detectorOn();
+    if (o_.init == "detect" && !use_detector_)
+      throw InputError("--init detect starts from the hand detector, but --detector is off");
+    if (use_detector_) {
+      // Loaded here, on main, so that a missing model file is an error before the source streams.
+      detector_ = std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(dataPath("")));
+    }
+    if (o_.init == "detect") {
+      init_from_detector_ = true;
+    } else if (!o_.init.empty()) {
       init_spec_ = loadInit(o_.init);
     } else if (synth) {
       // A synth: source starts from its own first pose (as its folder's truth.jsonl would).
@@ -158,12 +168,21 @@ class TrackSession {
       init_origin_ = o_.source + " frame 0";
     } else {
       std::string truth = siblingFile(o_.source, "truth.jsonl");
-      if (truth.empty()) throw InputError("no initial pose: pass --init FILE (state or keypoints JSON)");
-      auto rec = readJsonLines(truth);
-      if (rec.empty()) throw InputError(truth + ": no lines");
-      init_named_ = std::map<std::string, double>(rec[0].state.begin(), rec[0].state.end());
-      init_origin_ = truth + ":1";
+      if (truth.empty() && use_detector_) {
+        init_from_detector_ = true;
+      } else {
+        if (truth.empty())
+          throw InputError(
+              "no initial pose: pass --init FILE (state or keypoints JSON), or leave the hand detector on "
+              "(--detector on) to start from the hand it finds");
+        auto rec = readJsonLines(truth);
+        if (rec.empty()) throw InputError(truth + ": no lines");
+        init_named_ = std::map<std::string, double>(rec[0].state.begin(), rec[0].state.end());
+        init_origin_ = truth + ":1";
+      }
     }
+    if (init_from_detector_ && !o_.templates_in.empty())
+      throw InputError("--templates-in needs the pose they were captured at: pass --init FILE");
     if (std::filesystem::is_directory(o_.source)) folder_files_ = listImageFolder(o_.source);
     if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
     if (!o_.overlay_dir.empty()) std::filesystem::create_directories(o_.overlay_dir);
@@ -173,14 +192,26 @@ class TrackSession {
   TrackStep process(const Frame& frame) {
     TrackStep step;
     if (stopping_) return step;
-    if (!tracker_) setUp(frame);
+    if (!guided_) setUp(frame);
     step.have = true;
+    if (!guided_->started() && !frame.skipped && !frame.image.empty()) startFromDetector(frame);
+    if (!guided_->started()) {
+      // No hand yet (auto-initialisation): a lost line, no state.
+      step.rec.frame = frame.index;
+      step.rec.t = static_cast<double>(frame.t_ns) * 1e-9;
+      step.rec.lost = true;
+      step.rec.skipped = frame.skipped || frame.image.empty();
+      step.rec.events.push_back("waiting for a hand: " + waiting_why_);
+      ++lost_;
+      ++waiting_;
+      return step;
+    }
     if (frame.skipped || frame.image.empty()) {
       // An unreadable frame: say so in its line, keep the state.
       std::cerr << "\ndigiteyes: warning: frame " << frame.index << " skipped: " << frame.note << "\n";
       TrackOutput held_out;
-      held_out.state = tracker_->state();
-      step.rec = tracker_->record(held_out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+      held_out.state = guided_->tracker().state();
+      step.rec = guided_->tracker().record(held_out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
       step.rec.skipped = true;
       step.rec.links.clear();
       step.rec.keypoints_visible.clear();
@@ -196,8 +227,8 @@ class TrackSession {
                        ": every frame must have the camera's size");
     }
     try {
-      TrackOutput out = tracker_->track(frame.image);
-      step.rec = tracker_->record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+      TrackOutput out = guided_->track(frame.image);
+      step.rec = guided_->tracker().record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
       tracker_ms_.add(out.timings.total_ms);
       if (out.lost) ++lost_;
       if (!o_.overlay_dir.empty()) writeOverlay(frame, out);
@@ -231,6 +262,8 @@ class TrackSession {
     if (writer_) writer_->close();
   }
   int64_t count() const { return count_; }
+  bool started() const { return guided_ && guided_->started(); }
+  const std::string& waitingWhy() const { return waiting_why_; }
   std::string summary(const PipelineSummary& ps) {
     char buf[512];
     std::snprintf(buf, sizeof buf,
@@ -239,6 +272,13 @@ class TrackSession {
                   static_cast<long long>(count_), lost_, skipped_, tracker_ms_.mean(), tracker_ms_.quantile(0.5),
                   static_cast<double>(count_) / std::max(ps.wall_s, 1e-9));
     std::string s = buf;
+    if (use_detector_) {
+      std::snprintf(buf, sizeof buf,
+                    "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found\n",
+                    init_from_detector_ ? "started the tracker" : "re-acquisition only",
+                    guided_ ? guided_->reacquisitions() : 0, waiting_);
+      s += buf;
+    }
     if (latency_ms_.count() > 0) {
       std::snprintf(buf, sizeof buf,
                     "digiteyes: latency capture->result: mean %.2f ms, median %.2f, p95 %.2f, max %.2f; "
@@ -278,6 +318,15 @@ class TrackSession {
       cam_ = *synth_camera_;
     else
       cam_ = cameraFromOptions("", o_.fov, frame.image.cols, frame.image.rows);  // --fov wins over a folder's file
+    detect::GuideConfig guide;
+    guide.keep_side = !o_.hand.empty();
+    if (init_from_detector_) {
+      o_.tracking.applyOrder(cfg_, model_);
+      guided_ = std::make_unique<detect::GuidedTracker>(model_, cam_, cfg_, std::move(detector_), guide);
+      t0_ = std::chrono::steady_clock::now();
+      setup_ms_ = std::chrono::duration<double, std::milli>(t0_ - setup_start).count();
+      return;  // process() starts it on the first frame with a hand
+    }
     HandState init_state;
     if (init_spec_) {
       IkOptions ik;
@@ -293,24 +342,42 @@ class TrackSession {
       init_state = stateFromNamed(model_, init_named_, HandState::rest(model_), init_origin_);
     }
     o_.tracking.applyOrder(cfg_, model_);
-    tracker_ = std::make_unique<Tracker>(model_, cam_, cfg_);
+    guided_ = std::make_unique<detect::GuidedTracker>(model_, cam_, cfg_, std::move(detector_), guide);
     if (!o_.templates_in.empty()) {
-      tracker_->setState(init_state);
       TemplateSet loaded = loadTemplates(o_.templates_in);
-      checkTemplatesFit(loaded, static_cast<int>(model_.links.size()), tracker_->workCamera().width,
-                        tracker_->workCamera().height,
-                        std::clamp(cfg_.pyramid_levels, 1, 5), o_.templates_in);
-      tracker_->setTemplates(std::move(loaded));
+      const Tracker probe(model_, cam_, cfg_);
+      checkTemplatesFit(loaded, static_cast<int>(model_.links.size()), probe.workCamera().width,
+                        probe.workCamera().height, std::clamp(cfg_.pyramid_levels, 1, 5), o_.templates_in);
+      guided_->startWithTemplates(std::move(loaded), init_state);
     } else {
       try {
-        tracker_->initialise(frame.image, init_state);
+        guided_->start(frame.image, init_state);
       } catch (const InputError& e) {
         throw InputError(o_.source + ": frame " + std::to_string(frame.index) + ": " + e.what());
       }
     }
-    if (!o_.templates_out.empty()) saveTemplates(tracker_->templates(), o_.templates_out);
+    if (!o_.templates_out.empty()) saveTemplates(guided_->tracker().templates(), o_.templates_out);
     t0_ = std::chrono::steady_clock::now();
     setup_ms_ = std::chrono::duration<double, std::milli>(t0_ - setup_start).count();
+  }
+
+  // Automatic initialisation on this frame (tracker thread).
+  void startFromDetector(const Frame& frame) {
+    detect::HandDetection d;
+    const std::string why = guided_->startFromDetector(frame.image, &d);
+    if (!why.empty()) {
+      waiting_why_ = why;
+      if (!told_waiting_ && !o_.quiet) {
+        std::cerr << "digiteyes: frame " << frame.index << ": " << why << "; waiting for a hand\n";
+        told_waiting_ = true;
+      }
+      return;
+    }
+    model_ = guided_->model();
+    if (!o_.quiet)
+      std::cerr << "digiteyes: frame " << frame.index << ": started from the hand detector ("
+                << (model_.side == Side::Left ? "left" : "right") << " hand, presence " << d.presence << ")\n";
+    if (!o_.templates_out.empty()) saveTemplates(guided_->tracker().templates(), o_.templates_out);
   }
 
   void writeOverlay(const Frame& frame, const TrackOutput& out) {
@@ -338,9 +405,14 @@ class TrackSession {
   std::string init_origin_;
   std::vector<std::string> folder_files_;
   std::unique_ptr<JsonLinesWriter> writer_;
+  bool use_detector_ = false, init_from_detector_ = false;
+  std::unique_ptr<detect::HandDetector> detector_;  // made on main, then handed to guided_ (tracker thread)
   // Tracker thread.
   Camera cam_;
-  std::unique_ptr<Tracker> tracker_;
+  std::unique_ptr<detect::GuidedTracker> guided_;
+  std::string waiting_why_;
+  bool told_waiting_ = false;
+  int waiting_ = 0;
   bool stopping_ = false;
   int64_t count_ = 0;
   int lost_ = 0, skipped_ = 0;
@@ -407,6 +479,11 @@ int runTrack(const TrackOpts& o) {
 
   if (session.count() == 0 && summary.error.empty() && summary.signal == 0)
     throw InputError(o.source + ": the source has no frames");
+  if (!session.started() && summary.error.empty() && summary.signal == 0) {
+    if (!o.quiet) std::cerr << session.summary(summary);
+    throw InputError(o.source + ": the hand detector found no hand in " + std::to_string(session.count()) +
+                     " frames (" + session.waitingWhy() + "); pass --init FILE to start from a pose");
+  }
   if (!summary.error.empty() && !told.load()) {
     std::lock_guard<std::mutex> lock(err_mutex);
     std::cerr << (progressShown(o) ? "\n" : "") << "digiteyes: error: " << summary.error << "\n";
@@ -440,7 +517,9 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_option("--fov", o->fov, "No calibration: horizontal field of view, degrees");
   c->add_option("--model", o->model, "Hand model YAML (default: data/models/full-hand.yaml)");
   c->add_option("--hand", o->hand, "left or right (default: as fitted, or as in the model)");
-  c->add_option("--init", o->init, "Initial pose JSON: state, keypoints3d or keypoints2d (default: the folder's truth.jsonl frame 0)");
+  c->add_option("--init", o->init,
+                 "Initial pose JSON: state, keypoints3d or keypoints2d; or `detect`: from the hand detector "
+                 "(default: a synth folder's truth.jsonl frame 0, else the detector)");
   c->add_flag("--fit-shape", o->fit_shape, "With keypoints3d: fit the link lengths too");
   c->add_option("--out", o->out, "JSON lines output, one per frame (with latency_ms: capture -> result)");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the segmentation, templates and skeleton");

@@ -13,6 +13,7 @@ using Run = std::function<int()>;
 void addPoseCommand(CLI::App& app, Run& run);
 void addDevicesCommand(CLI::App& app, Run& run);
 void addTrackCommand(CLI::App& app, Run& run);
+void addDetectCommand(CLI::App& app, Run& run);  // the hand detector alone (core/detect)
 void addCalibrateCommand(CLI::App& app, Run& run);
 void addSynthCommand(CLI::App& app, Run& run);  // ground-truth sequences (core/scenarios)
 void addEvalCommand(CLI::App& app, Run& run);   // tracking output vs truth (core/eval)

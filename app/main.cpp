@@ -22,6 +22,7 @@ int main(int argc, char** argv) {
   digiteyes::app::addPoseCommand(app, run);
   digiteyes::app::addDevicesCommand(app, run);
   digiteyes::app::addTrackCommand(app, run);
+  digiteyes::app::addDetectCommand(app, run);
   digiteyes::app::addCalibrateCommand(app, run);
   digiteyes::app::addSynthCommand(app, run);
   digiteyes::app::addEvalCommand(app, run);

@@ -8,7 +8,17 @@
 
 namespace digiteyes::app {
 
+bool TrackingOptions::detectorOn() const {
+  if (detector == "on") return true;
+  if (detector == "off") return false;
+  throw InputError("--detector: expected on or off, got '" + detector + "'");
+}
+
 void TrackingOptions::add(CLI::App& c) {
+  c.add_option("--detector", detector,
+               "on: the hand detector starts the tracker when no pose is given and restarts it when it is lost; "
+               "off: the pure layered-template method")
+      ->capture_default_str();
   c.add_option("--optimizer", optimizer, "gd (the report's gradient descent), gn or lm")->capture_default_str();
   c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)");
   c.add_option("--pyramid", pyramid, "Pyramid levels, coarse to fine (1 = none)")->capture_default_str();

@@ -33,6 +33,9 @@ struct TrackingOptions {
   double finger_search_slack = TrackerConfig{}.finger_search_slack;
   double prior = 0.02;
   double coupling = 1.0;
+  std::string detector = "on";  // the hand detector (core/detect): start, re-acquire; off = the pure method
+
+  bool detectorOn() const;  // throws InputError unless on|off
 
   void add(CLI::App& c);
   TrackerConfig config() const;  // throws InputError on bad values

@@ -29,3 +29,4 @@ target_link_libraries(digiteyes_core PUBLIC Eigen3::Eigen opencv_core opencv_img
   PRIVATE nlohmann_json::nlohmann_json)
 target_compile_options(digiteyes_core PUBLIC -Wno-deprecated-enum-enum-conversion)
 digiteyes_warnings(digiteyes_core)
+add_subdirectory(detect)

@@ -1,0 +1,270 @@
+// digiteyes detect: the hand detector alone (core/detect) on any source, one
+// JSON line per frame: the 21 keypoints2d, presence, handedness and times; with
+// a camera (--camera, --fov or a folder's camera.yaml) also the model fitted to
+// the keypoints (state, keypoints3d), so that the detector alone can be scored
+// by `digiteyes eval` beside the tracker.
+//
+// Frames go through the app pipeline (capture thread -> ring -> the detector
+// on the pipeline's worker thread), as in `track`; a single image file is one
+// frame.
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "app/commands.hpp"
+#include "app/common.hpp"
+#include "app/pipeline.hpp"
+#include "app/source_schemes.hpp"
+#include "capture/source.hpp"
+#include "core/detect/detection_fit.hpp"
+#include "core/detect/draw_detection.hpp"
+#include "core/detect/hand_detector.hpp"
+#include "core/error.hpp"
+#include "core/kinematics.hpp"
+#include "core/record.hpp"
+
+namespace digiteyes::app {
+
+namespace {
+
+struct DetectOpts {
+  std::string source, camera, model, hand, out, overlay_dir;
+  double fov = 0;
+  int max_frames = 0;
+  bool no_track = false, no_fit = false, quiet = false;
+};
+
+struct DetectStep {
+  bool have = false;
+  FrameRecord rec;
+};
+
+class DetectSession {
+ public:
+  explicit DetectSession(const DetectOpts& o) : o_(o) {}
+
+  void prepare(const SyntheticSequence* synth) {
+    detect::DetectorConfig dc = detect::defaultDetectorConfig(dataPath(""));
+    dc.track = !o_.no_track;
+    detector_ = std::make_unique<detect::HandDetector>(dc);  // InputError naming a missing model
+    std::error_code ec;
+    std::string cam_path = o_.camera;
+    if (cam_path.empty() && std::filesystem::is_directory(o_.source, ec) &&
+        std::filesystem::exists(std::filesystem::path(o_.source) / "camera.yaml"))
+      cam_path = (std::filesystem::path(o_.source) / "camera.yaml").string();
+    if (!cam_path.empty() && !(o_.fov > 0)) file_camera_ = loadCamera(cam_path);
+    if (synth && !file_camera_ && !(o_.fov > 0)) file_camera_ = synth->camera();
+    fit_ = !o_.no_fit && (file_camera_ || o_.fov > 0);
+    if (fit_) {
+      const std::string mp = !o_.model.empty() ? o_.model : synth ? synth->modelPath() : defaultModelPath();
+      model_ = loadModelForHand(mp, o_.hand);
+    }
+    if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
+    if (!o_.overlay_dir.empty()) std::filesystem::create_directories(o_.overlay_dir);
+  }
+
+  DetectStep process(const Frame& frame) {
+    DetectStep step;
+    if (stopping_) return step;
+    step.have = true;
+    FrameRecord& r = step.rec;
+    r.frame = frame.index;
+    r.t = static_cast<double>(frame.t_ns) * 1e-9;
+    if (frame.skipped || frame.image.empty()) {
+      std::cerr << "digiteyes: warning: frame " << frame.index << " skipped: " << frame.note << "\n";
+      r.skipped = true;
+      r.lost = true;
+      ++skipped_;
+      return step;
+    }
+    if (fit_ && !cam_) {
+      cam_ = file_camera_ ? *file_camera_ : cameraFromOptions("", o_.fov, frame.image.cols, frame.image.rows);
+      if (cam_->width != frame.image.cols || cam_->height != frame.image.rows)
+        throw InputError(o_.source + ": frames are " + std::to_string(frame.image.cols) + "x" +
+                         std::to_string(frame.image.rows) + ", but the camera is " + std::to_string(cam_->width) +
+                         "x" + std::to_string(cam_->height));
+    }
+    const detect::HandDetection d = detector_->detect(frame.image);
+    const std::string why = detect::unusableReason(d, frame.image.cols, frame.image.rows);
+    const bool ok = why.empty();
+    r.lost = !ok;
+    r.ms = d.ms;
+    r.extra["presence"] = d.presence;
+    r.extra["handedness"] = d.handedness;
+    r.extra["palm_ms"] = d.palm_ms;
+    r.extra["landmark_ms"] = d.landmark_ms;
+    if (d.from_palm) r.events.push_back("palm detection (" + std::to_string(d.palms) + " palms)");
+    if (!ok && d.found) {
+      r.events.push_back("ignored: " + why);
+      ++ignored_;
+    }
+    if (ok) {
+      ++found_;
+      const auto& names = keypointConvention();
+      for (size_t i = 0; i < names.size(); ++i) r.keypoints2d.emplace_back(names[i], d.keypoints2d[i]);
+      if (fit_) {
+        const HandModel m = detect::modelForDetection(model_, d, !o_.hand.empty());
+        const bool same_side = last_fit_ && last_side_ == m.side;
+        IkResult fit = detect::fitDetection(m, *cam_, d, same_side ? &*last_fit_ : nullptr);
+        if (fit.ok && fit.state.allFinite()) {
+          last_fit_ = fit.state;
+          last_side_ = m.side;
+          for (const auto& [n, v] : stateToNamed(fit.model, fit.state)) r.state.emplace_back(n, v);
+          const auto kp3 = keypoints3d(fit.model, forwardKinematics(fit.model, fit.state));
+          const auto kn = fit.model.keypointNames();
+          for (size_t i = 0; i < kn.size() && i < kp3.size(); ++i) r.keypoints3d.emplace_back(kn[i], kp3[i]);
+          r.residual = fit.rms;
+          r.extra["fit_rms_px"] = fit.rms;
+        }
+      }
+    } else {
+      last_fit_.reset();
+    }
+    ms_.add(d.ms);
+    if (!o_.overlay_dir.empty()) writeOverlay(frame, d, ok);
+    return step;
+  }
+
+  bool sink(const Snapshot<DetectStep>& s) {
+    if (!s.result.have) return false;
+    if (writer_) writer_->write(s.result.rec);
+    ++count_;
+    if (o_.max_frames > 0 && count_ >= o_.max_frames) {
+      stopping_ = true;
+      return true;
+    }
+    return false;
+  }
+  void flush() {
+    if (writer_) writer_->close();
+  }
+  int64_t count() const { return count_; }
+  std::string summary() const {
+    char buf[400];
+    std::snprintf(buf, sizeof buf,
+                  "digiteyes: %lld frames, hand found in %lld, %lld skipped, %lld detections ignored (NaN or "
+                  "outside the frame); detector %.1f ms/frame mean, %.1f median (OpenCV threads %d)\n",
+                  static_cast<long long>(count_), static_cast<long long>(found_), static_cast<long long>(skipped_),
+                  static_cast<long long>(ignored_), ms_.mean(), ms_.quantile(0.5), cv::getNumThreads());
+    return buf;
+  }
+
+ private:
+  void writeOverlay(const Frame& frame, const detect::HandDetection& d, bool ok) {
+    cv::Mat ov;
+    if (frame.image.channels() == 3)
+      ov = frame.image.clone();
+    else
+      cv::cvtColor(frame.image, ov, cv::COLOR_GRAY2BGR);
+    char status[200];
+    std::snprintf(status, sizeof status, "frame %lld  %s  presence %.2f  %s %.2f  %.1f ms%s",
+                  static_cast<long long>(frame.index), ok ? "hand" : "no hand", d.presence,
+                  d.right() ? "right" : "left", d.handedness, d.ms, d.from_palm ? "  palm" : "");
+    detect::HandDetection shown = d;
+    shown.found = ok;
+    detect::drawDetection(ov, shown, status);
+    char name[64];
+    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
+    if (!cv::imwrite(o_.overlay_dir + name, ov)) throw InputError(o_.overlay_dir + name + ": cannot write overlay");
+  }
+
+  const DetectOpts& o_;
+  std::unique_ptr<detect::HandDetector> detector_;
+  std::optional<Camera> file_camera_, cam_;
+  bool fit_ = false;
+  HandModel model_;
+  std::optional<HandState> last_fit_;
+  Side last_side_ = Side::Right;
+  std::unique_ptr<JsonLinesWriter> writer_;
+  bool stopping_ = false;
+  int64_t count_ = 0, found_ = 0, skipped_ = 0, ignored_ = 0;
+  BoundedSample ms_;
+};
+
+bool isImageFile(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) return false;
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (auto& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".bmp" || ext == ".ppm" || ext == ".tif" ||
+         ext == ".tiff" || ext == ".webp";
+}
+
+int runDetect(const DetectOpts& o) {
+  if (o.max_frames < 0) throw InputError("--max-frames: expected a count >= 0, got " + std::to_string(o.max_frames));
+  if (o.fov != 0 && !(o.fov > 1 && o.fov < 179))
+    throw InputError("--fov: expected degrees in (1, 179), got " + std::to_string(o.fov));
+  SourceOptions so;
+  const std::string data_dir = dataPath("");
+  std::unique_ptr<FrameSource> source;
+  std::shared_ptr<const SyntheticSequence> synth;
+  if (isImageFile(o.source)) {
+    cv::Mat img = cv::imread(o.source, cv::IMREAD_COLOR);
+    if (img.empty()) throw InputError(o.source + ": cannot read the image");
+    source = std::make_unique<FunctionSource>(
+        o.source,
+        [img](Frame& out, int64_t index) {
+          if (index > 0) return false;
+          img.copyTo(out.image);
+          return true;
+        },
+        0.0, img.cols, img.rows);
+    source->open();
+  } else {
+    synth = synthSequenceFor(o.source, so, data_dir);
+    source = openAppSource(o.source, so, data_dir);
+  }
+  DetectSession session(o);
+  session.prepare(synth.get());
+
+  PipelineConfig pc;
+  pc.handle_signals = true;
+  pc.snapshot_image = false;
+  Pipeline<DetectStep>* self = nullptr;
+  Pipeline<DetectStep> pipeline(
+      std::move(source), pc, [&session](const Frame& f) { return session.process(f); },
+      [&session, &self](const Snapshot<DetectStep>& s) {
+        if (session.sink(s) && self) self->stop();
+      },
+      [&session] { session.flush(); });
+  self = &pipeline;
+  pipeline.start();
+  PipelineSummary summary = pipeline.wait();
+  if (session.count() == 0 && summary.error.empty() && summary.signal == 0)
+    throw InputError(o.source + ": the source has no frames");
+  if (!o.quiet) std::cerr << session.summary();
+  if (!summary.error.empty()) {
+    std::cerr << "digiteyes: error: " << summary.error << "\n";
+    return 2;
+  }
+  if (summary.signal) return 128 + summary.signal;
+  return 0;
+}
+
+}  // namespace
+
+void addDetectCommand(CLI::App& app, Run& run) {
+  auto o = std::make_shared<DetectOpts>();
+  auto* c = app.add_subcommand("detect", "The hand detector alone: 21 keypoints per frame (MediaPipe Hands networks)");
+  c->add_option("--source", o->source, "Image, image folder, video file, or URI (v4l2:/dev/video0, synth:NAME)")
+      ->required();
+  c->add_option("--camera", o->camera, "OpenCV calibration YAML: also fit the model in 3D (default: the folder's camera.yaml)");
+  c->add_option("--fov", o->fov, "No calibration: horizontal field of view, degrees (also fits the model)");
+  c->add_option("--model", o->model, "Hand model YAML for the 3D fit (default: data/models/full-hand.yaml)");
+  c->add_option("--hand", o->hand, "left or right for the fit (default: the detector's handedness)");
+  c->add_option("--out", o->out, "JSON lines output, one per frame");
+  c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the keypoints and the crop");
+  c->add_option("--max-frames", o->max_frames, "Stop after N frames");
+  c->add_flag("--no-track", o->no_track, "Run the palm detector on every frame (no crop from the last landmarks)");
+  c->add_flag("--no-fit", o->no_fit, "No 3D fit even with a camera");
+  c->add_flag("--quiet", o->quiet, "No summary on stderr");
+  c->callback([o, &run] { run = [o]() { return runDetect(*o); }; });
+}
+
+}  // namespace digiteyes::app

@@ -1,0 +1,40 @@
+// Detections to keypoints and fits (see detection_fit.hpp).
+#include "core/detect/detection_fit.hpp"
+
+#include <cmath>
+
+namespace digiteyes::detect {
+
+std::map<std::string, Eigen::Vector2d> keypointMap(const HandDetection& d) {
+  std::map<std::string, Eigen::Vector2d> kp;
+  const auto& names = keypointConvention();
+  for (size_t i = 0; i < names.size() && i < d.keypoints2d.size(); ++i) kp[names[i]] = d.keypoints2d[i];
+  return kp;
+}
+
+std::string unusableReason(const HandDetection& d, int width, int height, double margin) {
+  if (!d.found) return "no hand (presence " + std::to_string(d.presence).substr(0, 5) + ")";
+  const double mx = margin * width, my = margin * height;
+  for (const auto& p : d.keypoints2d) {
+    if (!p.allFinite()) return "a keypoint is not a number";
+    if (p.x() < -mx || p.y() < -my || p.x() > width + mx || p.y() > height + my) return "keypoints outside the frame";
+  }
+  return "";
+}
+
+HandModel modelForDetection(const HandModel& model, const HandDetection& d, bool keep_side) {
+  if (keep_side) return model;
+  const Side want = d.right() ? Side::Right : Side::Left;
+  return model.side == want ? model : model.mirrored();
+}
+
+IkResult fitDetection(const HandModel& model, const Camera& cam, const HandDetection& d, const HandState* start,
+                      const IkOptions& opt) {
+  // Only the keypoints the model carries (a two-finger model carries a subset).
+  std::map<std::string, Eigen::Vector2d> kp;
+  for (const auto& [name, p] : keypointMap(d))
+    if (model.keypoint(name).first >= 0) kp[name] = p;
+  return fitKeypoints2d(model, cam, kp, opt, start);
+}
+
+}  // namespace digiteyes::detect
