@@ -441,8 +441,8 @@ int runTrack(const TrackOpts& o) {
   so.fps = o.fps;
   // Folders: the gray conversion the tracker would do first (bit for bit the
   // same) done on the capture thread, beside the tracking; an overlay needs
-  // the colour frames.
-  so.gray = o.overlay_dir.empty();
+  // the colour frames, and so does the hand detector (its networks see colour).
+  so.gray = o.overlay_dir.empty() && !o.tracking.detectorOn();
   const std::string data_dir = dataPath("");
   const auto synth = synthSequenceFor(o.source, so, data_dir);
   std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);

@@ -85,3 +85,12 @@ endforeach()
 if(DIGITEYES_BUILD_UI)
   add_subdirectory(ui)
 endif()
+# The hand detector (core/detect): decoding, crops, the networks on asl-hand (../shared/data, skipped
+# when absent), automatic start and re-acquisition of the tracker.
+digiteyes_test(test_detect test_detect.cpp)
+target_link_libraries(test_detect PRIVATE digiteyes_detect nlohmann_json::nlohmann_json opencv_videoio)
+target_compile_definitions(test_detect PRIVATE DIGITEYES_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+# The shipped networks are what scripts/convert-hand-models makes of the upstream files (skipped without them).
+add_test(NAME detect_models_reproducible COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/detect_models_reproducible.sh
+  ${PROJECT_SOURCE_DIR})
+set_tests_properties(detect_models_reproducible PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)

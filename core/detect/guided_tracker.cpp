@@ -94,12 +94,23 @@ TrackOutput GuidedTracker::track(const cv::Mat& image) {
     out.events.push_back("detector: " + f.why);
     return out;
   }
-  tracker_->initialise(image, f.ik->state);
+  // First the templates the tracker has (captured where the track was good)
+  // aligned from the detector's pose: the detector's keypoints are biased on
+  // hands unlike those it was trained on, and templates captured at a biased
+  // pose keep that bias. Only when they no longer match the hand (its look
+  // changed while it was gone) are they recaptured at the detector's pose.
+  tracker_->setState(f.ik->state);
   TrackOutput again = tracker_->track(image);
+  bool recaptured = false;
+  if (again.lost) {
+    tracker_->initialise(image, f.ik->state);
+    again = tracker_->track(image);
+    recaptured = true;
+  }
   again.events.insert(again.events.begin(), out.events.begin(), out.events.end());
-  char buf[160];
-  std::snprintf(buf, sizeof buf, "re-acquired from the detector (presence %.2f, fit %.1f px)",
-                f.detection.presence, f.ik->rms);
+  char buf[200];
+  std::snprintf(buf, sizeof buf, "re-acquired from the detector (presence %.2f, fit %.1f px, %s)",
+                f.detection.presence, f.ik->rms, recaptured ? "templates recaptured" : "templates kept");
   again.events.push_back(buf);
   again.timings.total_ms += out.timings.total_ms + f.detection.ms;
   ++reacquisitions_;

@@ -50,6 +50,10 @@ struct HandDetection {
   float palm_score = 0;      // its best palm's score (when it ran)
   int palms = 0;             // palms it found
   double palm_ms = 0, landmark_ms = 0, ms = 0;  // wall time of this call
+  HandDetection() {
+    for (auto& k : keypoints2d) k.setZero();
+    depth.fill(0);
+  }
 };
 
 class HandDetector {

@@ -45,6 +45,9 @@ struct Palm {
   double width = 0, height = 0;  // box size
   std::array<Eigen::Vector2d, 7> keypoints{};  // 0 wrist, 2 middle-finger MCP (MediaPipe's order)
   float score = 0;               // sigmoid of the logit
+  Palm() {
+    for (auto& k : keypoints) k.setZero();
+  }
 };
 
 // Raw outputs: `logits` n values, `boxes` n x 18 (cx, cy, w, h, 7 x (x, y) in

@@ -1,0 +1,413 @@
+// The hand detector (core/detect): the palm decoder's numbers against brute
+// force and MediaPipe's conventions, the crop geometry (warp vs point map),
+// loading errors, the real networks on the real video (asl-hand, against
+// MediaPipe's own keypoints) and on frames without a hand, automatic start and
+// re-acquisition of the tracker on a synthetic sequence whose hand leaves the
+// frame, and `--detector off` giving the pure method's results.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <random>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "core/detect/detection_fit.hpp"
+#include "core/detect/guided_tracker.hpp"
+#include "core/detect/hand_detector.hpp"
+#include "core/detect/palm_decode.hpp"
+#include "core/error.hpp"
+#include "core/kinematics.hpp"
+#include "core/scenarios.hpp"
+#include "test_util.hpp"
+
+namespace digiteyes {
+namespace {
+
+using detect::HandRect;
+using detect::Palm;
+
+std::string sharedData(const std::string& rel) { return std::string(DIGITEYES_SHARED_DIR) + "/data/" + rel; }
+
+detect::HandDetector& sharedDetector() {
+  static detect::HandDetector det(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR));
+  return det;
+}
+
+TEST(PalmDecode, AnchorsAreMediaPipesSsdGrid) {
+  const auto& a = detect::palmAnchors();
+  ASSERT_EQ(a.size(), 896u);
+  // 16x16 cells x 2, then 8x8 x 6; centres at (x + 0.5) / n.
+  EXPECT_FLOAT_EQ(a[0].cx, 0.5f / 16);
+  EXPECT_FLOAT_EQ(a[1].cx, 0.5f / 16);
+  EXPECT_FLOAT_EQ(a[2].cx, 1.5f / 16);
+  EXPECT_FLOAT_EQ(a[511].cx, 15.5f / 16);
+  EXPECT_FLOAT_EQ(a[511].cy, 15.5f / 16);
+  EXPECT_FLOAT_EQ(a[512].cx, 0.5f / 8);
+  EXPECT_FLOAT_EQ(a[517].cx, 0.5f / 8);
+  EXPECT_FLOAT_EQ(a[518].cx, 1.5f / 8);
+  EXPECT_FLOAT_EQ(a[895].cy, 7.5f / 8);
+}
+
+TEST(PalmDecode, ScoresBoxesAndKeypointsInImagePixels) {
+  // A 640x480 frame letterboxed to 128: scale 0.2, 16 px padding above and below.
+  const detect::Letterbox lb = detect::Letterbox::fit(640, 480, 128);
+  EXPECT_DOUBLE_EQ(lb.scale, 0.2);
+  EXPECT_DOUBLE_EQ(lb.pad_x, 0);
+  EXPECT_DOUBLE_EQ(lb.pad_y, 16);
+  std::vector<float> logits(896, -145.f);  // a naive exp(145) overflows; must give score 0, no NaN
+  std::vector<float> boxes(896 * 18, 0.f);
+  const int i = 600;  // an anchor of the 8x8 grid
+  logits[i] = 2.0f;
+  float* b = &boxes[18 * i];
+  b[0] = 3;   // cx offset, input px
+  b[1] = -2;  // cy offset
+  b[2] = 20;  // w
+  b[3] = 10;  // h
+  for (int k = 0; k < 7; ++k) {
+    b[4 + 2 * k] = static_cast<float>(k);
+    b[5 + 2 * k] = static_cast<float>(-k);
+  }
+  const auto palms = detect::decodePalms(logits.data(), boxes.data(), 896, lb, 0.5f);
+  ASSERT_EQ(palms.size(), 1u);
+  const auto& an = detect::palmAnchors()[i];
+  const double ax = an.cx * 128, ay = an.cy * 128;
+  EXPECT_NEAR(palms[0].score, 1 / (1 + std::exp(-2.0)), 1e-6);
+  EXPECT_NEAR(palms[0].center.x(), (ax + 3 - 0) / 0.2, 1e-4);
+  EXPECT_NEAR(palms[0].center.y(), (ay - 2 - 16) / 0.2, 1e-4);
+  EXPECT_NEAR(palms[0].width, 100, 1e-4);
+  EXPECT_NEAR(palms[0].height, 50, 1e-4);
+  EXPECT_NEAR(palms[0].keypoints[6].x(), (ax + 6) / 0.2, 1e-4);
+  EXPECT_NEAR(palms[0].keypoints[6].y(), (ay - 6 - 16) / 0.2, 1e-4);
+  // Non-finite raw outputs are skipped, never decoded.
+  logits[i + 1] = std::numeric_limits<float>::quiet_NaN();
+  boxes[18 * (i + 2)] = std::numeric_limits<float>::infinity();
+  logits[i + 2] = 5;
+  EXPECT_EQ(detect::decodePalms(logits.data(), boxes.data(), 896, lb, 0.5f).size(), 1u);
+}
+
+TEST(PalmDecode, WeightedNmsAveragesOverlapsByScore) {
+  Palm a, b, c;
+  a.center = {100, 100};
+  a.width = a.height = 50;
+  a.score = 0.9f;
+  b = a;
+  b.center = {110, 100};
+  b.score = 0.6f;
+  c = a;
+  c.center = {400, 300};
+  c.score = 0.7f;
+  for (int k = 0; k < 7; ++k) {
+    a.keypoints[k] = {100, 100};
+    b.keypoints[k] = {110, 100};
+    c.keypoints[k] = {400, 300};
+  }
+  // IoU(a, b): overlap 40x50 over 2*2500 - 2000.
+  EXPECT_NEAR(detect::boxIou(a, b), 2000.0 / 3000.0, 1e-12);
+  const auto kept = detect::weightedNms({b, c, a}, 0.3f);
+  ASSERT_EQ(kept.size(), 2u);
+  EXPECT_FLOAT_EQ(kept[0].score, 0.9f);
+  EXPECT_NEAR(kept[0].center.x(), (0.9 * 100 + 0.6 * 110) / 1.5, 1e-5);
+  EXPECT_NEAR(kept[0].keypoints[3].x(), (0.9 * 100 + 0.6 * 110) / 1.5, 1e-5);
+  EXPECT_FLOAT_EQ(kept[1].score, 0.7f);
+  EXPECT_NEAR(kept[1].center.x(), 400, 1e-12);
+}
+
+TEST(CropGeometry, RotationPointsTheHandUp) {
+  // Wrist below the knuckle: upright, rotation 0; fingers to the right: +90 degrees.
+  EXPECT_NEAR(detect::handRotation({0, 0}, {0, -10}), 0, 1e-12);
+  EXPECT_NEAR(detect::handRotation({0, 0}, {10, 0}), std::numbers::pi / 2, 1e-12);
+  EXPECT_NEAR(std::abs(detect::handRotation({0, 0}, {0, 10})), std::numbers::pi, 1e-12);
+  // The crop's up direction lands on the hand's axis.
+  HandRect r;
+  r.center = {200, 150};
+  r.width = r.height = 100;
+  r.rotation = detect::handRotation({0, 0}, {10, 0});
+  const Eigen::Vector2d top = detect::cropPointToImage(r, 224, {112, 0});
+  EXPECT_NEAR(top.x(), 250, 1e-9);
+  EXPECT_NEAR(top.y(), 150, 1e-9);
+}
+
+TEST(CropGeometry, WarpMatchesThePointMap) {
+  // A dot in the image must appear in the crop where the point map says.
+  cv::Mat img(480, 640, CV_8UC3, cv::Scalar(0, 0, 0));
+  const Eigen::Vector2d dot(300.5, 200.5);  // continuous centre of pixel (300, 200)
+  cv::circle(img, {300, 200}, 2, cv::Scalar(255, 255, 255), cv::FILLED);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (int trial = 0; trial < 20; ++trial) {
+    HandRect r;
+    r.center = dot + Eigen::Vector2d(40 * u(rng), 40 * u(rng));
+    r.width = r.height = 180 + 60 * u(rng);
+    r.rotation = std::numbers::pi * u(rng);
+    cv::Mat crop;
+    cv::warpAffine(img, crop, detect::cropToImage(r, 224), {224, 224}, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+    cv::Mat gray;
+    cv::cvtColor(crop, gray, cv::COLOR_BGR2GRAY);
+    const cv::Moments m = cv::moments(gray);
+    ASSERT_GT(m.m00, 0);
+    const Eigen::Vector2d crop_dot(m.m10 / m.m00 + 0.5, m.m01 / m.m00 + 0.5);  // continuous
+    const Eigen::Vector2d back = detect::cropPointToImage(r, 224, crop_dot);
+    EXPECT_LT((back - dot).norm(), 0.3) << "trial " << trial;
+  }
+}
+
+TEST(CropGeometry, RectFromLandmarksCoversTheHand) {
+  // An upright synthetic hand: the crop is upright, square, about twice the
+  // palm's extent, shifted a little toward the fingers.
+  std::array<Eigen::Vector2d, 21> lm;
+  for (int i = 0; i < 21; ++i) lm[i] = {0, 0};
+  lm[0] = {320, 400};
+  for (int f = 0; f < 5; ++f)
+    for (int j = 0; j < 4; ++j) lm[1 + 4 * f + j] = {260 + 30.0 * f, 340 - 30.0 * j};
+  const HandRect r = detect::rectFromLandmarks(lm);
+  EXPECT_NEAR(r.rotation, 0, 0.2);
+  EXPECT_DOUBLE_EQ(r.width, r.height);
+  EXPECT_GT(r.width, 150);
+  EXPECT_LT(r.center.y(), 370);
+  // Turning the hand by 90 degrees turns the crop with it.
+  std::array<Eigen::Vector2d, 21> turned;
+  for (int i = 0; i < 21; ++i) turned[i] = Eigen::Vector2d(320 + (lm[i].y() - 370), 240 - (lm[i].x() - 320));
+  const HandRect t = detect::rectFromLandmarks(turned);
+  EXPECT_NEAR(std::abs(t.rotation - r.rotation), std::numbers::pi / 2, 0.05);
+  EXPECT_NEAR(t.width, r.width, 1e-6);
+}
+
+TEST(DetectorLoad, MissingOrCorruptModelNamesTheFile) {
+  detect::DetectorConfig c = detect::defaultDetectorConfig(DIGITEYES_DATA_DIR);
+  c.palm_model = "/nonexistent/palm_detection.onnx";
+  try {
+    detect::HandDetector d(c);
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("/nonexistent/palm_detection.onnx"), std::string::npos) << m;
+    EXPECT_NE(m.find("convert-hand-models"), std::string::npos) << m;
+  }
+  const std::string bad = testing::TempDir() + "/corrupt_landmark.onnx";
+  {
+    std::ofstream f(bad, std::ios::binary);
+    f << "this is not an ONNX file";
+  }
+  c = detect::defaultDetectorConfig(DIGITEYES_DATA_DIR);
+  c.landmark_model = bad;
+  try {
+    detect::HandDetector d(c);
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(bad), std::string::npos) << e.what();
+  }
+  // A valid ONNX file of the wrong network: the outputs do not match.
+  c = detect::defaultDetectorConfig(DIGITEYES_DATA_DIR);
+  c.landmark_model = c.palm_model;
+  EXPECT_THROW(detect::HandDetector d(c), InputError);
+}
+
+TEST(Detector, NoHandOnATableOrABlankFrame) {
+  auto& det = sharedDetector();
+  const cv::Mat table = cv::imread(test::data("images/table.jpg"));
+  ASSERT_FALSE(table.empty());
+  det.reset();
+  detect::HandDetection d = det.detect(table);
+  EXPECT_FALSE(d.found) << "presence " << d.presence;
+  EXPECT_NE(detect::unusableReason(d, table.cols, table.rows), "");
+  det.reset();
+  d = det.detect(cv::Mat(480, 640, CV_8UC3, cv::Scalar(128, 128, 128)));
+  EXPECT_FALSE(d.found);
+  EXPECT_TRUE(d.from_palm);
+  EXPECT_EQ(d.palms, 0);
+  // Gray input is accepted; an empty or float image is not.
+  det.reset();
+  EXPECT_FALSE(det.detect(cv::Mat(240, 320, CV_8UC1, cv::Scalar(0))).found);
+  EXPECT_THROW(det.detect(cv::Mat(10, 10, CV_32FC1)), InputError);
+}
+
+TEST(Detector, UnusableDetectionsAreRefused) {
+  detect::HandDetection d;
+  d.found = true;
+  d.presence = 1;
+  for (auto& p : d.keypoints2d) p = {100, 100};
+  EXPECT_EQ(detect::unusableReason(d, 640, 480), "");
+  d.keypoints2d[7].x() = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_NE(detect::unusableReason(d, 640, 480), "");
+  d.keypoints2d[7] = {5000, 100};
+  EXPECT_NE(detect::unusableReason(d, 640, 480), "");
+}
+
+// MediaPipe Hands' keypoints of the real video, frames x 21.
+std::vector<std::array<Eigen::Vector2d, 21>> aslReference() {
+  std::ifstream f(sharedData("asl-hand/asl_hand.full.json"));
+  if (!f) return {};
+  const nlohmann::json j = nlohmann::json::parse(f);
+  std::vector<std::array<Eigen::Vector2d, 21>> ref;
+  for (const auto& frame : j) {
+    std::array<Eigen::Vector2d, 21> kp;
+    for (int k = 0; k < 21; ++k) kp[k] = {frame[k][0].get<double>(), frame[k][1].get<double>()};
+    ref.push_back(kp);
+  }
+  return ref;
+}
+
+// The bar: median at most 8 px, every frame's mean within 26 px
+// (the upstream regression test's tolerance), in tracking mode (the crop from
+// the last landmarks, the palm detector on the first frame and on loss).
+TEST(DetectorOnRealVideo, AslHandWithinTheReferenceTolerance) {
+  const auto ref = aslReference();
+  if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
+  cv::VideoCapture cap(sharedData("asl-hand/asl_hand.25fps.mp4"));
+  ASSERT_TRUE(cap.isOpened());
+  detect::HandDetector det(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR));
+  std::vector<double> all;
+  double worst_mean = 0;
+  int frames = 0, palm_runs = 0, right = 0;
+  cv::Mat frame;
+  while (cap.read(frame) && frames < static_cast<int>(ref.size())) {
+    const detect::HandDetection d = det.detect(frame);
+    ASSERT_TRUE(d.found) << "frame " << frames << " presence " << d.presence;
+    palm_runs += d.from_palm;
+    right += d.right();
+    double sum = 0;
+    for (int k = 0; k < 21; ++k) {
+      const double e = (d.keypoints2d[k] - ref[frames][k]).norm();
+      all.push_back(e);
+      sum += e;
+    }
+    worst_mean = std::max(worst_mean, sum / 21);
+    ++frames;
+  }
+  ASSERT_EQ(frames, 325);
+  std::nth_element(all.begin(), all.begin() + all.size() / 2, all.end());
+  const double median = all[all.size() / 2];
+  RecordProperty("median_px", std::to_string(median));
+  RecordProperty("worst_frame_mean_px", std::to_string(worst_mean));
+  EXPECT_LE(median, 8.0);
+  EXPECT_LE(worst_mean, 26.0);
+  EXPECT_LE(palm_runs, 5) << "the palm detector should run on the first frame and on losses only";
+  EXPECT_EQ(right, frames) << "asl-hand shows a right hand";
+}
+
+// A synthetic full-hand sequence (the independent renderer) whose hand
+// leaves the frame for 10 frames (frames 20-29: the same scene with the hand
+// moved far out of view). Per frame: lost, and the median 2D keypoint error
+// against the truth.
+struct GapRun {
+  std::vector<bool> lost;
+  std::vector<double> median_px;
+  int reacquisitions = 0;
+};
+constexpr int kGapFrames = 50, kGoneFrom = 20, kGoneTo = 30;  // gone: [from, to)
+
+GapRun runWithGap(bool start_from_detector) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{},
+                           std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR)));
+  GapRun run;
+  for (int i = 0; i < kGapFrames; ++i) {
+    const ScenarioFrame sf = seq.frame(i);
+    const bool gone = i >= kGoneFrom && i < kGoneTo;
+    cv::Mat image;
+    if (gone) {
+      HandState away = sf.state;
+      away.camera_t_palm_mm.x() += 5000;
+      image = seq.renderer().render(away, sf.light, 1000 + i).image;
+    } else {
+      image = seq.render(i).image;
+    }
+    if (i == 0) {
+      if (start_from_detector)
+        EXPECT_EQ(gt.startFromDetector(image), "") << "the detector should start the tracker on frame 0";
+      else
+        gt.start(image, sf.state);
+      if (!gt.started()) return run;
+    }
+    const TrackOutput out = gt.track(image);
+    EXPECT_TRUE(out.state.allFinite()) << "frame " << i;
+    run.lost.push_back(out.lost);
+    double median = std::numeric_limits<double>::infinity();
+    if (!gone) {
+      const auto truth = seq.render(i).truth;
+      const auto kp = keypoints3d(gt.model(), forwardKinematics(gt.model(), out.state));
+      const auto names = gt.model().keypointNames();
+      std::vector<double> err;
+      for (size_t k = 0; k < names.size(); ++k)
+        if (const Eigen::Vector2d* t = truth.keypoint2d(names[k]))
+          err.push_back((seq.camera().project(kp[k]) - *t).norm());
+      std::nth_element(err.begin(), err.begin() + err.size() / 2, err.end());
+      median = err[err.size() / 2];
+    }
+    run.median_px.push_back(median);
+    if (std::getenv("DIGITEYES_VERBOSE"))
+      std::fprintf(stderr, "frame %d lost %d median %.1f px %s\n", i, int(out.lost), median,
+                   out.events.empty() ? "" : out.events.back().substr(0, 90).c_str());
+  }
+  run.reacquisitions = gt.reacquisitions();
+  return run;
+}
+
+// Started at the truth: lost while the hand is gone, and back within 3 frames
+// of its return, as well as before (the templates captured at the start are
+// aligned from the detector's pose, so its bias on this renderer goes away).
+TEST(GuidedTracking, ReacquiresAHandThatLeavesAndReturns) {
+  const GapRun r = runWithGap(false);
+  ASSERT_EQ(r.lost.size(), static_cast<size_t>(kGapFrames));
+  for (int i = 0; i < kGoneFrom; ++i) {
+    EXPECT_FALSE(r.lost[i]) << "frame " << i;
+    EXPECT_LT(r.median_px[i], 3) << "frame " << i;
+  }
+  for (int i = kGoneFrom; i < kGoneTo; ++i) EXPECT_TRUE(r.lost[i]) << "frame " << i << ": the hand is not in the image";
+  int back = -1;
+  for (int i = kGoneTo; i < kGapFrames && back < 0; ++i)
+    if (!r.lost[i] && r.median_px[i] < 12) back = i;
+  ASSERT_GE(back, 0) << "never regained";
+  EXPECT_LE(back - kGoneTo, 2) << "regained at frame " << back << "; the hand returned at frame " << kGoneTo;
+  EXPECT_LT(r.median_px.back(), 3) << "the track should settle on the hand again";
+  EXPECT_GE(r.reacquisitions, 1);
+}
+
+// Started by the detector from nothing: the same, measured against the
+// track's own quality before the gap (on this renderer the networks put the
+// keypoints about 25 px from the truth, docs/detection.md, and the templates
+// are captured there).
+TEST(GuidedTracking, DetectorStartedTrackReacquiresAfterTheGap) {
+  const GapRun r = runWithGap(true);
+  ASSERT_EQ(r.lost.size(), static_cast<size_t>(kGapFrames));
+  double before = 0;
+  for (int i = 0; i < kGoneFrom; ++i) {
+    EXPECT_FALSE(r.lost[i]) << "frame " << i;
+    before = std::max(before, r.median_px[i]);
+  }
+  EXPECT_LT(before, 40);
+  for (int i = kGoneFrom; i < kGoneTo; ++i) EXPECT_TRUE(r.lost[i]) << "frame " << i;
+  int back = -1;
+  for (int i = kGoneTo; i < kGapFrames && back < 0; ++i)
+    if (!r.lost[i] && r.median_px[i] < before + 5) back = i;
+  ASSERT_GE(back, 0) << "never regained";
+  EXPECT_LE(back - kGoneTo, 2) << "regained at frame " << back;
+}
+
+// With no detector the guided tracker is the pure method, bit for bit.
+TEST(GuidedTracking, WithoutDetectorIsThePureMethod) {
+  const SyntheticSequence seq("seed-curl", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  TrackerConfig cfg;
+  Tracker pure(seq.model(), seq.camera(), cfg);
+  detect::GuidedTracker gt(seq.model(), seq.camera(), cfg, nullptr);
+  const cv::Mat first = seq.render(0).image;
+  pure.initialise(first, seq.frame(0).state);
+  gt.start(first, seq.frame(0).state);
+  for (int i = 0; i < 12; ++i) {
+    const cv::Mat img = seq.render(i).image;
+    const TrackOutput a = pure.track(img), b = gt.track(img);
+    ASSERT_EQ(a.lost, b.lost);
+    EXPECT_EQ(a.state.joints_rad, b.state.joints_rad) << "frame " << i;
+    EXPECT_EQ(a.state.camera_t_palm_mm, b.state.camera_t_palm_mm) << "frame " << i;
+  }
+}
+
+}  // namespace
+}  // namespace digiteyes
