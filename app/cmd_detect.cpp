@@ -34,7 +34,7 @@ namespace digiteyes::app {
 namespace {
 
 struct DetectOpts {
-  std::string source, camera, model, hand, out, overlay_dir;
+  std::string source, camera, model, hand, out, overlay_dir, models;
   double fov = 0;
   int max_frames = 0;
   bool no_track = false, no_fit = false, quiet = false;
@@ -50,7 +50,7 @@ class DetectSession {
   explicit DetectSession(const DetectOpts& o) : o_(o) {}
 
   void prepare(const SyntheticSequence* synth) {
-    detect::DetectorConfig dc = detect::defaultDetectorConfig(dataPath(""));
+    detect::DetectorConfig dc = detectorConfig(o_.models);
     dc.track = !o_.no_track;
     detector_ = std::make_unique<detect::HandDetector>(dc);  // InputError naming a missing model
     std::error_code ec;
@@ -62,7 +62,12 @@ class DetectSession {
     if (synth && !file_camera_ && !(o_.fov > 0)) file_camera_ = synth->camera();
     fit_ = !o_.no_fit && (file_camera_ || o_.fov > 0);
     if (fit_) {
-      const std::string mp = !o_.model.empty() ? o_.model : synth ? synth->modelPath() : defaultModelPath();
+      // A synth folder names its model (model.yaml beside the frames).
+      const std::filesystem::path folder_model = std::filesystem::path(o_.source) / "model.yaml";
+      const std::string mp = !o_.model.empty()                                                  ? o_.model
+                             : synth                                                            ? synth->modelPath()
+                             : std::filesystem::is_regular_file(folder_model, ec)               ? folder_model.string()
+                                                                                                : defaultModelPath();
       model_ = loadModelForHand(mp, o_.hand);
     }
     if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
@@ -187,39 +192,14 @@ class DetectSession {
   BoundedSample ms_;
 };
 
-bool isImageFile(const std::string& path) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) return false;
-  std::string ext = std::filesystem::path(path).extension().string();
-  for (auto& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-  return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".bmp" || ext == ".ppm" || ext == ".tif" ||
-         ext == ".tiff" || ext == ".webp";
-}
-
 int runDetect(const DetectOpts& o) {
   if (o.max_frames < 0) throw InputError("--max-frames: expected a count >= 0, got " + std::to_string(o.max_frames));
   if (o.fov != 0 && !(o.fov > 1 && o.fov < 179))
     throw InputError("--fov: expected degrees in (1, 179), got " + std::to_string(o.fov));
   SourceOptions so;
   const std::string data_dir = dataPath("");
-  std::unique_ptr<FrameSource> source;
-  std::shared_ptr<const SyntheticSequence> synth;
-  if (isImageFile(o.source)) {
-    cv::Mat img = cv::imread(o.source, cv::IMREAD_COLOR);
-    if (img.empty()) throw InputError(o.source + ": cannot read the image");
-    source = std::make_unique<FunctionSource>(
-        o.source,
-        [img](Frame& out, int64_t index) {
-          if (index > 0) return false;
-          img.copyTo(out.image);
-          return true;
-        },
-        0.0, img.cols, img.rows);
-    source->open();
-  } else {
-    synth = synthSequenceFor(o.source, so, data_dir);
-    source = openAppSource(o.source, so, data_dir);
-  }
+  const auto synth = synthSequenceFor(o.source, so, data_dir);
+  std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
   DetectSession session(o);
   session.prepare(synth.get());
 
@@ -261,6 +241,9 @@ void addDetectCommand(CLI::App& app, Run& run) {
   c->add_option("--out", o->out, "JSON lines output, one per frame");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the keypoints and the crop");
   c->add_option("--max-frames", o->max_frames, "Stop after N frames");
+  c->add_option("--detector-models", o->models,
+                 "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
+                 "data/models/mediapipe-hands)");
   c->add_flag("--no-track", o->no_track, "Run the palm detector on every frame (no crop from the last landmarks)");
   c->add_flag("--no-fit", o->no_fit, "No 3D fit even with a camera");
   c->add_flag("--quiet", o->quiet, "No summary on stderr");

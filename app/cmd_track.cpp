@@ -155,7 +155,7 @@ class TrackSession {
       throw InputError("--init detect starts from the hand detector, but --detector is off");
     if (use_detector_) {
       // Loaded here, on main, so that a missing model file is an error before the source streams.
-      detector_ = std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(dataPath("")));
+      detector_ = std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models));
     }
     if (o_.init == "detect") {
       init_from_detector_ = true;
@@ -275,7 +275,9 @@ class TrackSession {
     if (use_detector_) {
       std::snprintf(buf, sizeof buf,
                     "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found\n",
-                    init_from_detector_ ? "started the tracker" : "re-acquisition only",
+                    !init_from_detector_ ? "re-acquisition only"
+                    : started()          ? "started the tracker"
+                                         : "found no hand to start from",
                     guided_ ? guided_->reacquisitions() : 0, waiting_);
       s += buf;
     }

@@ -13,6 +13,10 @@ std::string dataPath(const std::string& relative) {
   return (base / relative).string();
 }
 
+detect::DetectorConfig detectorConfig(const std::string& folder) {
+  return folder.empty() ? detect::defaultDetectorConfig(dataPath("")) : detect::detectorConfigIn(folder);
+}
+
 std::string defaultModelPath() { return dataPath("models/full-hand.yaml"); }
 
 HandModel loadModelForHand(const std::string& path, const std::string& hand) {

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "core/camera.hpp"
+#include "core/detect/hand_detector.hpp"
 #include "core/model.hpp"
 
 namespace digiteyes::app {
@@ -14,6 +15,9 @@ std::string dataPath(const std::string& relative);  // the shipped data folder
 std::string defaultModelPath();
 // Loads the model and mirrors it when `hand` names the other side ("" = as in file).
 HandModel loadModelForHand(const std::string& path, const std::string& hand);
+// The hand detector's settings with the model files in `folder`
+// (--detector-models), or the shipped ones when it is "".
+detect::DetectorConfig detectorConfig(const std::string& folder);
 // From --camera, or from --fov and an image size when no file is given.
 Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height);
 

@@ -1,7 +1,12 @@
 // synth: as a live FunctionSource; see source_schemes.hpp.
 #include "app/source_schemes.hpp"
 
+#include <cctype>
 #include <cstdio>
+#include <filesystem>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
 
@@ -48,8 +53,34 @@ SourceSchemes appSourceSchemes(const std::string& data_dir) {
   return s;
 }
 
+bool isImageFile(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) return false;
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (auto& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  for (const char* e : {".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp"})
+    if (ext == e) return true;
+  return false;
+}
+
 std::unique_ptr<FrameSource> openAppSource(const std::string& uri, const SourceOptions& options,
                                            const std::string& data_dir) {
+  if (isImageFile(uri)) {
+    // One image: a one-frame file source.
+    cv::Mat img = cv::imread(uri, cv::IMREAD_COLOR);
+    if (img.empty()) throw InputError(uri + ": cannot read the image (not an image file, or damaged)");
+    if (options.gray) cv::cvtColor(img, img, cv::COLOR_BGR2GRAY);
+    auto src = std::make_unique<FunctionSource>(
+        uri + " (one image, " + std::to_string(img.cols) + "x" + std::to_string(img.rows) + ")",
+        [img](Frame& out, int64_t index) {
+          if (index > 0) return false;
+          img.copyTo(out.image);
+          return true;
+        },
+        0.0, img.cols, img.rows);
+    src->open();
+    return src;
+  }
   return openSource(uri, options, appSourceSchemes(data_dir));
 }
 

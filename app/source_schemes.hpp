@@ -16,7 +16,10 @@ namespace digiteyes::app {
 
 // Schemes to pass to openSource; data_dir holds models/ (app::dataPath("")).
 SourceSchemes appSourceSchemes(const std::string& data_dir);
-// openSource with appSourceSchemes: what every command should call for --source.
+// A regular file with an image extension (.png, .jpg, ...): a one-frame source.
+bool isImageFile(const std::string& path);
+// openSource with appSourceSchemes, and a single image as a one-frame source:
+// what every command should call for --source.
 std::unique_ptr<FrameSource> openAppSource(const std::string& uri, const SourceOptions& options,
                                            const std::string& data_dir);
 // The sequence a `synth:` URI renders (for its camera, model and truth), or

@@ -19,6 +19,9 @@ void TrackingOptions::add(CLI::App& c) {
                "on: the hand detector starts the tracker when no pose is given and restarts it when it is lost; "
                "off: the pure layered-template method")
       ->capture_default_str();
+  c.add_option("--detector-models", detector_models,
+               "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
+               "data/models/mediapipe-hands)");
   c.add_option("--optimizer", optimizer, "gd (the report's gradient descent), gn or lm")->capture_default_str();
   c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)");
   c.add_option("--pyramid", pyramid, "Pyramid levels, coarse to fine (1 = none)")->capture_default_str();

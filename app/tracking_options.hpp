@@ -35,6 +35,8 @@ struct TrackingOptions {
   double coupling = 1.0;
   std::string detector = "on";  // the hand detector (core/detect): start, re-acquire; off = the pure method
 
+  std::string detector_models;  // folder of palm_detection.onnx and hand_landmark.onnx ("" = shipped)
+
   bool detectorOn() const;  // throws InputError unless on|off
 
   void add(CLI::App& c);

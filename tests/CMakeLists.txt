@@ -94,3 +94,5 @@ target_compile_definitions(test_detect PRIVATE DIGITEYES_SHARED_DIR="${PROJECT_S
 add_test(NAME detect_models_reproducible COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/detect_models_reproducible.sh
   ${PROJECT_SOURCE_DIR})
 set_tests_properties(detect_models_reproducible PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+digiteyes_test(test_detect_cli test_detect_cli.cpp)
+target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)

@@ -59,12 +59,16 @@ struct HandDetector::Nets {
   cv::Mat palm_input, crop;  // reused buffers
 };
 
-DetectorConfig defaultDetectorConfig(const std::string& data_dir) {
+DetectorConfig detectorConfigIn(const std::string& folder) {
   DetectorConfig c;
-  const std::filesystem::path d = std::filesystem::path(data_dir) / "models" / "mediapipe-hands";
+  const std::filesystem::path d(folder);
   c.palm_model = (d / "palm_detection.onnx").string();
   c.landmark_model = (d / "hand_landmark.onnx").string();
   return c;
+}
+
+DetectorConfig defaultDetectorConfig(const std::string& data_dir) {
+  return detectorConfigIn((std::filesystem::path(data_dir) / "models" / "mediapipe-hands").string());
 }
 
 HandDetector::HandDetector(const DetectorConfig& cfg) : cfg_(cfg), nets_(std::make_unique<Nets>()) {

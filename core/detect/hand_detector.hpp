@@ -35,6 +35,8 @@ struct DetectorConfig {
 
 // Default model paths under a data folder (data/models/mediapipe-hands/).
 DetectorConfig defaultDetectorConfig(const std::string& data_dir);
+// palm_detection.onnx and hand_landmark.onnx in `folder`.
+DetectorConfig detectorConfigIn(const std::string& folder);
 
 struct HandDetection {
   bool found = false;        // presence >= presence_min on the final crop

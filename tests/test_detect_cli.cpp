@@ -1,0 +1,145 @@
+// `digiteyes detect` and the detector in `digiteyes track` as a user meets
+// them: frames without a hand, missing or corrupt model files, bad options,
+// the 3D fit scored by `digiteyes eval`, and `--detector off` giving the same
+// lines as the detector left on where the tracker never loses the hand.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "tests/test_util.hpp"
+
+using digiteyes::test::bin;
+using digiteyes::test::data;
+using digiteyes::test::run;
+
+namespace {
+
+std::string tmpDir(const std::string& name) {
+  const std::string d = testing::TempDir() + "/detect_cli_" + name;
+  std::filesystem::remove_all(d);
+  std::filesystem::create_directories(d);
+  return d;
+}
+
+std::vector<nlohmann::json> lines(const std::string& path) {
+  std::vector<nlohmann::json> v;
+  std::ifstream f(path);
+  for (std::string l; std::getline(f, l);) v.push_back(nlohmann::json::parse(l));
+  return v;
+}
+
+// Exit 2 and one message line holding every needle.
+void expectError(const std::string& cmd, const std::vector<std::string>& needles) {
+  std::string out;
+  const int st = run(cmd + " --quiet", &out);
+  EXPECT_EQ(st, 2) << cmd << "\n" << out;
+  for (const auto& n : needles) EXPECT_NE(out.find(n), std::string::npos) << "missing '" << n << "' in: " << out;
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << "expected one message line: " << out;
+}
+
+// A synth folder rendered once per test binary run.
+std::string synthFolder(const std::string& scenario, int frames) {
+  const std::string d = testing::TempDir() + "/detect_cli_synth_" + scenario + "_" + std::to_string(frames);
+  if (!std::filesystem::exists(d + "/truth.jsonl")) {
+    std::string out;
+    EXPECT_EQ(run(bin() + " synth --scenario " + scenario + " --frames " + std::to_string(frames) + " --out " + d, &out), 0)
+        << out;
+  }
+  return d;
+}
+
+TEST(DetectCli, ATableHasNoHand) {
+  const std::string d = tmpDir("table");
+  std::string out;
+  ASSERT_EQ(run(bin() + " detect --source " + data("images/table.jpg") + " --out " + d + "/k.jsonl --overlay-dir " +
+                    d + "/ov",
+                &out),
+            0)
+      << out;
+  const auto l = lines(d + "/k.jsonl");
+  ASSERT_EQ(l.size(), 1u);
+  EXPECT_TRUE(l[0]["lost"].get<bool>());
+  EXPECT_LT(l[0]["presence"].get<double>(), 0.5);
+  EXPECT_TRUE(l[0]["keypoints2d"].empty());
+  EXPECT_TRUE(std::filesystem::exists(d + "/ov/000000.png"));
+  EXPECT_NE(out.find("hand found in 0"), std::string::npos) << out;
+}
+
+TEST(DetectCli, TrackWithoutInitOnAFrameWithoutAHandSaysSo) {
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60",
+              {"table.jpg", "found no hand", "--init"});
+  // With the detector off there is nothing to start from.
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --detector off",
+              {"no initial pose", "--init"});
+}
+
+TEST(DetectCli, MissingOrCorruptModelsNameTheFile) {
+  expectError(bin() + " detect --source " + data("images/table.jpg") + " --detector-models /nonexistent/models",
+              {"/nonexistent/models/palm_detection.onnx", "not found", "convert-hand-models"});
+  const std::string d = tmpDir("corrupt");
+  std::filesystem::copy_file(data("models/mediapipe-hands/palm_detection.onnx"), d + "/palm_detection.onnx");
+  std::ofstream(d + "/hand_landmark.onnx") << "garbage, not a network";
+  expectError(bin() + " detect --source " + data("images/table.jpg") + " --detector-models " + d,
+              {d + "/hand_landmark.onnx", "convert-hand-models"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --detector-models " + d,
+              {d + "/hand_landmark.onnx"});
+}
+
+TEST(DetectCli, BadOptions) {
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --detector maybe",
+              {"--detector", "on or off", "maybe"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --init detect --detector off",
+              {"--init detect", "--detector is off"});
+  expectError(bin() + " detect --source " + data("images/table.jpg") + " --max-frames -3", {"--max-frames"});
+  expectError(bin() + " detect --source " + data("images/table.jpg") + " --fov -10", {"--fov"});
+  expectError(bin() + " detect --source /nonexistent/video.mp4", {"/nonexistent/video.mp4"});
+}
+
+// The detector alone on a synthetic sequence, with the 3D fit from the
+// folder's camera and model: every frame found, and `digiteyes eval` scores
+// it (keypoints and state) like a track.
+TEST(DetectCli, DetectorAloneIsScoredByEval) {
+  const std::string s = synthFolder("full-hand", 12);
+  const std::string d = tmpDir("alone");
+  std::string out;
+  ASSERT_EQ(run(bin() + " detect --source " + s + " --out " + d + "/k.jsonl --quiet", &out), 0) << out;
+  const auto l = lines(d + "/k.jsonl");
+  ASSERT_EQ(l.size(), 12u);
+  for (const auto& r : l) {
+    EXPECT_FALSE(r["lost"].get<bool>()) << r["frame"];
+    EXPECT_EQ(r["keypoints2d"].size(), 21u);
+    EXPECT_EQ(r["state"].size(), 28u);  // the fit to the folder's full-hand model
+    EXPECT_EQ(r["keypoints3d"].size(), 21u);
+    EXPECT_GT(r["handedness"].get<double>(), 0.5);  // the renderer's right hand
+  }
+  ASSERT_EQ(run(bin() + " eval --truth " + s + "/truth.jsonl --track " + d + "/k.jsonl --json " + d + "/e.json", &out),
+            0)
+      << out;
+  std::ifstream f(d + "/e.json");
+  const nlohmann::json e = nlohmann::json::parse(f);
+  EXPECT_EQ(e["lost_frames"].get<int>(), 0);
+}
+
+// Where the tracker never loses the hand (seed-curl, the report's
+// experiment), the detector never runs: --detector on and off give the same
+// states, keypoints and visibility, line for line.
+TEST(DetectCli, DetectorOffIsThePureMethod) {
+  const std::string s = synthFolder("seed-curl", 80);
+  const std::string d = tmpDir("onoff");
+  std::string out;
+  ASSERT_EQ(run(bin() + " track --source " + s + " --out " + d + "/on.jsonl --quiet", &out), 0) << out;
+  ASSERT_EQ(run(bin() + " track --source " + s + " --detector off --out " + d + "/off.jsonl --quiet", &out), 0) << out;
+  const auto on = lines(d + "/on.jsonl"), off = lines(d + "/off.jsonl");
+  ASSERT_EQ(on.size(), 80u);
+  ASSERT_EQ(off.size(), on.size());
+  for (size_t i = 0; i < on.size(); ++i) {
+    EXPECT_FALSE(off[i]["lost"].get<bool>()) << i;
+    for (const char* k : {"state", "keypoints2d", "keypoints3d", "links", "visibility_order", "lost", "residual"})
+      EXPECT_EQ(on[i][k], off[i][k]) << "frame " << i << ": " << k;
+  }
+}
+
+}  // namespace
