@@ -64,6 +64,12 @@ if(DIGITEYES_BUILD_BENCH)
   endfunction()
   digiteyes_bench(bench_visibility bench_visibility.cpp)
   digiteyes_bench(bench_pass bench_pass.cpp)
+  # The hand detector's inferences (scripts/bench runs it; its own main takes --threads N).
+  add_executable(bench_detect bench_detect.cpp)
+  target_link_libraries(bench_detect PRIVATE digiteyes_detect benchmark::benchmark opencv_videoio)
+  target_compile_definitions(bench_detect PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}"
+    DIGITEYES_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+  digiteyes_warnings(bench_detect)
 endif()
 # Real drivers (vivid, vimc) in a QEMU guest: one boot runs every check
 # (tests/vm/run_vm_checks.sh); each check is its own ctest test that reads the
