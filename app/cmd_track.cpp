@@ -229,6 +229,11 @@ class TrackSession {
     try {
       TrackOutput out = guided_->track(frame.image);
       step.rec = guided_->tracker().record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+      if (const auto& d = guided_->lastDetection()) {
+        step.rec.extra["presence"] = d->presence;
+        step.rec.extra["detector_ms"] = d->ms;
+        detector_ms_.add(d->ms);
+      }
       tracker_ms_.add(out.timings.total_ms);
       if (out.lost) ++lost_;
       if (!o_.overlay_dir.empty()) writeOverlay(frame, out);
@@ -274,11 +279,13 @@ class TrackSession {
     std::string s = buf;
     if (use_detector_) {
       std::snprintf(buf, sizeof buf,
-                    "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found\n",
-                    !init_from_detector_ ? "re-acquisition only"
+                    "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found; "
+                    "%d detections ignored (NaN or outside the frame); %lld runs, %.2f ms mean\n",
+                    !init_from_detector_ ? "evidence and re-acquisition"
                     : started()          ? "started the tracker"
                                          : "found no hand to start from",
-                    guided_ ? guided_->reacquisitions() : 0, waiting_);
+                    guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
+                    static_cast<long long>(detector_ms_.count()), detector_ms_.mean());
       s += buf;
     }
     if (latency_ms_.count() > 0) {
@@ -322,6 +329,9 @@ class TrackSession {
       cam_ = cameraFromOptions("", o_.fov, frame.image.cols, frame.image.rows);  // --fov wins over a folder's file
     detect::GuideConfig guide;
     guide.keep_side = !o_.hand.empty();
+    guide.detect_every = o_.tracking.detectEvery();
+    guide.tolerance = o_.tracking.evidence_tolerance;
+    guide.bias_rate = o_.tracking.evidence_bias_rate;
     if (init_from_detector_) {
       o_.tracking.applyOrder(cfg_, model_);
       guided_ = std::make_unique<detect::GuidedTracker>(model_, cam_, cfg_, std::move(detector_), guide);
@@ -418,7 +428,7 @@ class TrackSession {
   bool stopping_ = false;
   int64_t count_ = 0;
   int lost_ = 0, skipped_ = 0;
-  BoundedSample tracker_ms_, latency_ms_;  // bounded: flat memory on endless runs
+  BoundedSample tracker_ms_, latency_ms_, detector_ms_;  // bounded: flat memory on endless runs
   std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();  // set-up done
   double setup_ms_ = 0;        // the tracker's set-up on the first frame (templates)
   double last_line_s_ = 0;     // t0_ -> the last line written

@@ -8,6 +8,14 @@
 
 namespace digiteyes::app {
 
+int TrackingOptions::detectEvery() const {
+  if (!(evidence_tolerance >= 0 && evidence_tolerance <= 1)) throw InputError("--evidence-tolerance: expected 0..1");
+  if (!(evidence_bias_rate >= 0 && evidence_bias_rate <= 1)) throw InputError("--evidence-bias-rate: expected 0..1");
+  if (detect_every < 0 || detect_every > 1000)
+    throw InputError("--detect-every: expected 0..1000 frames, got " + std::to_string(detect_every));
+  return detect_every;
+}
+
 bool TrackingOptions::detectorOn() const {
   if (detector == "on") return true;
   if (detector == "off") return false;
@@ -18,6 +26,22 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--detector", detector,
                "on: the hand detector starts the tracker when no pose is given and restarts it when it is lost; "
                "off: the pure layered-template method")
+      ->capture_default_str();
+  c.add_option("--detect-every", detect_every,
+               "With the detector on: its keypoints enter the tracker's equations on every N-th frame (0: only "
+               "to start and to re-acquire)")
+      ->capture_default_str();
+  c.add_option("--keypoint-weight", keypoint_weight,
+               "Weight of the detector's keypoints against the template SSD (fraction of its curvature; 0 = off)")
+      ->capture_default_str();
+  c.add_option("--hidden-keypoint-factor", hidden_keypoint_factor,
+               "Weight factor of a detector keypoint that the visibility order hides (1 = as visible)")
+      ->capture_default_str();
+  c.add_option("--evidence-tolerance", evidence_tolerance,
+               "No pull from a detector keypoint within this fraction of the detector's crop size")
+      ->capture_default_str();
+  c.add_option("--evidence-bias-rate", evidence_bias_rate,
+               "Rate of the running mean of the detector's offsets from the trusted model (0 = no correction)")
       ->capture_default_str();
   c.add_option("--detector-models", detector_models,
                "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
@@ -100,6 +124,11 @@ TrackerConfig TrackingOptions::config() const {
   cfg.temporal_prior = prior;
   if (!(coupling >= 0 && coupling <= 100)) throw InputError("--coupling: expected 0..100");
   cfg.coupling_prior = coupling;
+  if (!(keypoint_weight >= 0 && keypoint_weight <= 1000)) throw InputError("--keypoint-weight: expected 0..1000");
+  cfg.keypoint_weight = keypoint_weight;
+  if (!(hidden_keypoint_factor >= 0 && hidden_keypoint_factor <= 1))
+    throw InputError("--hidden-keypoint-factor: expected 0..1");
+  cfg.hidden_keypoint_factor = hidden_keypoint_factor;
   if (order != "kinematic" && order != "depth") throw InputError("--order: expected kinematic or depth");
   if (ambiguity != "error" && ambiguity != "graph")
     throw InputError("--ambiguity: expected error or graph, got '" + ambiguity + "'");

@@ -36,6 +36,15 @@ struct TrackingOptions {
   std::string detector = "on";  // the hand detector (core/detect): start, re-acquire; off = the pure method
 
   std::string detector_models;  // folder of palm_detection.onnx and hand_landmark.onnx ("" = shipped)
+  // Keypoint evidence on every N-th frame; 0 (the default) = the detector only
+  // starts and re-acquires: on the renderer's hands its biased keypoints make
+  // the synthetic suite worse (docs/detection.md, "Keypoint evidence").
+  int detect_every = 0;
+  double keypoint_weight = TrackerConfig{}.keypoint_weight;
+  double hidden_keypoint_factor = TrackerConfig{}.hidden_keypoint_factor;
+  double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
+  double evidence_bias_rate = 0;  // detect::GuideConfig::bias_rate
+  int detectEvery() const;      // throws InputError outside 0..1000
 
   bool detectorOn() const;  // throws InputError unless on|off
 

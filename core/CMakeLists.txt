@@ -7,6 +7,7 @@ add_library(digiteyes_core STATIC
   draw.cpp
   eval.cpp
   ik.cpp
+  keypoint_term.cpp
   init.cpp
   kinematics.cpp
   log_filter.cpp

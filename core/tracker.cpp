@@ -368,6 +368,43 @@ double Tracker::passEnergy(const PassInput& in) const {
 
 void Tracker::prepare(const cv::Mat& image, const HandState& around) { filterFrame(image, around); }
 
+void Tracker::setEvidence(const KeypointEvidence& e) {
+  obs0_.clear();
+  obs_keypoint_.clear();
+  const auto& conv = keypointConvention();
+  const auto names = model_.keypointNames();
+  for (size_t i = 0; i < conv.size() && i < e.px.size(); ++i) {
+    if (!(e.weight[i] > 0) || !std::isfinite(e.weight[i]) || !e.px[i].allFinite()) continue;
+    const auto [link, p] = model_.keypoint(conv[i]);
+    if (link < 0) continue;
+    // Frame pixel (distorted, full size) -> the tracker's undistorted working pixel.
+    const Eigen::Vector3d ray = camera_.unproject(e.px[i]);
+    if (!ray.allFinite()) continue;
+    KeypointObservation o;
+    o.link = link;
+    o.p_link = p;
+    o.px = pinhole_.project(ray);
+    if (!o.px.allFinite()) continue;
+    o.weight = std::min(1.0, e.weight[i]);
+    o.tolerance_px = std::max(0.0, e.tolerance_px) * static_cast<double>(work_camera_.width) / camera_.width;
+    const int k = static_cast<int>(std::find(names.begin(), names.end(), conv[i]) - names.begin());
+    if (cfg_.hidden_keypoint_factor != 1.0 && k < static_cast<int>(last_kp_visible_.size()) && !last_kp_visible_[k])
+      o.weight *= cfg_.hidden_keypoint_factor;
+    obs0_.push_back(o);
+    obs_keypoint_.push_back(k);
+  }
+}
+
+std::vector<KeypointObservation> Tracker::levelObs(int level) const {
+  std::vector<KeypointObservation> o = obs0_;
+  const double s = std::pow(0.5, level);
+  for (auto& x : o) {
+    x.px *= s;
+    x.tolerance_px *= s;
+  }
+  return o;
+}
+
 PassOutput Tracker::evaluate(const HandState& s, int level, bool jacobian,
                              const std::vector<int>* given_order) const {
   auto warps = computeWarps(model_, level_cams_[level], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
@@ -386,10 +423,17 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
     const JointCoupling& jc = model_.couplings[c];
     return st.joints_rad[jc.joint] - jc.ratio * st.joints_rad[jc.follows];
   };
+  // The keypoint evidence at this level (level pixels), weighed once per level.
+  const std::vector<KeypointObservation> obs =
+      cfg_.keypoint_weight > 0 ? levelObs(level) : std::vector<KeypointObservation>{};
+  const double kp_delta = cfg_.keypoint_huber_px * std::pow(0.5, level) *
+                          static_cast<double>(work_camera_.width) / camera_.width;
+  double kp_scale = 0;
   auto priorEnergy = [&](const HandState& st) {
     Eigen::VectorXd d = stateDifference(model_, prior_state_, st);
     double e = 0.5 * (prior_w.array() * d.array().square()).sum();
     for (size_t c = 0; c < coupling_w.size(); ++c) e += 0.5 * coupling_w[c] * std::pow(couplingResidual(st, c), 2);
+    if (kp_scale > 0) e += kp_scale * keypointEnergy(model_, level_cams_[level], st, obs, kp_delta);
     return e;
   };
   // LM: an accepted trial's Jacobian pass is the next iteration's linearisation
@@ -430,6 +474,12 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
       prior_w.segment(jo, nj).setConstant(cfg_.temporal_prior * classMean(jo, nj));
       for (size_t c = 0; c < coupling_w.size(); ++c)
         coupling_w[c] = cfg_.coupling_prior * classMean(jo, nj) * std::pow(0.1 / model_.couplings[c].sigma_rad, 2);
+      if (!obs.empty()) {
+        const double kp_curv = keypointCurvatureScale(model_, level_cams_[level], s, obs, H.diagonal());
+        const double img = classMean(0, n);
+        kp_scale = kp_curv > 0 ? cfg_.keypoint_weight * img / kp_curv : 0;
+        if (level == 0) kp_scale0_ = kp_scale;
+      }
     }
     const double E_now = po.ne.E + priorEnergy(s);
     if (final_pass) at_s = std::move(po);
@@ -437,6 +487,7 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
       Eigen::VectorXd d = stateDifference(model_, prior_state_, s);
       H.diagonal() += prior_w;
       b += (prior_w.array() * d.array()).matrix();
+      if (kp_scale > 0) addKeypointTerm(model_, level_cams_[level], s, obs, kp_delta, kp_scale, H, b);
       for (size_t c = 0; c < coupling_w.size(); ++c) {
         const JointCoupling& jc = model_.couplings[c];
         const int a = jo + jc.joint, f = jo + jc.follows;
@@ -559,6 +610,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   TrackOutput out;
   if (!initialised()) throw InputError("tracker: no templates (initialise first)");
   const int n = model_.numDofs();
+  kp_scale0_ = 0;
   // Constant-velocity prediction from the last two good states.
   Eigen::VectorXd velocity = Eigen::VectorXd::Zero(n);
   HandState start = lost_ ? last_good_ : state_;
@@ -611,10 +663,20 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   }
   auto warps = computeWarps(model_, level_cams_[0], s, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
   bool researched = false;
+  // The keypoint evidence's energy at level 0 (0 without evidence): the
+  // re-search compares hypotheses by the image and the evidence together, so
+  // a finger is bent or straightened only where the detector agrees (or the
+  // image alone wins by more than the evidence costs).
+  const std::vector<KeypointObservation> obs_l0 = levelObs(0);
+  const double kp_delta0 = cfg_.keypoint_huber_px * static_cast<double>(work_camera_.width) / camera_.width;
+  auto evidenceEnergy = [&](const HandState& x) {
+    return kp_scale0_ > 0 && !obs_l0.empty() ? kp_scale0_ * keypointEnergy(model_, level_cams_[0], x, obs_l0, kp_delta0)
+                                             : 0.0;
+  };
   if (searching && s.allFinite()) {
-    // The finger re-search: a hypothesis whose (data) error beats the solved
-    // state's is refined at level 0 and kept if it still wins.
-    double best = fin.ne.E;
+    // The finger re-search: a hypothesis whose (data + evidence) error beats
+    // the solved state's is refined at level 0 and kept if it still wins.
+    double best = fin.ne.E + evidenceEnergy(s);
     for (const HandState& h0 : fingerHypotheses(s, chain)) {
       // Each hypothesis under its own visibility order: a finger opened from
       // behind its neighbour is in front of it.
@@ -628,18 +690,20 @@ TrackOutput Tracker::track(const cv::Mat& image) {
       // hand when it is small.
       const PassInput sin = passInput(warps, 0, out.order, s);
       const cv::Rect region = changedRegion(sin, hin) & sin.roi;
-      double e0 = best;
+      const double kp_s = evidenceEnergy(s);
+      double e0 = best - kp_s;
       if (2 * double(region.area()) < double(sin.roi.area())) {
         if (!region.empty()) {
           PassInput a = sin, b = hin;
           a.roi = b.roi = region;
-          e0 = best + passEnergy(b) - passEnergy(a);
+          e0 = best - kp_s + passEnergy(b) - passEnergy(a);
           out.passes += 2;
         }
       } else {
         e0 = passEnergy(hin);
         out.passes++;
       }
+      e0 += evidenceEnergy(h0);
       out.timings.pass_ms += msSince(t2);
       if (!(e0 < best * (1 + cfg_.finger_search_slack))) continue;
       // Refined without the pull of the temporal prior back to the prediction.
@@ -648,8 +712,9 @@ TrackOutput Tracker::track(const cv::Mat& image) {
       const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, ho, out, &hf);
       prior_state_ = start;
       auto rw = computeWarps(model_, level_cams_[0], h, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      if (h.allFinite() && hf.ne.E < best) {
-        best = hf.ne.E;
+      const double h_total = hf.ne.E + evidenceEnergy(h);
+      if (h.allFinite() && h_total < best) {
+        best = h_total;
         s = h;
         warps = std::move(rw);
         fin = std::move(hf);
@@ -717,6 +782,23 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     }
     out.keypoint_visible.push_back(visible);
   }
+  last_kp_visible_ = out.keypoint_visible;
+  if (!obs0_.empty()) {
+    // Agreement with the evidence at the output state, in frame pixels.
+    const double to_frame = static_cast<double>(camera_.width) / work_camera_.width;
+    std::vector<double> d;
+    for (const auto& o : obs0_) {
+      const Eigen::Vector3d p = pose.camera_T_link[o.link] * o.p_link;
+      if (p.z() > 1) d.push_back((pinhole_.project(p) - o.px).norm() * to_frame);
+    }
+    out.evidence_keypoints = static_cast<int>(obs0_.size());
+    if (!d.empty()) {
+      std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+      out.evidence_px = d[d.size() / 2];
+    }
+    obs0_.clear();  // one frame's evidence
+    obs_keypoint_.clear();
+  }
   out.timings.total_ms = msSince(t_start);
   return out;
 }
@@ -775,6 +857,10 @@ FrameRecord Tracker::record(const TrackOutput& out, int64_t frame, double t_s) c
     r.links.emplace_back(model_.links[j].name, lv);
   }
   r.extra["confidence"] = out.confidence;
+  if (out.evidence_keypoints > 0) {
+    r.extra["evidence_keypoints"] = out.evidence_keypoints;
+    if (out.evidence_px >= 0) r.extra["evidence_px"] = out.evidence_px;
+  }
   r.extra["filter_ms"] = out.timings.filter_ms;
   r.extra["pass_ms"] = out.timings.pass_ms;
   r.extra["solve_ms"] = out.timings.solve_ms;

@@ -10,6 +10,7 @@
 // between frames.
 #pragma once
 
+#include <array>
 #include <functional>
 #include <string>
 #include <vector>
@@ -18,6 +19,7 @@
 
 #include "core/camera.hpp"
 #include "core/capture_templates.hpp"
+#include "core/keypoint_term.hpp"
 #include "core/log_filter.hpp"
 #include "core/model.hpp"
 #include "core/onepass.hpp"
@@ -113,6 +115,16 @@ struct TrackerConfig {
   // frame (Segmentation::linkConfidence pooled over the chain) is searched
   // instead of the next in turn, when that match is under this (0 = off).
   double finger_search_worst = 0;
+  // Keypoint evidence (Tracker::setEvidence, issue 17): a detector's 2D
+  // keypoints as a robust term beside the template SSD in the same normal
+  // equations (core/keypoint_term). keypoint_weight scales it against the
+  // image term: the keypoint term's mean curvature is this fraction of the
+  // SSD's (per pyramid level, fixed within the level; 0 = evidence ignored).
+  double keypoint_weight = 0.3;
+  double keypoint_huber_px = 8;       // Huber threshold, frame pixels
+  // A keypoint that the visibility order hides (its pixel owned by another
+  // link in the last frame) weighs this much: detectors invent hidden joints.
+  double hidden_keypoint_factor = 1.0;
   OrderKind order = OrderKind::Kinematic;
   // Ambiguity policy (kinematic order): for the occlusion ambiguities whose
   // outlines overlap by at least ambiguity_min_overlap_px (level 0 pixels),
@@ -131,6 +143,22 @@ struct TrackTimings {
   double filter_ms = 0, order_ms = 0, pass_ms = 0, solve_ms = 0, total_ms = 0;
 };
 
+// One frame's keypoints from a detector, in the frame's pixels, in the order of
+// keypointConvention() (design.md); weight 0..1 per keypoint (0 = absent).
+struct KeypointEvidence {
+  std::array<Eigen::Vector2d, 21> px;
+  std::array<double, 21> weight{};
+  double tolerance_px = 0;  // the detector's uncertainty: no pull within it (frame pixels)
+  KeypointEvidence() {
+    for (auto& p : px) p.setZero();
+  }
+  int count() const {
+    int c = 0;
+    for (double w : weight) c += w > 0;
+    return c;
+  }
+};
+
 struct TrackOutput {
   HandState state;
   bool lost = false;
@@ -141,6 +169,10 @@ struct TrackOutput {
   std::vector<int> order;  // most visible first
   Segmentation seg;        // at the final state, level 0
   std::vector<bool> keypoint_visible;  // keypointNames order
+  // With evidence: how many keypoints it gave and the median distance (frame
+  // px) between them and the model's at the final state (-1 without).
+  int evidence_keypoints = 0;
+  double evidence_px = -1;
   TrackTimings timings;
   std::vector<std::string> events;
 };
@@ -171,6 +203,8 @@ class Tracker {
 
   // Tracks one frame (8-bit BGR or gray, the camera's size; InputError otherwise).
   TrackOutput track(const cv::Mat& image);
+  // Keypoint evidence for the next track() only (non-finite points are dropped).
+  void setEvidence(const KeypointEvidence& e);
 
   // The JSON line for a result.
   FrameRecord record(const TrackOutput& out, int64_t frame, double t_s) const;
@@ -221,6 +255,12 @@ class Tracker {
   std::vector<std::vector<int>> search_chain_links_;  // per finger chain: its links
   int search_next_ = 0, search_tick_ = 0;
   Segmentation last_seg_;  // the last frame's, for the choice of chain
+  // This frame's evidence: observations at level 0 (work pinhole pixels).
+  std::vector<KeypointObservation> obs0_;
+  std::vector<int> obs_keypoint_;        // per observation: its keypointNames index
+  std::vector<bool> last_kp_visible_;    // keypointNames order, the last frame's
+  double kp_scale0_ = 0;                 // level 0's keypoint weight, this frame
+  std::vector<KeypointObservation> levelObs(int level) const;
   int searchChain();  // this frame's chain to re-search
   cv::Mat undistort_x_, undistort_y_;
   cv::Mat gray_;

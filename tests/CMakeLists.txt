@@ -102,3 +102,5 @@ add_test(NAME detect_models_reproducible COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/det
 set_tests_properties(detect_models_reproducible PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 digiteyes_test(test_detect_cli test_detect_cli.cpp)
 target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)
+# The detector's keypoints as a term of the tracker's energy: gradient and curvature against central differences.
+digiteyes_test(test_keypoint_term test_keypoint_term.cpp)

@@ -391,6 +391,37 @@ TEST(GuidedTracking, DetectorStartedTrackReacquiresAfterTheGap) {
   EXPECT_LE(back - kGoneTo, 2) << "regained at frame " << back;
 }
 
+// Detections that cannot be evidence (a NaN keypoint, keypoints far outside
+// the frame) are ignored and counted; one that can is used, and the state stays
+// finite throughout.
+TEST(GuidedTracking, IgnoresUnusableDetectionsWithACount) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  detect::GuideConfig guide;
+  guide.detect_every = 1;
+  detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{}, nullptr, guide);
+  gt.start(seq.render(0).image, seq.frame(0).state);
+  const auto truth0 = seq.render(0).truth;
+  detect::HandDetection good;
+  good.found = true;
+  good.presence = 1;
+  good.handedness = 1;
+  const auto& conv = keypointConvention();
+  for (size_t i = 0; i < conv.size(); ++i) good.keypoints2d[i] = *truth0.keypoint2d(conv[i]);
+  detect::HandDetection nan = good, far = good;
+  nan.keypoints2d[8].x() = std::numeric_limits<double>::quiet_NaN();
+  for (auto& p : far.keypoints2d) p += Eigen::Vector2d(5000, 0);
+  std::optional<detect::HandDetection> none;
+  const std::vector<std::optional<detect::HandDetection>> feed = {good, nan, far, none, good, nan};
+  for (size_t i = 0; i < feed.size(); ++i) {
+    const TrackOutput out = gt.trackWith(seq.render(static_cast<int>(i)).image, feed[i]);
+    EXPECT_TRUE(out.state.allFinite()) << i;
+    EXPECT_FALSE(out.lost) << i;
+    const bool used = feed[i] && detect::unusableReason(*feed[i], 640, 480).empty();
+    EXPECT_EQ(out.evidence_keypoints > 0, used) << i;
+  }
+  EXPECT_EQ(gt.ignoredDetections(), 3);
+}
+
 // With no detector the guided tracker is the pure method, bit for bit.
 TEST(GuidedTracking, WithoutDetectorIsThePureMethod) {
   const SyntheticSequence seq("seed-curl", {640, 480}, 1, DIGITEYES_DATA_DIR);

@@ -23,6 +23,22 @@ namespace digiteyes::detect {
 
 struct GuideConfig {
   bool reacquire = true;   // restart from the detector when the tracker is lost
+  // Keypoint evidence: the detector runs on every `detect_every`-th frame and
+  // its keypoints enter the tracker's normal equations (TrackerConfig's
+  // keypoint_weight); 0 = never (start and re-acquisition only).
+  int detect_every = 0;
+  // The detector's systematic offsets from the model's keypoints (a person's
+  // hand, or a renderer's, is not the hand it learnt; the model's keypoint
+  // points are not MediaPipe's), per keypoint in the crop's frame (rotated
+  // with the hand, in units of the crop's size): learnt while the track is
+  // trusted (not lost, template confidence >= bias_min_confidence) as a
+  // running mean with this rate, and taken off the detector's keypoints
+  // before they become evidence. 0 = no correction.
+  double bias_rate = 0;
+  // The evidence's tolerance: this fraction of the detector's crop size
+  // (about twice the palm's extent), within which a keypoint does not pull.
+  double tolerance = 0;
+  double bias_min_confidence = 0.5;
   bool keep_side = false;  // the user chose the hand (--hand): never mirror the model
   IkOptions ik;            // the fit to the detector's keypoints
 };
@@ -48,6 +64,10 @@ class GuidedTracker {
   // Tracks one frame (started() must hold). Re-acquisition events are added
   // to the output's events.
   TrackOutput track(const cv::Mat& image);
+  // The same with this frame's detection given (from a detector elsewhere, e.g.
+  // another thread; nullopt = none): it becomes evidence when usable, and is
+  // counted as ignored when it holds a hand with a NaN or out-of-frame keypoint.
+  TrackOutput trackWith(const cv::Mat& image, std::optional<HandDetection> detection);
 
   // The detector's view of `image` as it would be used to (re)start: the
   // detection, and the state fitted to it when usable (nullopt otherwise).
@@ -57,6 +77,13 @@ class GuidedTracker {
     std::optional<IkResult> ik;
   };
   Fit detectAndFit(const cv::Mat& image, const HandState* near = nullptr);
+  Fit fitTo(const HandDetection& d, int width, int height, const HandState* near = nullptr);
+  // The evidence of a usable detection (weight: the presence).
+  static KeypointEvidence evidenceOf(const HandDetection& d);
+  // Detections with a hand that were not used (a NaN or out-of-frame keypoint).
+  int ignoredDetections() const { return ignored_; }
+  // The detection of the last track() call, if the detector ran.
+  const std::optional<HandDetection>& lastDetection() const { return last_det_; }
 
   Tracker& tracker() { return *tracker_; }
   const Tracker& tracker() const { return *tracker_; }
@@ -76,6 +103,15 @@ class GuidedTracker {
   std::unique_ptr<Tracker> tracker_;
   bool side_fixed_ = false;  // after the first start, the hand's side stays
   int reacquisitions_ = 0;
+  int ignored_ = 0;
+  int64_t frames_ = 0;
+  // The learnt offsets (crop frame, crop sizes) and how many updates each had.
+  std::array<Eigen::Vector2d, 21> bias_{};
+  std::array<int, 21> bias_n_{};
+  void learnBias(const HandDetection& d, const HandState& s);
+  void resetBias();
+  KeypointEvidence correctedEvidence(const HandDetection& d) const;
+  std::optional<HandDetection> last_det_;
 };
 
 }  // namespace digiteyes::detect

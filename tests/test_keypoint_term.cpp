@@ -1,0 +1,147 @@
+// The keypoint-evidence term (core/keypoint_term, issue 17): its gradient
+// against central differences of its energy (quadratic and Huber regions, every
+// DOF of both models), its Gauss-Newton curvature against J^T J from
+// differences, and the tracker pulled by evidence alone toward a keypoint
+// target (and not by evidence it is told to ignore).
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "core/kinematics.hpp"
+#include "core/keypoint_term.hpp"
+#include "core/model.hpp"
+#include "core/scenarios.hpp"
+#include "core/tracker.hpp"
+#include "tests/test_util.hpp"
+
+namespace digiteyes {
+namespace {
+
+std::vector<KeypointObservation> observationsNear(const HandModel& m, const Camera& cam, const HandState& s,
+                                                  double offset_px, std::mt19937& rng) {
+  std::normal_distribution<double> g(0, offset_px);
+  std::uniform_real_distribution<double> u(0.2, 1.0);
+  const Pose pose = forwardKinematics(m, s);
+  std::vector<KeypointObservation> obs;
+  for (const auto& name : m.keypointNames()) {
+    const auto [link, p] = m.keypoint(name);
+    KeypointObservation o;
+    o.link = link;
+    o.p_link = p;
+    o.px = cam.project(pose.camera_T_link[link] * p) + Eigen::Vector2d(g(rng), g(rng));
+    o.weight = u(rng);
+    // Some with a tolerance (the dead zone), some without.
+    o.tolerance_px = obs.size() % 3 == 0 ? offset_px : 0.0;
+    obs.push_back(o);
+  }
+  return obs;
+}
+
+class KeypointTermTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(KeypointTermTest, GradientMatchesCentralDifferences) {
+  const HandModel m = loadModel(test::data("models/" + GetParam() + ".yaml"));
+  const Camera cam = Camera::fromFov(60, 640, 480);
+  std::mt19937 rng(7);
+  for (int trial = 0; trial < 6; ++trial) {
+    HandState s = test::randomState(m, rng);
+    test::shrinkInside(m, s, 0.05);
+    // Small offsets: every residual in the quadratic region; large: most in the Huber region.
+    const double offset = trial % 2 ? 30.0 : 2.0;
+    const double delta = 8.0;
+    const auto obs = observationsNear(m, cam, s, offset, rng);
+    const int n = m.numDofs();
+    Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
+    Eigen::VectorXd b = Eigen::VectorXd::Zero(n);
+    const double scale = 0.7;
+    const double e = addKeypointTerm(m, cam, s, obs, delta, scale, H, b);
+    EXPECT_NEAR(e, scale * keypointEnergy(m, cam, s, obs, delta), 1e-9 * std::max(1.0, e));
+    for (int k = 0; k < n; ++k) {
+      const double h = 1e-6;
+      Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
+      d[k] = h;
+      const double fd = scale *
+                        (keypointEnergy(m, cam, applyUpdate(m, s, d), obs, delta) -
+                         keypointEnergy(m, cam, applyUpdate(m, s, -d), obs, delta)) /
+                        (2 * h);
+      EXPECT_NEAR(b[k], fd, 1e-4 * std::max(1.0, std::abs(fd))) << GetParam() << " trial " << trial << " dof " << k;
+    }
+    // The curvature is symmetric positive semi-definite.
+    EXPECT_LT((H - H.transpose()).norm(), 1e-9 * std::max(1.0, H.norm()));
+    EXPECT_GT(H.ldlt().vectorD().minCoeff(), -1e-6 * std::max(1.0, H.norm()));
+  }
+}
+
+TEST_P(KeypointTermTest, CurvatureIsJtWJFromDifferences) {
+  const HandModel m = loadModel(test::data("models/" + GetParam() + ".yaml"));
+  const Camera cam = Camera::fromFov(60, 640, 480);
+  std::mt19937 rng(11);
+  HandState s = test::randomState(m, rng);
+  test::shrinkInside(m, s, 0.05);
+  auto obs = observationsNear(m, cam, s, 1.0, rng);  // quadratic region: W = diag(weights)
+  for (auto& o : obs) o.tolerance_px = 0;
+  const int n = m.numDofs();
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
+  Eigen::VectorXd b = Eigen::VectorXd::Zero(n);
+  addKeypointTerm(m, cam, s, obs, 1e6, 1.0, H, b);
+  Eigen::MatrixXd Href = Eigen::MatrixXd::Zero(n, n);
+  for (const auto& o : obs) {
+    Eigen::MatrixXd J(2, n);
+    for (int k = 0; k < n; ++k) {
+      const double h = 1e-6;
+      Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
+      d[k] = h;
+      const auto px = [&](const HandState& x) {
+        return cam.project(forwardKinematics(m, x).camera_T_link[o.link] * o.p_link);
+      };
+      J.col(k) = (px(applyUpdate(m, s, d)) - px(applyUpdate(m, s, -d))) / (2 * h);
+    }
+    Href += o.weight * J.transpose() * J;
+  }
+  EXPECT_LT((H - Href).norm(), 1e-4 * std::max(1.0, Href.norm()));
+}
+
+INSTANTIATE_TEST_SUITE_P(Models, KeypointTermTest, ::testing::Values("full-hand", "two-finger"));
+
+// The whole tracker: on a synthetic frame, started with the index finger
+// bent 0.5 rad away, evidence at the true keypoints brings it back further
+// than the image alone does, and evidence weighed 0 changes nothing.
+TEST(KeypointEvidence, PullsTheTrackerTowardTheKeypoints) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  const HandModel& m = seq.model();
+  const auto truth = seq.render(0);
+  const HandState good = seq.frame(0).state;
+  HandState bad = good;
+  const int mcp = m.jointIndex("index_mcp");
+  const int pip = m.jointIndex("index_pip");
+  ASSERT_GE(mcp, 0);
+  bad.joints_rad[mcp] += 0.5;
+  bad.joints_rad[pip] += 0.5;
+  KeypointEvidence ev;
+  const auto& conv = keypointConvention();
+  for (size_t i = 0; i < conv.size(); ++i)
+    if (const Eigen::Vector2d* p = truth.truth.keypoint2d(conv[i])) {
+      ev.px[i] = *p;
+      ev.weight[i] = 1;
+    }
+  auto run = [&](double weight, bool with_evidence) {
+    TrackerConfig cfg;
+    cfg.keypoint_weight = weight;
+    cfg.finger_search = false;
+    Tracker t(m, seq.camera(), cfg);
+    t.initialise(truth.image, good);  // templates from the true pose
+    t.setState(bad);
+    if (with_evidence) t.setEvidence(ev);
+    const TrackOutput out = t.track(truth.image);
+    return std::abs(out.state.joints_rad[mcp] - good.joints_rad[mcp]) +
+           std::abs(out.state.joints_rad[pip] - good.joints_rad[pip]);
+  };
+  const double image_only = run(0.3, false);
+  const double guided = run(0.3, true);
+  const double weighed_zero = run(0.0, true);
+  EXPECT_LT(guided, 0.5 * image_only) << "image only " << image_only << ", with evidence " << guided;
+  EXPECT_DOUBLE_EQ(weighed_zero, image_only);
+}
+
+}  // namespace
+}  // namespace digiteyes
