@@ -32,6 +32,7 @@
 #include "app/source_schemes.hpp"
 #include "app/tracking_options.hpp"
 #include "capture/source.hpp"
+#include "core/detect/detector_worker.hpp"
 #include "core/detect/guided_tracker.hpp"
 #include "core/draw.hpp"
 #include "core/error.hpp"
@@ -156,6 +157,11 @@ class TrackSession {
     if (use_detector_) {
       // Loaded here, on main, so that a missing model file is an error before the source streams.
       detector_ = std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models));
+      // Evidence on every N-th frame comes from a detector thread of its own
+      // (a second detector: the first starts and re-acquires on the tracker thread).
+      if (o_.tracking.detectEvery() > 0)
+        worker_ = std::make_unique<detect::DetectorWorker>(
+            std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models)));
     }
     if (o_.init == "detect") {
       init_from_detector_ = true;
@@ -227,7 +233,22 @@ class TrackSession {
                        ": every frame must have the camera's size");
     }
     try {
-      TrackOutput out = guided_->track(frame.image);
+      TrackOutput out;
+      if (worker_) {
+        // Hand the frame to the detector thread; use its detection of this
+        // frame if it is there (or arrives within --detector-wait), else the
+        // newest of the last few frames through the motion model.
+        const int every = o_.tracking.detectEvery();
+        if (tracked_ % every == 0) worker_->submit(frame.index, frame.image, guided_->nextRegion());
+        auto r = worker_->resultFor(frame.index, std::chrono::milliseconds(o_.tracking.detector_wait_ms));
+        if (!r) r = worker_->newest();
+        if (r && frame.index - r->frame > 4) r.reset();  // too old to move
+        out = guided_->trackFrame(frame.image, frame.index, r ? std::optional(r->detection) : std::nullopt,
+                                  r ? r->frame : -1);
+      } else {
+        out = guided_->track(frame.image);
+      }
+      ++tracked_;
       step.rec = guided_->tracker().record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
       if (const auto& d = guided_->lastDetection()) {
         step.rec.extra["presence"] = d->presence;
@@ -262,8 +283,10 @@ class TrackSession {
     return false;
   }
 
-  // Main thread, after the tracker thread has ended.
+  // Main thread, after the tracker thread has ended: the detector thread
+  // stops (its last detection is dropped), then the files close.
   void flush() {
+    if (worker_) worker_->stop();
     if (writer_) writer_->close();
   }
   int64_t count() const { return count_; }
@@ -329,7 +352,7 @@ class TrackSession {
       cam_ = cameraFromOptions("", o_.fov, frame.image.cols, frame.image.rows);  // --fov wins over a folder's file
     detect::GuideConfig guide;
     guide.keep_side = !o_.hand.empty();
-    guide.detect_every = o_.tracking.detectEvery();
+    guide.detect_every = 0;  // per-frame evidence comes from worker_ (trackFrame)
     guide.tolerance = o_.tracking.evidence_tolerance;
     guide.bias_rate = o_.tracking.evidence_bias_rate;
     if (init_from_detector_) {
@@ -419,6 +442,8 @@ class TrackSession {
   std::unique_ptr<JsonLinesWriter> writer_;
   bool use_detector_ = false, init_from_detector_ = false;
   std::unique_ptr<detect::HandDetector> detector_;  // made on main, then handed to guided_ (tracker thread)
+  std::unique_ptr<detect::DetectorWorker> worker_;  // the detector thread (--detect-every N >= 1)
+  int64_t tracked_ = 0;
   // Tracker thread.
   Camera cam_;
   std::unique_ptr<detect::GuidedTracker> guided_;

@@ -41,6 +41,19 @@
 // kills the process the default way. Sinks that write whole lines per call
 // (JsonLinesWriter) thus always leave complete lines.
 //
+// The detector thread (`track --detect-every N`, core/detect/detector_worker.hpp):
+// a fourth thread beside capture, tracker and main. Hand-over: on every N-th
+// frame the tracker thread (`process`) submits the frame to it, copied into
+// its one waiting slot (latest wins: a frame still waiting is replaced and
+// counted as skipped); its results carry their frame index. The tracker
+// uses the detection of the frame it tracks if it has arrived (waiting at
+// most --detector-wait ms; 0 = never), else the newest of the last 4 frames
+// moved through the motion model, else none: the tracker never waits for the
+// detector by default, so its rate does not fall to the detector's. The
+// detector thread is stopped in `flush` (step 4 below), after the tracker
+// thread has ended and before the sinks close; a detection in hand is
+// finished and dropped.
+//
 // Latency: per frame, from the capture timestamp (the driver's clock when it
 // is CLOCK_MONOTONIC, else arrival in the capture thread) to the moment the
 // result is published to the latest-value slot; in every Snapshot and

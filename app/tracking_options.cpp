@@ -9,6 +9,7 @@
 namespace digiteyes::app {
 
 int TrackingOptions::detectEvery() const {
+  if (detector_wait_ms < 0 || detector_wait_ms > 10000) throw InputError("--detector-wait: expected 0..10000 ms");
   if (!(evidence_tolerance >= 0 && evidence_tolerance <= 1)) throw InputError("--evidence-tolerance: expected 0..1");
   if (!(evidence_bias_rate >= 0 && evidence_bias_rate <= 1)) throw InputError("--evidence-bias-rate: expected 0..1");
   if (detect_every < 0 || detect_every > 1000)
@@ -36,6 +37,10 @@ void TrackingOptions::add(CLI::App& c) {
       ->capture_default_str();
   c.add_option("--hidden-keypoint-factor", hidden_keypoint_factor,
                "Weight factor of a detector keypoint that the visibility order hides (1 = as visible)")
+      ->capture_default_str();
+  c.add_option("--detector-wait", detector_wait_ms,
+               "With --detect-every: how long (ms) the tracker waits for the detection of the frame it tracks "
+               "before it uses an older one (0: never waits, the tracker keeps its own rate)")
       ->capture_default_str();
   c.add_option("--evidence-tolerance", evidence_tolerance,
                "No pull from a detector keypoint within this fraction of the detector's crop size")

@@ -42,6 +42,7 @@ struct TrackingOptions {
   int detect_every = 0;
   double keypoint_weight = TrackerConfig{}.keypoint_weight;
   double hidden_keypoint_factor = TrackerConfig{}.hidden_keypoint_factor;
+  int detector_wait_ms = 0;       // how long the tracker waits for the detection of its frame
   double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
   double evidence_bias_rate = 0;  // detect::GuideConfig::bias_rate
   int detectEvery() const;      // throws InputError outside 0..1000

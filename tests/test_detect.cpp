@@ -19,6 +19,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "core/detect/detection_fit.hpp"
+#include "core/detect/detector_worker.hpp"
 #include "core/detect/guided_tracker.hpp"
 #include "core/detect/hand_detector.hpp"
 #include "core/detect/palm_decode.hpp"
@@ -420,6 +421,33 @@ TEST(GuidedTracking, IgnoresUnusableDetectionsWithACount) {
     EXPECT_EQ(out.evidence_keypoints > 0, used) << i;
   }
   EXPECT_EQ(gt.ignoredDetections(), 3);
+}
+
+// The detector thread: results carry their frame index, a frame submitted
+// while another waits replaces it (counted), a waited-for frame arrives, and
+// stop() joins with nothing after it.
+TEST(DetectorWorker, LatestWinsResultsByFrameIndex) {
+  detect::DetectorWorker w(std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR)));
+  const cv::Mat blank(120, 160, CV_8UC3, cv::Scalar(90, 90, 90));
+  const cv::Mat hand = cv::imread(test::data("images/table.jpg"));
+  for (int i = 0; i < 20; ++i) w.submit(i, i % 2 ? blank : hand);  // far faster than the detector
+  const auto last = w.resultFor(19, std::chrono::milliseconds(5000));
+  ASSERT_TRUE(last.has_value()) << "the last frame submitted is always detected";
+  EXPECT_EQ(last->frame, 19);
+  EXPECT_FALSE(last->detection.found);
+  EXPECT_EQ(w.submitted(), 20);
+  EXPECT_GT(w.skipped(), 0) << "latest wins: frames submitted while one waited are skipped";
+  EXPECT_EQ(w.skipped() + w.detected(), 20);
+  const auto n = w.newest();
+  ASSERT_TRUE(n.has_value());
+  EXPECT_EQ(n->frame, 19);
+  // A frame never submitted is not waited for.
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(w.resultFor(1000, std::chrono::milliseconds(3000)).has_value());
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::milliseconds(1000));
+  w.stop();
+  w.submit(21, blank);  // after stop: ignored
+  EXPECT_EQ(w.submitted(), 20);
 }
 
 // With no detector the guided tracker is the pure method, bit for bit.

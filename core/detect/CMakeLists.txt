@@ -5,11 +5,12 @@
 # model and inverse kinematics (digiteyes_core), never the other way round.
 add_library(digiteyes_detect STATIC
   detection_fit.cpp
+  detector_worker.cpp
   draw_detection.cpp
   guided_tracker.cpp
   hand_detector.cpp
   palm_decode.cpp
 )
 target_include_directories(digiteyes_detect PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(digiteyes_detect PUBLIC digiteyes_core Eigen3::Eigen opencv_core opencv_imgproc opencv_dnn)
+target_link_libraries(digiteyes_detect PUBLIC digiteyes_core Eigen3::Eigen opencv_core opencv_imgproc opencv_dnn Threads::Threads)
 digiteyes_warnings(digiteyes_detect)

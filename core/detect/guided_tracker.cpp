@@ -157,6 +157,43 @@ TrackOutput GuidedTracker::track(const cv::Mat& image) {
   return trackWith(image, std::move(d));
 }
 
+std::optional<HandRect> GuidedTracker::nextRegion() const {
+  std::array<Eigen::Vector2d, 21> kp;
+  if (!started() || !projectedKeypoints(model_, camera_, tracker_->state(), kp)) return std::nullopt;
+  const HandRect r = nextRect(kp);
+  return r.valid() ? std::optional<HandRect>(r) : std::nullopt;
+}
+
+TrackOutput GuidedTracker::trackFrame(const cv::Mat& image, int64_t index, std::optional<HandDetection> detection,
+                                      int64_t detected_frame) {
+  pending_evidence_.reset();
+  bool aged = false;
+  if (detection && detected_frame != index) {
+    // An older frame's detection: moved by the model's keypoint motion from that frame to the last one.
+    const auto then = std::find_if(history_.begin(), history_.end(), [&](const auto& h) { return h.first == detected_frame; });
+    if (then == history_.end() || history_.empty() || !unusableReason(*detection, image.cols, image.rows).empty()) {
+      detection.reset();
+    } else {
+      KeypointEvidence e = correctedEvidence(*detection);
+      for (size_t k = 0; k < e.px.size(); ++k) {
+        e.px[k] += history_.back().second[k] - then->second[k];
+        e.weight[k] *= 0.5;
+      }
+      pending_evidence_ = e;
+      aged = true;
+    }
+  }
+  TrackOutput out = trackWith(image, std::move(detection));
+  pending_evidence_.reset();
+  if (aged) out.events.push_back("evidence from frame " + std::to_string(detected_frame) + " through the motion model");
+  std::array<Eigen::Vector2d, 21> kp;
+  if (projectedKeypoints(model_, camera_, out.state, kp)) {
+    history_.emplace_back(index, kp);
+    while (history_.size() > 8) history_.pop_front();
+  }
+  return out;
+}
+
 TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDetection> detection) {
   if (!started()) throw InputError("tracker: track() before start");
   last_det_ = std::move(detection);
@@ -168,7 +205,7 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
       // The first evidence after a start: the offsets at the start pose (the
       // truth, a fit, or the pose the user aligned) before any is used.
       if (bias_n_[0] == 0 && bias_n_[9] == 0) learnBias(*last_det_, tracker_->state());
-      tracker_->setEvidence(correctedEvidence(*last_det_));
+      tracker_->setEvidence(pending_evidence_ ? *pending_evidence_ : correctedEvidence(*last_det_));
     } else if (last_det_->found) {
       ++ignored_;  // a hand, but a NaN or out-of-frame keypoint: not evidence
       ignored_why = why;

@@ -9,6 +9,7 @@
 // pipeline's tracker thread).
 #pragma once
 
+#include <deque>
 #include <memory>
 #include <optional>
 #include <string>
@@ -68,6 +69,14 @@ class GuidedTracker {
   // another thread; nullopt = none): it becomes evidence when usable, and is
   // counted as ignored when it holds a hand with a NaN or out-of-frame keypoint.
   TrackOutput trackWith(const cv::Mat& image, std::optional<HandDetection> detection);
+  // Frame `index` with a detection of frame `detected_frame` (<= index, from
+  // the detector thread): the detection of this very frame is evidence as it
+  // is; an older one only through the motion model (its keypoints moved by
+  // the model's own keypoint motion since that frame, at half the weight).
+  TrackOutput trackFrame(const cv::Mat& image, int64_t index, std::optional<HandDetection> detection,
+                         int64_t detected_frame);
+  // The crop the detector should try for the next frame (the tracker's projected keypoints).
+  std::optional<HandRect> nextRegion() const;
 
   // The detector's view of `image` as it would be used to (re)start: the
   // detection, and the state fitted to it when usable (nullopt otherwise).
@@ -112,6 +121,9 @@ class GuidedTracker {
   void resetBias();
   KeypointEvidence correctedEvidence(const HandDetection& d) const;
   std::optional<HandDetection> last_det_;
+  // The model's projected keypoints of the last frames (frame index, pixels): the motion model of old detections.
+  std::deque<std::pair<int64_t, std::array<Eigen::Vector2d, 21>>> history_;
+  std::optional<KeypointEvidence> pending_evidence_;  // set by trackFrame for trackWith
 };
 
 }  // namespace digiteyes::detect

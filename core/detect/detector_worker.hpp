@@ -1,0 +1,77 @@
+// The hand detector on a thread of its own (issue 17 item 3): the tracker
+// thread hands it frames and takes its results by frame index, so that the
+// tracker's frame rate never falls to the detector's.
+//
+// Hand-over: submit() copies the frame into the one waiting slot (latest
+// wins: a frame submitted while the detector is busy replaces the one still
+// waiting, which is counted as skipped) and returns at once. The worker takes
+// the waiting frame, detects, and appends {frame index, detection} to a short
+// list of results (the newest kResults). resultFor(i) gives the detection of
+// frame i if it has arrived (waiting for it up to a bound, for runs that want
+// every detection, e.g. evaluation), newest() the newest of any frame.
+//
+// Threads: construct, submit(), resultFor(), newest() and the destructor on
+// one thread (the tracker thread or its owner); the HandDetector belongs to
+// the worker thread from construction on. Shutdown: stop() (or the
+// destructor) tells the worker to finish the detection in hand, and joins it;
+// no result arrives after stop() returns.
+#pragma once
+
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <thread>
+
+#include <opencv2/core.hpp>
+
+#include "core/detect/hand_detector.hpp"
+
+namespace digiteyes::detect {
+
+struct DetectorResult {
+  int64_t frame = -1;
+  HandDetection detection;
+};
+
+class DetectorWorker {
+ public:
+  static constexpr size_t kResults = 8;
+  explicit DetectorWorker(std::unique_ptr<HandDetector> detector);
+  ~DetectorWorker();
+  DetectorWorker(const DetectorWorker&) = delete;
+  DetectorWorker& operator=(const DetectorWorker&) = delete;
+
+  // Hands frame `index` over (copied); `region` (optional) is the crop to try first.
+  void submit(int64_t index, const cv::Mat& image, const std::optional<HandRect>& region = std::nullopt);
+  // The detection of frame `index`, waiting up to `wait` for it when that frame
+  // was submitted and is not done yet; nullopt when it was skipped or is late.
+  std::optional<DetectorResult> resultFor(int64_t index, std::chrono::milliseconds wait = std::chrono::milliseconds(0));
+  std::optional<DetectorResult> newest() const;
+  void stop();
+
+  int64_t submitted() const;
+  int64_t skipped() const;   // replaced while waiting (latest wins)
+  int64_t detected() const;
+
+ private:
+  void run();
+
+  std::unique_ptr<HandDetector> detector_;  // the worker thread's
+  mutable std::mutex mutex_;
+  std::condition_variable work_cv_, done_cv_;
+  // Guarded by mutex_:
+  bool stop_ = false;
+  bool have_pending_ = false;
+  int64_t pending_index_ = -1, busy_index_ = -1;
+  cv::Mat pending_;
+  std::optional<HandRect> pending_region_;
+  std::deque<DetectorResult> results_;
+  int64_t submitted_ = 0, skipped_ = 0, detected_ = 0;
+  std::thread thread_;  // last: starts after the members above exist
+};
+
+}  // namespace digiteyes::detect
