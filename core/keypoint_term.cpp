@@ -50,21 +50,28 @@ double addKeypointTerm(const HandModel& model, const Camera& cam, const HandStat
   return e;
 }
 
-double keypointCurvatureScale(const HandModel& model, const Camera& cam, const HandState& s,
-                              const std::vector<KeypointObservation>& obs, const Eigen::VectorXd& diag_image) {
-  const int n = static_cast<int>(diag_image.size());
+Eigen::VectorXd keypointCurvatureDiagonal(const HandModel& model, const Camera& cam, const HandState& s,
+                                          const std::vector<KeypointObservation>& obs, int n) {
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
   Eigen::VectorXd b = Eigen::VectorXd::Zero(n);
   std::vector<KeypointObservation> unit = obs;
   for (auto& o : unit) {
     o.weight = 1;
     o.tolerance_px = 0;
+    o.px = cam.project(forwardKinematics(model, s).camera_T_link[o.link] * o.p_link) + Eigen::Vector2d(1, 0);
   }
   addKeypointTerm(model, cam, s, unit, 1e9, 1.0, H, b);  // no Huber: the plain curvature
+  return H.diagonal();
+}
+
+double keypointCurvatureScale(const HandModel& model, const Camera& cam, const HandState& s,
+                              const std::vector<KeypointObservation>& obs, const Eigen::VectorXd& diag_image) {
+  const int n = static_cast<int>(diag_image.size());
+  const Eigen::VectorXd d = keypointCurvatureDiagonal(model, cam, s, obs, n);
   double sum = 0;
   int c = 0;
   for (int k = 0; k < n; ++k)
-    if (diag_image[k] > 0 && H(k, k) > 0) sum += H(k, k), ++c;
+    if (diag_image[k] > 0 && d[k] > 0) sum += d[k], ++c;
   return c ? sum / c : 0;
 }
 

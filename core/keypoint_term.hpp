@@ -41,5 +41,9 @@ double addKeypointTerm(const HandModel& model, const Camera& cam, const HandStat
 // the keypoint term's own scale, to weigh it against the SSD's.
 double keypointCurvatureScale(const HandModel& model, const Camera& cam, const HandState& s,
                               const std::vector<KeypointObservation>& obs, const Eigen::VectorXd& diag_image);
+// The diagonal of the keypoint term's plain curvature J^T J (unit weights, no
+// Huber, no tolerance).
+Eigen::VectorXd keypointCurvatureDiagonal(const HandModel& model, const Camera& cam, const HandState& s,
+                                          const std::vector<KeypointObservation>& obs, int n);
 
 }  // namespace digiteyes

@@ -475,9 +475,26 @@ HandState Tracker::solveLevel(int level, HandState s, int iterations, const std:
       for (size_t c = 0; c < coupling_w.size(); ++c)
         coupling_w[c] = cfg_.coupling_prior * classMean(jo, nj) * std::pow(0.1 / model_.couplings[c].sigma_rad, 2);
       if (!obs.empty()) {
-        const double kp_curv = keypointCurvatureScale(model_, level_cams_[level], s, obs, H.diagonal());
-        const double img = classMean(0, n);
-        kp_scale = kp_curv > 0 ? cfg_.keypoint_weight * img / kp_curv : 0;
+        // Per DOF class (palm rotation, palm translation, joints): the keypoint
+        // term's curvature is at most keypoint_weight times the image's in
+        // every class (the most constraining class sets the scale).
+        const Eigen::VectorXd kd = keypointCurvatureDiagonal(model_, level_cams_[level], s, obs, n);
+        auto kpMean = [&](int from, int count) {
+          double sum = 0;
+          int c = 0;
+          for (int k = from; k < from + count; ++k)
+            if (H(k, k) > 0 && kd[k] > 0) sum += kd[k], ++c;
+          return c ? sum / c : 0.0;
+        };
+        double ratio = -1;
+        auto consider = [&](int from, int count) {
+          const double kc = kpMean(from, count), ic = classMean(from, count);
+          if (kc > 0 && ic > 0) ratio = ratio < 0 ? ic / kc : std::min(ratio, ic / kc);
+        };
+        if (model_.palm_rotation_free) consider(model_.rotationOffset(), 3);
+        if (model_.palm_translation_free) consider(model_.translationOffset(), 3);
+        consider(jo, static_cast<int>(model_.joints.size()));
+        kp_scale = ratio > 0 ? cfg_.keypoint_weight * ratio : 0;
         if (level == 0) kp_scale0_ = kp_scale;
       }
     }
