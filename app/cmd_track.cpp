@@ -355,6 +355,8 @@ class TrackSession {
     guide.detect_every = 0;  // per-frame evidence comes from worker_ (trackFrame)
     guide.tolerance = o_.tracking.evidence_tolerance;
     guide.bias_rate = o_.tracking.evidence_bias_rate;
+    guide.fit_palm_at_start = o_.tracking.fit_palm;
+    guide.propose = o_.tracking.propose;
     if (init_from_detector_) {
       o_.tracking.applyOrder(cfg_, model_);
       guided_ = std::make_unique<detect::GuidedTracker>(model_, cam_, cfg_, std::move(detector_), guide);
@@ -366,6 +368,7 @@ class TrackSession {
     if (init_spec_) {
       IkOptions ik;
       ik.fit_shape = o_.fit_shape;
+      ik.fit_palm = o_.fit_shape;  // the person's palm too (wrist point, finger anchors)
       IkResult r = initialState(model_, cam_, *init_spec_, o_.hand.empty(), ik);
       model_ = r.model;
       init_state = r.state;
@@ -557,7 +560,9 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_option("--init", o->init,
                  "Initial pose JSON: state, keypoints3d or keypoints2d; or `detect`: from the hand detector "
                  "(default: a synth folder's truth.jsonl frame 0, else the detector)");
-  c->add_flag("--fit-shape", o->fit_shape, "With keypoints3d: fit the link lengths too");
+  c->add_flag("--fit-shape", o->fit_shape,
+              "With keypoints: fit the hand's shape too (3D: link lengths; 2D and 3D: the wrist point and the "
+              "finger anchors in the palm)");
   c->add_option("--out", o->out, "JSON lines output, one per frame (with latency_ms: capture -> result)");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the segmentation, templates and skeleton");
   c->add_option("--max-frames", o->max_frames, "Stop after N frames");

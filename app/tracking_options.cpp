@@ -42,6 +42,13 @@ void TrackingOptions::add(CLI::App& c) {
                "With --detect-every: how long (ms) the tracker waits for the detection of the frame it tracks "
                "before it uses an older one (0: never waits, the tracker keeps its own rate)")
       ->capture_default_str();
+  c.add_flag("--propose", propose,
+             "With --detect-every: the model fitted to each detection is proposed to the tracker (whole and per "
+             "finger) and taken only where the templates give it a lower error");
+  c.add_flag("--fit-palm", fit_palm,
+             "Starting from the detector: also fit the palm (wrist point, finger anchors) to its keypoints "
+             "(off: on asl-hand the detector's wrist is 17 px from MediaPipe's reference, the model's 3; "
+             "docs/detection.md)");
   c.add_option("--evidence-tolerance", evidence_tolerance,
                "No pull from a detector keypoint within this fraction of the detector's crop size")
       ->capture_default_str();

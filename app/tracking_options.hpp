@@ -43,6 +43,8 @@ struct TrackingOptions {
   double keypoint_weight = TrackerConfig{}.keypoint_weight;
   double hidden_keypoint_factor = TrackerConfig{}.hidden_keypoint_factor;
   int detector_wait_ms = 0;       // how long the tracker waits for the detection of its frame
+  bool fit_palm = false;          // detect::GuideConfig::fit_palm_at_start
+  bool propose = false;           // detect::GuideConfig::propose
   double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
   double evidence_bias_rate = 0;  // detect::GuideConfig::bias_rate
   int detectEvery() const;      // throws InputError outside 0..1000

@@ -84,6 +84,28 @@ HandState solve(const HandModel& model, HandState s, int iters, double prior, F&
 
 }  // namespace
 
+HandModel movePalmPoints(const HandModel& model_in, const HandState& s,
+                         const std::map<std::string, Eigen::Vector3d>& observed, double max_move_mm) {
+  HandModel model = model_in;
+  const Eigen::Isometry3d camera_T_palm = forwardKinematics(model, s).camera_T_link[0];
+  const Eigen::Isometry3d palm_T_camera = camera_T_palm.inverse();
+  for (const auto& [name, x] : observed) {
+    const auto [link, p] = model.keypoint(name);
+    if (link < 0 || !rigidOnPalm(model, link, p) || !x.allFinite()) continue;
+    const Eigen::Vector3d now = palmPoint(model, link, p);
+    Eigen::Vector3d want = palm_T_camera * x;
+    const Eigen::Vector3d d = want - now;
+    if (d.norm() > max_move_mm) want = now + d * (max_move_mm / d.norm());
+    if (link == 0) {
+      for (auto& k : model.links[0].keypoints)
+        if (k.name == name) k.p_link = want;
+    } else {
+      model.links[link].anchor_mm = want;
+    }
+  }
+  return model;
+}
+
 IkResult fitKeypoints3d(const HandModel& model_in, const std::map<std::string, Eigen::Vector3d>& kp,
                         const IkOptions& opt) {
   IkResult res;
@@ -164,6 +186,11 @@ IkResult fitKeypoints3d(const HandModel& model_in, const std::map<std::string, E
   };
   double rms = 0;
   s = solve(model, s, opt.iterations, opt.prior_weight, residual, &rms);
+  for (int round = 0; opt.fit_palm && round < opt.palm_rounds && s.allFinite(); ++round) {
+    model = movePalmPoints(model, s, kp, opt.palm_max_move_mm);
+    T = targets(model, kp);
+    s = solve(model, s, opt.iterations, opt.prior_weight, residual, &rms);
+  }
   Eigen::VectorXd r;
   residual(s, r, nullptr);
   res.rms = std::sqrt(r.squaredNorm() / T.size());
@@ -251,6 +278,36 @@ IkResult fitKeypoints2d(const HandModel& model, const Camera& cam,
   }
   best.rms = best_rms;
   best.ok = std::isfinite(best_rms);
+  if (opt.fit_palm && best.ok && model.links.size() > 1) {
+    // The palm keypoints' rays cut by the planes parallel to the fitted palm
+    // through their current points; then the pose fitted again to the moved model.
+    HandModel moved = model;
+    HandState s = best.state;
+    for (int round = 0; round < opt.palm_rounds; ++round) {
+      const Pose pose = forwardKinematics(moved, s);
+      const Eigen::Vector3d n = pose.camera_T_link[0].linear().col(2);
+      std::map<std::string, Eigen::Vector3d> observed;
+      for (const auto& [name, px] : kp) {
+        const auto [link, p] = moved.keypoint(name);
+        if (link < 0 || !rigidOnPalm(moved, link, p)) continue;
+        const Eigen::Vector3d now = link == 0 ? pose.camera_T_link[0] * p : pose.camera_T_link[link].translation();
+        const Eigen::Vector3d ray = cam.unproject(px);
+        const double den = n.dot(ray);
+        if (std::abs(den) < 0.3 * ray.norm()) continue;  // the palm too close to edge-on: depth unknown
+        observed[name] = ray * (n.dot(now) / den);
+      }
+      HandModel next = movePalmPoints(moved, s, observed, opt.palm_max_move_mm);
+      IkOptions plain = opt;
+      plain.fit_palm = false;
+      IkResult again = fitKeypoints2d(next, cam, kp, plain, &s);
+      if (!again.ok || !(again.rms < best.rms)) break;
+      moved = std::move(next);
+      s = again.state;
+      best.state = s;
+      best.rms = again.rms;
+      best.model = moved;
+    }
+  }
   return best;
 }
 

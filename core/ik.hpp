@@ -19,6 +19,14 @@ struct IkOptions {
   int iterations = 60;
   double prior_weight = 1e-3;  // pull of the joints toward rest, keeps unobserved DOFs sane
   bool fit_shape = false;      // 3D only: scale link lengths to the observed bones
+  // The person's palm: move the rigid palm keypoints (the wrist point, the
+  // finger anchors that carry the MCP and thumb CMC keypoints) to where the
+  // keypoints put them in the fitted palm frame (at most palm_max_move_mm
+  // each), then fit again; palm_rounds times. 2D keypoints: along the ray
+  // through the keypoint, on the plane through the point parallel to the palm.
+  bool fit_palm = false;
+  int palm_rounds = 2;
+  double palm_max_move_mm = 15;
 };
 
 struct IkResult {
@@ -33,6 +41,13 @@ IkResult fitKeypoints3d(const HandModel& model, const std::map<std::string, Eige
 IkResult fitKeypoints2d(const HandModel& model, const Camera& cam,
                         const std::map<std::string, Eigen::Vector2d>& kp, const IkOptions& opt = {},
                         const HandState* start = nullptr);
+
+// The model with its rigid palm keypoints moved to `observed` (camera frame,
+// mm; by keypoint name) in the palm frame of `s`, each by at most max_move_mm.
+// The palm keypoints: those on the palm link, and those at the origin of a
+// link whose parent is the palm (its anchor moves, and the chain with it).
+HandModel movePalmPoints(const HandModel& model, const HandState& s,
+                         const std::map<std::string, Eigen::Vector3d>& observed, double max_move_mm);
 
 // Drag target: pull point p_link on `link` to pixel `target`, keeping the rest
 // near `start` (the click-drag solver).

@@ -368,6 +368,11 @@ double Tracker::passEnergy(const PassInput& in) const {
 
 void Tracker::prepare(const cv::Mat& image, const HandState& around) { filterFrame(image, around); }
 
+void Tracker::setHypotheses(std::vector<HandState> h) { hypotheses_ = std::move(h); }
+void Tracker::setProposal(const HandState& p) {
+  if (p.allFinite() && p.joints_rad.size() == static_cast<Eigen::Index>(model_.joints.size())) proposal_ = p;
+}
+
 void Tracker::setEvidence(const KeypointEvidence& e) {
   obs0_.clear();
   obs_keypoint_.clear();
@@ -690,61 +695,84 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     return kp_scale0_ > 0 && !obs_l0.empty() ? kp_scale0_ * keypointEnergy(model_, level_cams_[0], x, obs_l0, kp_delta0)
                                              : 0.0;
   };
+  // One hypothesis h0 against the current solution s (error `best`, data +
+  // evidence): its error is estimated (changedRegion: only the pixels the
+  // move touches are recomputed where that is the smaller part), and where it
+  // is at most finger_search_slack above `best` it is refined at level 0 and
+  // kept if it then wins. Each hypothesis under its own visibility order: a
+  // finger opened from behind its neighbour is in front of it.
+  auto tryHypothesis = [&](const HandState& h0, double& best) {
+    auto t2 = Clock::now();
+    const std::vector<int> ho = orderFor(h0, Eigen::VectorXd::Zero(n));
+    auto hw = computeWarps(model_, level_cams_[0], h0, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
+    const PassInput hin = passInput(hw, 0, ho, h0);
+    const PassInput sin = passInput(warps, 0, out.order, s);
+    const cv::Rect region = changedRegion(sin, hin) & sin.roi;
+    const double kp_s = evidenceEnergy(s);
+    double e0 = best - kp_s;
+    if (2 * double(region.area()) < double(sin.roi.area())) {
+      if (!region.empty()) {
+        PassInput a = sin, b = hin;
+        a.roi = b.roi = region;
+        e0 = best - kp_s + passEnergy(b) - passEnergy(a);
+        out.passes += 2;
+      }
+    } else {
+      e0 = passEnergy(hin);
+      out.passes++;
+    }
+    e0 += evidenceEnergy(h0);
+    out.timings.pass_ms += msSince(t2);
+    if (!(e0 < best * (1 + cfg_.finger_search_slack))) return false;
+    // Refined without the pull of the temporal prior back to the prediction.
+    prior_state_ = h0;
+    PassOutput hf;
+    const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, ho, out, &hf);
+    prior_state_ = start;
+    auto rw = computeWarps(model_, level_cams_[0], h, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
+    const double h_total = hf.ne.E + evidenceEnergy(h);
+    if (!(h.allFinite() && h_total < best)) return false;
+    best = h_total;
+    s = h;
+    warps = std::move(rw);
+    fin = std::move(hf);
+    out.order = ho;
+    return true;
+  };
   if (searching && s.allFinite()) {
     // The finger re-search: a hypothesis whose (data + evidence) error beats
     // the solved state's is refined at level 0 and kept if it still wins.
     double best = fin.ne.E + evidenceEnergy(s);
-    for (const HandState& h0 : fingerHypotheses(s, chain)) {
-      // Each hypothesis under its own visibility order: a finger opened from
-      // behind its neighbour is in front of it.
-      auto t2 = Clock::now();
-      const std::vector<int> ho = orderFor(h0, Eigen::VectorXd::Zero(n));
-      auto hw = computeWarps(model_, level_cams_[0], h0, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      const PassInput hin = passInput(hw, 0, ho, h0);
-      // Only the finger moved: E(h0) is the solved state's E plus the
-      // difference over the pixels the move (and any order flip) touches
-      // (changedRegion), two passes over that part instead of one over the
-      // hand when it is small.
-      const PassInput sin = passInput(warps, 0, out.order, s);
-      const cv::Rect region = changedRegion(sin, hin) & sin.roi;
-      const double kp_s = evidenceEnergy(s);
-      double e0 = best - kp_s;
-      if (2 * double(region.area()) < double(sin.roi.area())) {
-        if (!region.empty()) {
-          PassInput a = sin, b = hin;
-          a.roi = b.roi = region;
-          e0 = best - kp_s + passEnergy(b) - passEnergy(a);
-          out.passes += 2;
-        }
-      } else {
-        e0 = passEnergy(hin);
-        out.passes++;
-      }
-      e0 += evidenceEnergy(h0);
-      out.timings.pass_ms += msSince(t2);
-      if (!(e0 < best * (1 + cfg_.finger_search_slack))) continue;
-      // Refined without the pull of the temporal prior back to the prediction.
-      prior_state_ = h0;
-      PassOutput hf;
-      const HandState h = solveLevel(0, h0, cfg_.finger_search_iterations, ho, out, &hf);
-      prior_state_ = start;
-      auto rw = computeWarps(model_, level_cams_[0], h, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
-      const double h_total = hf.ne.E + evidenceEnergy(h);
-      if (h.allFinite() && h_total < best) {
-        best = h_total;
-        s = h;
-        warps = std::move(rw);
-        fin = std::move(hf);
-        researched = true;
-        out.order = ho;
-      }
-    }
+    for (const HandState& h0 : fingerHypotheses(s, chain)) researched = tryHypothesis(h0, best) || researched;
     if (researched) {
       std::string e = "finger re-search: " + model_.links[model_.joints[search_chains_[chain][0]].link].chain +
                       " moved to a lower error";
       out.events.push_back(e);
     }
   }
+  // Hypotheses from outside (setHypotheses: the detector's fit, per finger):
+  // proposed, and taken only where the templates agree (a lower error).
+  bool proposed_taken = false;
+  if (proposal_ && s.allFinite()) {
+    // A proposed whole state: itself, and the solved state with one finger
+    // (all its joints) from it, for every finger.
+    hypotheses_.push_back(*proposal_);
+    for (const auto& links : search_chain_links_) {
+      HandState h = s;
+      for (size_t k = 0; k < model_.joints.size(); ++k)
+        if (std::find(links.begin(), links.end(), model_.joints[k].link) != links.end())
+          h.joints_rad[k] = proposal_->joints_rad[k];
+      hypotheses_.push_back(h);
+    }
+  }
+  proposal_.reset();
+  if (!hypotheses_.empty() && s.allFinite()) {
+    double best = fin.ne.E + evidenceEnergy(s);
+    for (const HandState& h0 : hypotheses_)
+      if (h0.allFinite()) proposed_taken = tryHypothesis(h0, best) || proposed_taken;
+    if (proposed_taken) out.events.push_back("a proposed state (detector) moved to a lower error");
+  }
+  hypotheses_.clear();
   out.seg = fin.seg;
   last_seg_ = fin.seg;
   out.residual = fin.ne.pixels ? std::sqrt(2 * fin.ne.E / double(fin.ne.pixels)) : 0;
@@ -782,6 +810,7 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     // A re-searched finger jumped: no velocity from the jump.
     if (researched)
       for (int j : search_chains_[chain]) prev_state_.joints_rad[j] = state_.joints_rad[j];
+    if (proposed_taken) prev_state_ = state_;  // a proposed state jumped: no velocity from it
   }
   out.state = out.lost && report_follow ? follow_ : state_;
   // Keypoint visibility: occluded when a link other than its own (or a

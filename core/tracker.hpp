@@ -12,6 +12,7 @@
 
 #include <array>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -205,6 +206,14 @@ class Tracker {
   TrackOutput track(const cv::Mat& image);
   // Keypoint evidence for the next track() only (non-finite points are dropped).
   void setEvidence(const KeypointEvidence& e);
+  // States proposed for the next track() only (e.g. the detector's fit, or
+  // the solved state with one finger from it): each is tested against the
+  // solved state like a finger re-search hypothesis and kept where the image
+  // (and any evidence) gives it a lower error.
+  void setHypotheses(std::vector<HandState> h);
+  // A proposed whole state for the next track(): tested itself, and as the
+  // solved state with each finger's joints taken from it (one hypothesis per finger).
+  void setProposal(const HandState& p);
 
   // The JSON line for a result.
   FrameRecord record(const TrackOutput& out, int64_t frame, double t_s) const;
@@ -257,6 +266,8 @@ class Tracker {
   Segmentation last_seg_;  // the last frame's, for the choice of chain
   // This frame's evidence: observations at level 0 (work pinhole pixels).
   std::vector<KeypointObservation> obs0_;
+  std::vector<HandState> hypotheses_;    // this frame's proposed states
+  std::optional<HandState> proposal_;    // this frame's proposed whole state
   std::vector<int> obs_keypoint_;        // per observation: its keypointNames index
   std::vector<bool> last_kp_visible_;    // keypointNames order, the last frame's
   double kp_scale0_ = 0;                 // level 0's keypoint weight, this frame

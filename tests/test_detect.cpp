@@ -24,6 +24,7 @@
 #include "core/detect/hand_detector.hpp"
 #include "core/detect/palm_decode.hpp"
 #include "core/error.hpp"
+#include "core/ik.hpp"
 #include "core/kinematics.hpp"
 #include "core/scenarios.hpp"
 #include "test_util.hpp"
@@ -421,6 +422,41 @@ TEST(GuidedTracking, IgnoresUnusableDetectionsWithACount) {
     EXPECT_EQ(out.evidence_keypoints > 0, used) << i;
   }
   EXPECT_EQ(gt.ignoredDetections(), 3);
+}
+
+// The person's palm (IkOptions::fit_palm): fitted to MediaPipe's metric 3D
+// keypoints of the real hand (asl-hand's world landmarks, hand-centred, put
+// 400 mm in front of the camera), the wrist point and finger anchors move and
+// the fit's error falls below that of the link lengths alone.
+TEST(PalmFit, MediaPipeWorldLandmarksFitBetterWithThePalm) {
+  std::ifstream f(sharedData("asl-hand/asl_hand_3d.full.json"));
+  if (!f) GTEST_SKIP() << "asl-hand not here";
+  const nlohmann::json j = nlohmann::json::parse(f);
+  const HandModel model = loadModel(test::data("models/full-hand.yaml"));
+  const auto& names = keypointConvention();
+  std::vector<double> plain, palm;
+  for (int frame : {0, 100, 200, 300}) {
+    std::map<std::string, Eigen::Vector3d> kp;
+    for (int k = 0; k < 21; ++k)
+      kp[names[k]] = 1000.0 * Eigen::Vector3d(j[frame][k][0].get<double>(), j[frame][k][1].get<double>(),
+                                              j[frame][k][2].get<double>()) +
+                     Eigen::Vector3d(0, 0, 400);
+    IkOptions a;
+    a.fit_shape = true;
+    IkOptions b = a;
+    b.fit_palm = true;
+    const IkResult ra = fitKeypoints3d(model, kp, a), rb = fitKeypoints3d(model, kp, b);
+    ASSERT_TRUE(ra.ok && rb.ok);
+    plain.push_back(ra.rms);
+    palm.push_back(rb.rms);
+    EXPECT_LT(rb.rms, ra.rms) << "frame " << frame;
+    // The wrist point moved (it lies on the palm).
+    EXPECT_GT((rb.model.keypoint("wrist").second - ra.model.keypoint("wrist").second).norm(), 0.5) << frame;
+  }
+  RecordProperty("rms_lengths_mm", std::to_string(plain[0]));
+  RecordProperty("rms_palm_mm", std::to_string(palm[0]));
+  std::printf("3D fit rms, mm (frames 0 100 200 300): lengths only %.1f %.1f %.1f %.1f; with the palm %.1f %.1f %.1f %.1f\n",
+              plain[0], plain[1], plain[2], plain[3], palm[0], palm[1], palm[2], palm[3]);
 }
 
 // The detector thread: results carry their frame index, a frame submitted

@@ -143,5 +143,53 @@ TEST(KeypointEvidence, PullsTheTrackerTowardTheKeypoints) {
   EXPECT_DOUBLE_EQ(weighed_zero, image_only);
 }
 
+// A proposed state (Tracker::setProposal): the true pose proposed to a
+// tracker whose index finger starts bent far off is taken (the templates
+// agree); a proposal that curls the middle finger (straight in the image) is
+// not taken for that finger.
+TEST(Proposal, TakenOnlyWhereTheTemplatesAgree) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  const HandModel& m = seq.model();
+  const auto frame = seq.render(0);
+  const HandState good = seq.frame(0).state;
+  const int mcp = m.jointIndex("index_mcp"), pip = m.jointIndex("index_pip");
+  const int mid_mcp = m.jointIndex("middle_mcp"), mid_pip = m.jointIndex("middle_pip");
+  HandState bad = good;
+  bad.joints_rad[mcp] += 0.9;
+  bad.joints_rad[pip] += 0.9;
+  clampToLimits(m, bad);
+  struct Result {
+    double index_err, middle_err;
+    bool taken;
+  };
+  auto run = [&](const HandState* proposal) {
+    TrackerConfig cfg;
+    cfg.finger_search = false;
+    Tracker t(m, seq.camera(), cfg);
+    t.initialise(frame.image, good);
+    t.setState(bad);
+    if (proposal) t.setProposal(*proposal);
+    const TrackOutput out = t.track(frame.image);
+    const bool taken = std::find(out.events.begin(), out.events.end(),
+                                 "a proposed state (detector) moved to a lower error") != out.events.end();
+    return Result{std::abs(out.state.joints_rad[mcp] - good.joints_rad[mcp]),
+                  std::abs(out.state.joints_rad[mid_mcp] - good.joints_rad[mid_mcp]) +
+                      std::abs(out.state.joints_rad[mid_pip] - good.joints_rad[mid_pip]),
+                  taken};
+  };
+  const Result alone = run(nullptr);
+  EXPECT_FALSE(alone.taken);
+  EXPECT_GT(alone.index_err, 0.3) << "the image alone should not bring the finger back from 0.9 rad";
+  const Result right = run(&good);
+  EXPECT_TRUE(right.taken);
+  EXPECT_LT(right.index_err, 0.05);
+  HandState wrong = good;
+  wrong.joints_rad[mid_mcp] = m.joints[mid_mcp].max_rad;
+  wrong.joints_rad[mid_pip] = m.joints[mid_pip].max_rad;
+  const Result w = run(&wrong);
+  EXPECT_LT(w.middle_err, 0.1) << "the curled middle finger must not be taken";
+  EXPECT_LT(w.index_err, 0.05) << "its index finger (the truth's) is";
+}
+
 }  // namespace
 }  // namespace digiteyes

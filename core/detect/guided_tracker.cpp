@@ -54,8 +54,8 @@ KeypointEvidence GuidedTracker::correctedEvidence(const HandDetection& d) const 
 
 GuidedTracker::~GuidedTracker() = default;
 
-void GuidedTracker::makeTracker(const HandModel& m) {
-  if (!tracker_ || m.side != model_.side) {
+void GuidedTracker::makeTracker(const HandModel& m, bool always) {
+  if (!tracker_ || always || m.side != model_.side) {
     model_ = m;
     tracker_ = std::make_unique<Tracker>(model_, camera_, cfg_);
   }
@@ -99,13 +99,14 @@ KeypointEvidence GuidedTracker::evidenceOf(const HandDetection& d) {
   return e;
 }
 
-GuidedTracker::Fit GuidedTracker::fitTo(const HandDetection& d, int width, int height, const HandState* near) {
+GuidedTracker::Fit GuidedTracker::fitTo(const HandDetection& d, int width, int height, const HandState* near,
+                                        const IkOptions* opt) {
   Fit f;
   f.detection = d;
   f.why = unusableReason(f.detection, width, height);
   if (!f.why.empty()) return f;
   const HandModel m = modelForDetection(model_, f.detection, guide_.keep_side || side_fixed_);
-  IkResult ik = fitDetection(m, camera_, f.detection, near, guide_.ik);
+  IkResult ik = fitDetection(m, camera_, f.detection, near, opt ? *opt : guide_.ik);
   if (!ik.ok || !ik.state.allFinite()) {
     f.why = "the model could not be fitted to the detected keypoints";
     return f;
@@ -115,11 +116,14 @@ GuidedTracker::Fit GuidedTracker::fitTo(const HandDetection& d, int width, int h
 }
 
 std::string GuidedTracker::startFromDetector(const cv::Mat& image, HandDetection* detection) {
-  Fit f = detectAndFit(image);
+  if (!detector_) return "no detector";
+  IkOptions opt = guide_.ik;
+  opt.fit_palm = guide_.fit_palm_at_start;
+  Fit f = fitTo(detector_->detect(image), image.cols, image.rows, nullptr, &opt);
   if (detection) *detection = f.detection;
   if (!f.ik) return f.why;
   resetBias();
-  makeTracker(f.ik->model);
+  makeTracker(f.ik->model, true);
   tracker_->initialise(image, f.ik->state);
   side_fixed_ = true;
   return "";
@@ -205,7 +209,16 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
       // The first evidence after a start: the offsets at the start pose (the
       // truth, a fit, or the pose the user aligned) before any is used.
       if (bias_n_[0] == 0 && bias_n_[9] == 0) learnBias(*last_det_, tracker_->state());
-      tracker_->setEvidence(pending_evidence_ ? *pending_evidence_ : correctedEvidence(*last_det_));
+      if (guide_.evidence) tracker_->setEvidence(pending_evidence_ ? *pending_evidence_ : correctedEvidence(*last_det_));
+      if (guide_.propose) {
+        // The model fitted to the detection, from the tracker's last state.
+        const HandState near = tracker_->state();
+        IkOptions opt = guide_.ik;
+        opt.fit_palm = false;
+        opt.iterations = 20;
+        IkResult fit = fitDetection(model_, camera_, *last_det_, &near, opt);
+        if (fit.ok && fit.state.allFinite()) tracker_->setProposal(fit.state);
+      }
     } else if (last_det_->found) {
       ++ignored_;  // a hand, but a NaN or out-of-frame keypoint: not evidence
       ignored_why = why;

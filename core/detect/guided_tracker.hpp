@@ -28,6 +28,12 @@ struct GuideConfig {
   // its keypoints enter the tracker's normal equations (TrackerConfig's
   // keypoint_weight); 0 = never (start and re-acquisition only).
   int detect_every = 0;
+  // What a detection does when it is there: `evidence` (its keypoints in the
+  // normal equations, TrackerConfig::keypoint_weight) and/or `propose` (the
+  // model fitted to it is proposed to the tracker, whole and finger by finger,
+  // and taken only where the templates give it a lower error).
+  bool evidence = true;
+  bool propose = false;
   // The detector's systematic offsets from the model's keypoints (a person's
   // hand, or a renderer's, is not the hand it learnt; the model's keypoint
   // points are not MediaPipe's), per keypoint in the crop's frame (rotated
@@ -42,6 +48,10 @@ struct GuideConfig {
   double bias_min_confidence = 0.5;
   bool keep_side = false;  // the user chose the hand (--hand): never mirror the model
   IkOptions ik;            // the fit to the detector's keypoints
+  // Starting from the detector: also fit the person's palm (the wrist point
+  // and the finger anchors, IkOptions::fit_palm) to the keypoints; the model
+  // then stays for the run (re-acquisition fits the pose only).
+  bool fit_palm_at_start = false;
 };
 
 class GuidedTracker {
@@ -86,7 +96,8 @@ class GuidedTracker {
     std::optional<IkResult> ik;
   };
   Fit detectAndFit(const cv::Mat& image, const HandState* near = nullptr);
-  Fit fitTo(const HandDetection& d, int width, int height, const HandState* near = nullptr);
+  Fit fitTo(const HandDetection& d, int width, int height, const HandState* near = nullptr,
+            const IkOptions* opt = nullptr);
   // The evidence of a usable detection (weight: the presence).
   static KeypointEvidence evidenceOf(const HandDetection& d);
   // Detections with a hand that were not used (a NaN or out-of-frame keypoint).
@@ -102,7 +113,7 @@ class GuidedTracker {
   int reacquisitions() const { return reacquisitions_; }
 
  private:
-  void makeTracker(const HandModel& m);
+  void makeTracker(const HandModel& m, bool always = false);
 
   HandModel model_;
   Camera camera_;
