@@ -303,10 +303,12 @@ class TrackSession {
     if (use_detector_) {
       std::snprintf(buf, sizeof buf,
                     "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found; "
-                    "%d detections ignored (NaN or outside the frame); %lld runs, %.2f ms mean\n",
-                    !init_from_detector_ ? "evidence and re-acquisition"
-                    : started()          ? "started the tracker"
-                                         : "found no hand to start from",
+                    "%d detections ignored (NaN or outside the frame); %lld evidence detections, %.2f ms mean\n",
+                    !init_from_detector_ ? (worker_ ? "evidence (detector thread) and re-acquisition"
+                                                    : "re-acquisition")
+                    : !started()         ? "found no hand to start from"
+                    : worker_            ? "started the tracker; evidence (detector thread)"
+                                         : "started the tracker",
                     guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
                     static_cast<long long>(detector_ms_.count()), detector_ms_.mean());
       s += buf;
