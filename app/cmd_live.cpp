@@ -32,8 +32,10 @@ void addLiveCommand(CLI::App& app, Run& run) {
       ->capture_default_str();
   c->add_option("--model", o->model, "Hand model YAML (default: data/models/full-hand.yaml)");
   c->add_option("--hand", o->hand, "left or right (default: as in the model)");
-  c->add_option("--init", o->init,
-                "Start initialisation from this pose (JSON: state or keypoints; `s` saves one)");
+  c->add_option(
+      "--init", o->init,
+      "Start initialisation from this pose (JSON: state or keypoints; `s` saves one); "
+      "default: the hand detector's fit to the first frame (a: again), else the model's pose");
   c->add_option(
       "--out", o->out,
       "JSON lines, one per tracked frame and one per initialisation step (\"phase\": \"init\")");
@@ -51,6 +53,8 @@ void addLiveCommand(CLI::App& app, Run& run) {
   all->tracking.add(*c);
   c->callback([all, &run] {
     run = [all]() {
+      all->view.detector = all->tracking.detectorOn();  // InputError unless on|off
+      all->view.detector_models = all->tracking.detector_models;
       auto cfg = std::make_shared<const TrackerConfig>(
           all->tracking.config());  // InputError on bad values
       return runLiveView(all->view, cfg, [all](TrackerConfig& tc, const HandModel& m) {

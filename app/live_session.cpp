@@ -4,13 +4,18 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 
 #include <opencv2/imgcodecs.hpp>
 
 #include "app/common.hpp"
+#include "core/detect/detection_fit.hpp"
+#include "core/detect/guided_tracker.hpp"
+#include "core/detect/hand_detector.hpp"
 #include "core/error.hpp"
 #include "core/ik.hpp"
 #include "core/init.hpp"
+#include "core/kinematics.hpp"
 #include "core/tracker.hpp"
 
 namespace digiteyes::app {
@@ -54,6 +59,10 @@ std::string stateJson(const HandModel& model, const HandState& s) {
 
 LiveSession::LiveSession(LiveSessionConfig cfg) : cfg_(std::move(cfg)) {
   if (!cfg_.tracker) cfg_.tracker = std::make_shared<const TrackerConfig>();
+  // Made here, on main, before the tracker thread starts (a missing network
+  // file is an error before the window opens); used on the tracker thread only.
+  if (cfg_.detector)
+    detector_ = std::make_unique<detect::HandDetector>(detectorConfig(cfg_.detector_models));
 }
 LiveSession::~LiveSession() = default;
 
@@ -93,6 +102,7 @@ void LiveSession::setUp(const Frame& frame) {
                   cfg_.fov_deg);
     notes.push_back(buf);
   }
+  loaded_side_ = model.side;
   HandState start = HandState::rest(model);
   if (!cfg_.init_path.empty()) {
     const InitSpec spec = loadInit(cfg_.init_path);
@@ -103,9 +113,8 @@ void LiveSession::setUp(const Frame& frame) {
     start = r.state;
   }
   model_ = std::make_shared<const HandModel>(std::move(model));
-  TrackerConfig tcfg = *cfg_.tracker;
-  if (cfg_.configure) cfg_.configure(tcfg, *model_);
-  tracker_ = std::make_unique<Tracker>(*model_, camera_, tcfg);
+  set_up_ = true;
+  align_at_start_ = cfg_.detector && cfg_.init_path.empty();
   if (!cfg_.out_path.empty()) out_ = std::make_unique<JsonLinesWriter>(cfg_.out_path);
   {
     std::lock_guard<std::mutex> lock(notices_mutex_);
@@ -121,22 +130,114 @@ void LiveSession::setUp(const Frame& frame) {
   writeInitLine("start");
 }
 
+FrameRecord LiveSession::poseRecord(const HandState& s, int64_t index, double t_s) const {
+  // Tracker::record's fields for a pose alone (nothing is segmented before
+  // tracking, and the tracker is made at the first capture).
+  FrameRecord r;
+  r.frame = index;
+  r.t = t_s;
+  r.state = stateToNamed(*model_, s);
+  const auto names = model_->keypointNames();
+  const auto kp = keypoints3d(*model_, forwardKinematics(*model_, s));
+  for (size_t k = 0; k < names.size(); ++k) {
+    r.keypoints3d.emplace_back(names[k], kp[k]);
+    Eigen::Vector2d px = kp[k].z() > 1 ? camera_.project(kp[k]) : Eigen::Vector2d(-1, -1);
+    if (!px.allFinite()) px = Eigen::Vector2d(-1, -1);
+    r.keypoints2d.emplace_back(names[k], px);
+  }
+  return r;
+}
+
 void LiveSession::writeInitLine(const std::string& event) {
-  if (!out_ || !tracker_) return;
-  TrackOutput o;
-  o.state = pose_;
-  FrameRecord rec = tracker_->record(o, frozen_index_, frozen_t_s_);
+  if (!out_ || !set_up_) return;
+  FrameRecord rec = poseRecord(pose_, frozen_index_, frozen_t_s_);
   rec.phase = "init";
-  rec.links.clear();  // nothing is segmented before tracking
-  rec.keypoints_visible.clear();
-  rec.extra.clear();
   if (!event.empty()) rec.events.push_back(event);
   out_->write(rec);
 }
 
+detect::HandDetector* LiveSession::detector() {
+  return guided_ ? guided_->detector() : detector_.get();
+}
+
+void LiveSession::publishAlign(const std::string& message) {
+  align_.message = message;
+  align_.model = model_;
+  auto a = std::make_shared<const AlignAnswer>(align_);
+  std::lock_guard<std::mutex> lock(align_mutex_);
+  align_published_ = std::move(a);
+}
+
+std::shared_ptr<const AlignAnswer> LiveSession::alignAnswer() const {
+  std::lock_guard<std::mutex> lock(align_mutex_);
+  return align_published_;
+}
+
+void LiveSession::autoAlign(bool at_start) {
+  ++align_.attempts;
+  align_.ok = false;
+  align_.frame = frozen_index_;
+  // One HUD line each (a 640-pixel window holds about 85 characters).
+  const std::string what = at_start ? "auto-align (start): " : "auto-align: ";
+  detect::HandDetector* det = detector();
+  if (!det) return publishAlign(what + "the hand detector is off (--detector off)");
+  if (frozen_image_.empty()) return publishAlign(what + "no frame to align to yet");
+  if (!frozen_) {
+    // The frame aligned to stays on screen (as p would freeze it). A frozen
+    // file source keeps holding the next frame (hold_armed_), so none is lost.
+    frozen_ = true;
+    hold_armed_ = false;
+    settle_pending_ = false;
+  }
+  // The palm detector on this frame, whatever the detector saw before (a crop
+  // from an earlier frame's landmarks would make the answer depend on history).
+  det->reset();
+  const detect::HandDetection d = det->detect(frozen_image_);
+  const std::string why = detect::unusableReason(d, frozen_image_.cols, frozen_image_.rows);
+  if (!why.empty())
+    return publishAlign(what + why +
+                        (at_start ? "; align by hand or press a" : "; the pose is unchanged"));
+  // The side from the detector's handedness unless --hand said it, or
+  // tracking has started (the tracker's model is then fixed).
+  const bool keep_side = !cfg_.hand.empty() || guided_ != nullptr;
+  HandModel m = detect::modelForDetection(*model_, d, keep_side);
+  IkResult fit = detect::fitDetection(m, camera_, d);
+  if (!m.palm_rotation_free && m.side == model_->side) {
+    // The tracker holds this model's palm rotation: the one shown (the user's,
+    // or --init's) is kept when the fit from it is the better one.
+    IkResult from_shown = detect::fitDetection(m, camera_, d, &pose_);
+    if (from_shown.ok && from_shown.state.allFinite() && (!fit.ok || from_shown.rms < fit.rms))
+      fit = std::move(from_shown);
+  }
+  if (!fit.ok || !fit.state.allFinite())
+    return publishAlign(what + "the model does not fit the detected keypoints; pose unchanged");
+  const bool mirrored = m.side != model_->side;
+  if (mirrored) model_ = std::make_shared<const HandModel>(std::move(m));
+  pose_ = fit.state;
+  align_.pose = pose_;
+  ++align_.aligns;
+  align_.ok = true;
+  writeInitLine(at_start ? "auto-align-start" : "auto-align");
+  char buf[240];
+  std::snprintf(buf, sizeof buf, "auto-aligned%s: %s hand%s, presence %.2f, fit %.1f px%s",
+                at_start ? " (start)" : "", model_->side == Side::Left ? "left" : "right",
+                mirrored ? " (model mirrored)" : "", d.presence, fit.rms,
+                mirrored ? "" : "; drag to correct");
+  publishAlign(buf);
+}
+
 void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s) {
-  tracker_->initialise(image, s);
-  templates_ = std::make_shared<const TemplateSet>(tracker_->templates());
+  if (!guided_) {
+    // The model is final now: auto-alignment mirrors it only before tracking.
+    TrackerConfig tcfg = *cfg_.tracker;
+    if (cfg_.configure) cfg_.configure(tcfg, *model_);
+    detect::GuideConfig guide;
+    guide.keep_side = true;  // re-acquisition never mirrors the model the ui shows
+    guided_ = std::make_unique<detect::GuidedTracker>(*model_, camera_, std::move(tcfg),
+                                                      std::move(detector_), guide);
+  }
+  guided_->start(image, s);
+  templates_ = std::make_shared<const TemplateSet>(guided_->tracker().templates());
   ++captures_;
   if (!cfg_.record_dir.empty() && captures_ == 1) {
     std::filesystem::create_directories(cfg_.record_dir);
@@ -145,10 +246,15 @@ void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const
     f << stateJson(*model_, s);
     if (!f) throw InputError(cfg_.record_dir + "/init.json: cannot write");
     record_out_ = std::make_unique<JsonLinesWriter>(cfg_.record_dir + "/live.jsonl");
+    if (model_->side != loaded_side_) {
+      const char* side = model_->side == Side::Left ? "left" : "right";
+      std::cerr << "digiteyes: --record: the model was mirrored to the " << side
+                << " hand found; replay with --hand " << side << "\n";
+    }
   }
   // Like `track`: the capture frame is the first frame tracked.
-  TrackOutput out = tracker_->track(image);
-  FrameRecord rec = tracker_->record(out, index, t_s);
+  TrackOutput out = trackFrame(image);
+  FrameRecord rec = guided_->tracker().record(out, index, t_s);
   rec.phase = "track";
   rec.events.insert(rec.events.begin(), "capture");
   if (out_) out_->write(rec);
@@ -211,6 +317,17 @@ void LiveSession::apply(const LiveCommand& c, const Frame& frame) {
       frozen_ = false;
       settle_pending_ = false;
       break;
+    case LiveCommand::Type::kAutoAlign:
+      ++align_.commands;
+      align_at_start_ = false;
+      if (phase_ == LivePhase::kInit) {
+        autoAlign(false);
+      } else {
+        ++align_.attempts;
+        align_.ok = false;
+        publishAlign("auto-align: only before tracking (r goes back to initialisation)");
+      }
+      break;
     case LiveCommand::Type::kQuit:
       quit_ = true;
       break;
@@ -226,6 +343,7 @@ LiveResult LiveSession::resultFor(const TrackOutput* out) const {
   r.templates = templates_;
   r.commands_applied = commands_applied_;
   r.captures = captures_;
+  r.reacquisitions = guided_ ? guided_->reacquisitions() : 0;
   r.state = pose_;
   if (phase_ == LivePhase::kInit) {
     r.shown = frozen_image_;
@@ -244,14 +362,15 @@ LiveResult LiveSession::resultFor(const TrackOutput* out) const {
     Camera pinhole = camera_;
     pinhole.k1 = pinhole.k2 = pinhole.p1 = pinhole.p2 = pinhole.k3 = 0;
     // The outlines where the tracker has its template planes (on the skin).
-    r.warps = computeWarps(*model_, pinhole, out->state, cfg_.tracker->deformation,
-                           cfg_.tracker->pass_config.ramp_px, tracker_ ? &tracker_->planeOffsets() : nullptr);
+    r.warps = computeWarps(
+        *model_, pinhole, out->state, cfg_.tracker->deformation, cfg_.tracker->pass_config.ramp_px,
+        guided_ && guided_->started() ? &guided_->tracker().planeOffsets() : nullptr);
   }
   return r;
 }
 
 LiveResult LiveSession::process(const Frame& frame) {
-  if (!tracker_) setUp(frame);
+  if (!set_up_) setUp(frame);
   const bool have_frame = !frame.skipped && !frame.image.empty();
   for (const auto& c : commands_.takeAll()) apply(c, frame);
   // A frozen file source holds here until the ui says go (or quits): its next
@@ -284,15 +403,19 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
       frozen_index_ = frame.index;
       frozen_t_s_ = frame.t_ns * 1e-9;
     }
+    if (align_at_start_ && frozen_ && !frozen_image_.empty()) {
+      align_at_start_ = false;
+      autoAlign(true);
+    }
     return resultFor(nullptr);
   }
   if (!have_frame) {
     // An unreadable frame: the line says so and the state is held, as in `track`.
     LiveResult r = resultFor(nullptr);
     TrackOutput held;
-    held.state = tracker_->state();
-    auto rec =
-        std::make_shared<FrameRecord>(tracker_->record(held, frame.index, frame.t_ns * 1e-9));
+    held.state = guided_->tracker().state();
+    auto rec = std::make_shared<FrameRecord>(
+        guided_->tracker().record(held, frame.index, frame.t_ns * 1e-9));
     rec->skipped = true;
     rec->phase = "track";
     rec->links.clear();
@@ -300,12 +423,23 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
     r.record = rec;
     return r;
   }
-  TrackOutput out = tracker_->track(frame.image);
+  TrackOutput out = trackFrame(frame.image);
   LiveResult r = resultFor(&out);
-  auto rec = std::make_shared<FrameRecord>(tracker_->record(out, frame.index, frame.t_ns * 1e-9));
+  auto rec =
+      std::make_shared<FrameRecord>(guided_->tracker().record(out, frame.index, frame.t_ns * 1e-9));
   rec->phase = "track";
   r.record = rec;
   return r;
+}
+
+TrackOutput LiveSession::trackFrame(const cv::Mat& image) {
+  TrackOutput out = guided_->track(image);
+  if (guided_->reacquisitions() != reacquisitions_seen_) {
+    // Re-acquired from the detector: the templates were captured anew.
+    reacquisitions_seen_ = guided_->reacquisitions();
+    templates_ = std::make_shared<const TemplateSet>(guided_->tracker().templates());
+  }
+  return out;
 }
 
 void LiveSession::sink(const LiveResult& result, const cv::Mat& image, double latency_ms,

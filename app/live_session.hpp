@@ -1,20 +1,30 @@
-// The tracker side of `digiteyes live`: the one object that owns the Tracker.
-// The pipeline's tracker thread calls process() once per frame; the ui talks
-// to it only through the command queue, whose commands are applied at the
-// start of the next frame (or, while a file source is frozen, as soon as they
-// arrive); and it answers with an immutable LiveResult that the pipeline
-// publishes to its latest-value slot for the view.
+// The tracker side of `digiteyes live`: the one object that owns the tracker
+// (a detect::GuidedTracker: the layered-template Tracker with the hand
+// detector beside it for re-acquisition; without --detector, the Tracker
+// alone). The pipeline's tracker thread calls process() once per frame; the
+// ui talks to it only through the command queue, whose commands are applied
+// at the start of the next frame (or, while a file source is frozen, as soon
+// as they arrive); and it answers with an immutable LiveResult that the
+// pipeline publishes to its latest-value slot for the view.
 //
 // Phases: kInit shows a frozen frame while the user aligns the model (the ui
-// sends the pose it is editing as kSetPose, so --out can follow it); kCapture
-// captures the templates from the frame shown at the pose given, and tracking
-// starts (like `track`, the capture frame is tracked first); kReset goes back
-// to kInit on the newest frame. kFreeze/kUnfreeze pause: a file source then
-// waits (back-pressure keeps every frame), a live source keeps running.
+// sends the pose it is editing as kSetPose, so --out can follow it); kAutoAlign
+// runs the hand detector on that frame and fits the model to it (the pose, and
+// before the first capture the model's side, that the ui then adopts; it runs
+// once by itself on the first frozen frame when the detector is on and no
+// --init was given; its answer has a latest-value slot of its own,
+// alignAnswer(), because a frozen file source publishes no snapshot until it
+// moves on); kCapture captures the templates from the frame shown at
+// the pose given, and tracking starts (like `track`, the capture frame is
+// tracked first); kReset goes back to kInit on the newest frame.
+// kFreeze/kUnfreeze pause: a file source then waits (back-pressure keeps every
+// frame), a live source keeps running.
 //
-// Threads: the constructor and flush() run on main (flush after the pipeline's
-// tracker thread has ended); process() and sink() on the tracker thread;
-// commands() is thread-safe.
+// Threads: the constructor (which loads the detector's networks, so that a
+// missing file is an error before the window opens) and flush() run on main
+// (flush after the pipeline's tracker thread has ended); process() and sink()
+// on the tracker thread, which owns the detector from then on; commands(),
+// notices() and alignAnswer() are thread-safe.
 //
 // This header does not include core/tracker.hpp (forward declarations keep it
 // light): the session's .cpp holds the tracker; live_view.cpp holds the
@@ -44,17 +54,22 @@
 #include "core/warp.hpp"
 
 namespace digiteyes {
-class Tracker;
 struct TrackerConfig;
 struct TrackOutput;
 }  // namespace digiteyes
+namespace digiteyes::detect {
+class GuidedTracker;
+class HandDetector;
+}  // namespace digiteyes::detect
 
 namespace digiteyes::app {
 
 struct LiveCommand {
-  enum class Type { kSetPose, kCapture, kReset, kFreeze, kUnfreeze, kQuit };
+  enum class Type { kSetPose, kCapture, kReset, kFreeze, kUnfreeze, kAutoAlign, kQuit };
   Type type = Type::kSetPose;
   HandState state;  // kSetPose, kCapture, kReset: the pose the ui shows
+  // kAutoAlign: detect the hand on the frame shown (frozen first, if it was
+  // live), fit the model; the answer comes in LiveSession::alignAnswer().
 };
 
 // ui -> tracker thread. push() takes a short lock and never waits for the tracker.
@@ -96,6 +111,20 @@ struct LiveResult {
   std::shared_ptr<const FrameRecord> record;     // the JSON line of a tracked frame (for the sink)
   uint64_t commands_applied = 0;  // commands seen so far: the ui knows when its commands landed
   uint64_t captures = 0;          // template captures so far
+  int reacquisitions = 0;         // tracking restarted from the detector so far
+};
+
+// What the auto-alignments did (kAutoAlign, and the one at the start), as of
+// the last attempt. Immutable once published.
+struct AlignAnswer {
+  uint64_t attempts = 0;  // so far
+  uint64_t commands = 0;  // kAutoAlign commands applied so far (the ui knows when its own landed)
+  uint64_t aligns = 0;    // successes so far
+  bool ok = false;        // the last attempt found a hand and fitted the model
+  std::string message;    // what it did, one HUD line
+  int64_t frame = -1;     // the frame it ran on
+  HandState pose;         // the last success's pose, for `model` (the ui's editor adopts both)
+  std::shared_ptr<const HandModel> model;  // mirrored to the detected hand before the first capture
 };
 
 struct LiveSessionConfig {
@@ -108,9 +137,14 @@ struct LiveSessionConfig {
   std::string out_path;    // --out
   std::string record_dir;  // --record
   std::shared_ptr<const TrackerConfig> tracker;  // required
-  // Completes the tracker's settings once the model is known (the visibility
-  // order of --order needs it); runs on the tracker thread at the first frame.
+  // Completes the tracker's settings once the model is final (the visibility
+  // order of --order needs it); runs on the tracker thread at the first
+  // capture (an auto-alignment before it may mirror the model).
   std::function<void(TrackerConfig&, const HandModel&)> configure;
+  // --detector on: auto-alignment (kAutoAlign; at the start without --init)
+  // and re-acquisition while tracking. Off: the pure method, as before.
+  bool detector = false;
+  std::string detector_models;  // --detector-models: the networks' folder ("" = the shipped ones)
 };
 
 class LiveSession {
@@ -129,11 +163,18 @@ class LiveSession {
   // Notices for the HUD decided at set-up (camera from a default field of view...).
   // Valid after the first result.
   std::vector<std::string> notices() const;
+  // The last auto-alignment's answer (nullptr before the first attempt). Any thread.
+  std::shared_ptr<const AlignAnswer> alignAnswer() const;
 
  private:
   void setUp(const Frame& frame);
   void apply(const LiveCommand& c, const Frame& frame);
   LiveResult step(const Frame& frame, bool have_frame);
+  void autoAlign(bool at_start);
+  void publishAlign(const std::string& message);
+  TrackOutput trackFrame(const cv::Mat& image);
+  detect::HandDetector* detector();
+  FrameRecord poseRecord(const HandState& s, int64_t index, double t_s) const;
   void capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s);
   void writeInitLine(const std::string& event);
   void recordFrame(const cv::Mat& image, const FrameRecord& rec);
@@ -143,8 +184,11 @@ class LiveSession {
   CommandQueue commands_;
   // Tracker-thread state.
   std::shared_ptr<const HandModel> model_;
+  Side loaded_side_ = Side::Right;  // the model's side as loaded (--model, --hand)
   Camera camera_;
-  std::unique_ptr<Tracker> tracker_;
+  std::unique_ptr<detect::HandDetector> detector_;  // until the first capture; then guided_'s
+  std::unique_ptr<detect::GuidedTracker> guided_;   // made at the first capture (the side is final)
+  bool set_up_ = false;
   LivePhase phase_ = LivePhase::kInit;
   bool frozen_ = false;
   bool hold_armed_ = false;      // frozen and the frame shown then is published: hold the next
@@ -156,11 +200,16 @@ class LiveSession {
   HandState pose_;
   std::shared_ptr<const TemplateSet> templates_;
   uint64_t commands_applied_ = 0, captures_ = 0;
+  bool align_at_start_ = false;  // the detector on, no --init: auto-align the first frozen frame
+  AlignAnswer align_;            // the next answer to publish
+  int reacquisitions_seen_ = 0;
   std::optional<std::chrono::steady_clock::time_point> first_frame_time_;
   std::unique_ptr<JsonLinesWriter> out_, record_out_;
   int64_t recorded_ = 0;
   mutable std::mutex notices_mutex_;
   std::vector<std::string> notices_;  // guarded by notices_mutex_
+  mutable std::mutex align_mutex_;
+  std::shared_ptr<const AlignAnswer> align_published_;  // guarded by align_mutex_
 };
 
 // {"state": {...}} (the --init format) for a state.

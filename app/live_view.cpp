@@ -3,12 +3,14 @@
 //
 //   source --capture thread--> SPSC ring --tracker thread: LiveSession::process
 //          --> latest-value slot (Snapshot<LiveResult>) --> main thread: View
-//   main thread --CommandQueue (pose, capture, reset, freeze, quit)--> tracker thread,
-//          applied at the start of its next frame
+//   main thread --CommandQueue (pose, capture, reset, freeze, auto-align, quit)--> tracker
+//          thread, applied at the start of its next frame
 //
 // The main thread owns the window, the initialisation editor and the HUD; it
 // reads snapshots and never waits for the tracker. The tracker thread owns the
-// Tracker (inside LiveSession) and never draws.
+// tracker and the hand detector (inside LiveSession) and never draws; the
+// editor adopts a pose the detector found only from the session's answer slot
+// (LiveSession::alignAnswer: a frozen file source publishes no snapshot).
 //
 // Shutdown order: q, Esc, closing the window or SIGINT -> kQuit (wakes a held
 // file source; the rest of the ring passes through untracked) -> pipeline
@@ -22,6 +24,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #define GLFW_INCLUDE_NONE
@@ -185,8 +188,8 @@ class RateMeter {
 
 // The help, two short lines so that a 640-pixel window holds it.
 const std::vector<const char*> kInitHelp = {
-    "drag palm: move | scroll, +/-: distance | right-drag: rotate (shift: roll)",
-    "drag finger: bend | space: track | p: freeze | r: reset | s: save | q: quit"};
+    "drag palm: move | drag finger: bend | scroll, +/-: distance | a: auto-align",
+    "right-drag: rotate (shift: roll) | space: track | p: freeze | r: reset | s: save | q: quit"};
 const std::vector<const char*> kTrackHelp = {
     "p: pause | r: re-initialise | s: save screenshot, templates and state | q: quit"};
 
@@ -218,6 +221,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.record_dir = o.record;
   sc.tracker = std::move(tracker_cfg);
   sc.configure = std::move(configure);
+  sc.detector = o.detector;
+  sc.detector_models = o.detector_models;
   if (!o.save_dir.empty()) std::filesystem::create_directories(o.save_dir);
   {
     // A recording mixed with an older one's frames would replay wrongly.
@@ -279,7 +284,9 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
-  const std::shared_ptr<const HandModel> model = snap->result.model;
+  // The model may change once before tracking: an auto-alignment mirrors it
+  // to the hand the detector saw (the editor is then made anew for it).
+  std::shared_ptr<const HandModel> model = snap->result.model;
   const Camera camera = snap->result.camera;
   std::vector<std::string> notices = session.notices();
   for (const auto& n : notices) std::cerr << "digiteyes: " << n << "\n";
@@ -300,7 +307,13 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   ui::View& view = *view_owner;
   TestReport report(o.test_mode);
 
-  ui::InitEditor editor(*model, camera, snap->result.state);
+  std::optional<ui::InitEditor> editor_slot;
+  editor_slot.emplace(*model, camera, snap->result.state);
+  ui::InitEditor* editor = &*editor_slot;
+  std::shared_ptr<const AlignAnswer> align;  // the last auto-alignment's answer seen
+  uint64_t aligns_seen = 0, align_requests = 0;
+  bool pose_sent_while_aligning = false;
+  int reacquisitions_seen = 0;
   enum class UiPhase { kInit, kCapturing, kTrack };
   UiPhase phase = UiPhase::kInit;
   bool paused = false;      // tracking: the view holds `held`
@@ -321,9 +334,12 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   bool pose_dirty = false;
   int quit_code = 0;
 
+  // An `a` whose answer has not come yet.
+  auto aligning = [&] { return align_requests > (align ? align->commands : 0); };
   auto sendPose = [&] {
-    session.commands().push({LiveCommand::Type::kSetPose, editor.state()});
+    session.commands().push({LiveCommand::Type::kSetPose, editor->state()});
     pose_dirty = false;
+    if (aligning()) pose_sent_while_aligning = true;
   };
   auto setFlash = [&](const std::string& text) {
     flash = text;
@@ -345,6 +361,37 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       phase = UiPhase::kTrack;
       dirty = true;
     }
+    if (auto ans = session.alignAnswer(); ans && ans != align) {
+      align = ans;
+      dirty = true;
+      if (report.on())
+        report.line(std::string("{\"event\":\"auto_align\",\"ok\":") +
+                    (align->ok ? "true" : "false") + ",\"frame\":" + std::to_string(align->frame) +
+                    ",\"message\":\"" + jsonEscape(align->message) + "\"}");
+      if (align->model != model) {
+        // Mirrored to the detected hand (before the first capture only).
+        model = align->model;
+        editor_slot.emplace(*model, camera, align->pose);
+        editor = &*editor_slot;
+      }
+      if (align->aligns != aligns_seen) {
+        aligns_seen = align->aligns;
+        if (phase == UiPhase::kInit) {
+          // The detector's pose becomes the editor's (and what r goes back to);
+          // dragging corrects it from there.
+          editor->setState(align->pose);
+          editor->setStart(align->pose);
+          // A pose sent while the detector ran landed after its answer: send this one.
+          if (pose_sent_while_aligning) sendPose();
+        }
+      }
+      pose_sent_while_aligning = false;
+    }
+    if (res.reacquisitions != reacquisitions_seen) {
+      reacquisitions_seen = res.reacquisitions;
+      setFlash("lost, and re-acquired from the hand detector (" +
+               std::to_string(res.reacquisitions) + " so far)");
+    }
     bool quit = false;
     for (const auto& e : events) {
       dirty = true;
@@ -355,7 +402,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
           break;
         case ui::InputEvent::Type::kMouseDown:
           if (phase == UiPhase::kInit) {
-            ui::Pick p = editor.press(e.button, px, (e.mods & GLFW_MOD_SHIFT) != 0);
+            ui::Pick p = editor->press(e.button, px, (e.mods & GLFW_MOD_SHIFT) != 0);
             if (report.on())
               report.line("{\"event\":\"press\",\"kind\":\"" +
                           std::string(ui::dragKindName(p.kind)) + "\",\"what\":\"" + p.what +
@@ -363,12 +410,12 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
           }
           break;
         case ui::InputEvent::Type::kMouseMove:
-          if (phase == UiPhase::kInit && editor.move(px)) pose_dirty = true;
+          if (phase == UiPhase::kInit && editor->move(px)) pose_dirty = true;
           break;
         case ui::InputEvent::Type::kMouseUp:
-          if (phase == UiPhase::kInit && editor.dragging()) {
-            editor.move(px);
-            editor.release();
+          if (phase == UiPhase::kInit && editor->dragging()) {
+            editor->move(px);
+            editor->release();
             sendPose();
             if (report.on())
               report.line("{\"event\":\"release\",\"image\":[" + num(px.x()) + "," + num(px.y()) +
@@ -376,7 +423,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
           }
           break;
         case ui::InputEvent::Type::kScroll:
-          if (phase == UiPhase::kInit && editor.scroll(e.scroll)) pose_dirty = true;
+          if (phase == UiPhase::kInit && editor->scroll(e.scroll)) pose_dirty = true;
           break;
         case ui::InputEvent::Type::kKey:
           switch (e.key) {
@@ -389,7 +436,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
             case GLFW_KEY_MINUS:
             case GLFW_KEY_KP_SUBTRACT:
               if (phase == UiPhase::kInit &&
-                  editor.scroll(e.key == GLFW_KEY_EQUAL || e.key == GLFW_KEY_KP_ADD ? 1 : -1))
+                  editor->scroll(e.key == GLFW_KEY_EQUAL || e.key == GLFW_KEY_KP_ADD ? 1 : -1))
                 pose_dirty = true;
               break;
             case GLFW_KEY_SPACE:
@@ -398,9 +445,14 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
                 setFlash("end of stream: no frames left to track");
                 break;
               }
-              editor.release();
+              if (aligning()) {
+                // Its pose (or model) would land after the capture.
+                setFlash("auto-align still running: press space when it is done");
+                break;
+              }
+              editor->release();
               captures_wanted = res.captures + 1;
-              session.commands().push({LiveCommand::Type::kCapture, editor.state()});
+              session.commands().push({LiveCommand::Type::kCapture, editor->state()});
               phase = UiPhase::kCapturing;
               paused = false;
               break;
@@ -418,13 +470,13 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
               break;
             case GLFW_KEY_R:
               if (phase == UiPhase::kInit) {
-                editor.reset();
+                editor->reset();
                 sendPose();
               } else {
                 // Back to initialisation from the pose last shown.
                 HandState s = snap->result.state;
-                editor.setState(s);
-                editor.setStart(s);
+                editor->setState(s);
+                editor->setStart(s);
                 session.commands().push({LiveCommand::Type::kReset, s});
                 phase = UiPhase::kInit;
                 paused = false;
@@ -433,6 +485,14 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
               break;
             case GLFW_KEY_S:
               save_next = true;
+              break;
+            case GLFW_KEY_A:
+              // The tracker thread detects and fits; the answer comes in alignAnswer().
+              if (phase == UiPhase::kInit) {
+                editor->release();
+                ++align_requests;
+                session.commands().push({LiveCommand::Type::kAutoAlign, {}});
+              }
               break;
             default:
               break;
@@ -470,10 +530,10 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       scene.frame.image = init_frame ? res.shown : snap->frame.image;
       shown_index = init_frame ? res.shown_index : snap->frame.index;
       scene.frame_brightness = res.frozen ? 0.85f : 1.0f;
-      scene.state = editor.state();
+      scene.state = editor->state();
       const Eigen::Vector2d cur = map.windowToImage(view.cursor());
       if (phase == UiPhase::kInit) {
-        const ui::Pick hover = editor.dragging() ? editor.drag() : editor.pickAt(cur);
+        const ui::Pick hover = editor->dragging() ? editor->drag() : editor->pickAt(cur);
         scene.highlight_link = hover.kind == ui::DragKind::kBendFinger ? hover.link : -1;
         scene.highlight_keypoint = hover.keypoint;
       }
@@ -534,6 +594,10 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
                     static_cast<unsigned long long>(snap->drops));
       hud.top.push_back({buf, white});
     }
+    if (phase == UiPhase::kInit && aligning())
+      hud.top.push_back({"auto-align: running the hand detector...", yellow});
+    else if (phase == UiPhase::kInit && align)
+      hud.top.push_back({align->message, align->ok ? green : yellow});
     if (now < flash_until) hud.top.push_back({flash, yellow});
     for (const auto& n : notices) hud.top.push_back({n, yellow});
     const cv::Vec4f help_rgba(0.8f, 0.8f, 0.8f, 1);

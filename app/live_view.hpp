@@ -20,6 +20,8 @@ struct LiveViewOptions {
   double fov = 60;
   bool test_mode = false;
   bool exit_at_end = false;
+  bool detector = true;  // --detector on: auto-alignment (a, and at the start) and re-acquisition
+  std::string detector_models;  // --detector-models ("" = the shipped networks)
   std::vector<int> window_pos;
 };
 

@@ -17,17 +17,19 @@ digiteyes_warnings(test_renderer_gl)
 gtest_discover_tests(test_renderer_gl DISCOVERY_TIMEOUT 60
   PROPERTIES TIMEOUT 180 SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
 
-# `digiteyes live` under Xvfb, driven with xdotool: one session, one ctest
-# test per check (tests/ui/live_ui_driver.cpp lists them).
+# `digiteyes live` under Xvfb, driven with xdotool: one driver run (seed-curl
+# by hand, then stop-gesture with the hand detector), one ctest test per
+# check (tests/ui/live_ui_driver.cpp lists them).
 add_executable(live_ui_driver live_ui_driver.cpp)
 target_link_libraries(live_ui_driver PRIVATE digiteyes_core nlohmann_json::nlohmann_json opencv_imgcodecs)
 digiteyes_warnings(live_ui_driver)
 set(_ui_dir "${CMAKE_BINARY_DIR}/ui-test")
 add_test(NAME ui_live_session
   COMMAND live_ui_driver $<TARGET_FILE:digiteyes> ${DIGITEYES_DATA_DIR} ${_ui_dir}/work ${_ui_dir}/results)
-set_tests_properties(ui_live_session PROPERTIES FIXTURES_SETUP ui_live TIMEOUT 400 RUN_SERIAL TRUE)
+set_tests_properties(ui_live_session PROPERTIES FIXTURES_SETUP ui_live TIMEOUT 600 RUN_SERIAL TRUE)
 foreach(check ui_gl_context ui_fingertip_drag ui_reset_pose ui_palm_drag ui_screenshot_init
-    ui_screenshot_track ui_save_files ui_no_gl_errors ui_record_replay ui_accuracy_vs_track ui_accuracy_bars)
+    ui_screenshot_track ui_save_files ui_no_gl_errors ui_record_replay ui_accuracy_vs_track ui_accuracy_bars
+    ui_auto_align_start ui_auto_align_key ui_auto_align_track ui_detector_off)
   add_test(NAME ${check} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/ui_check_result.sh ${_ui_dir}/results/${check}.result)
   set_tests_properties(${check} PROPERTIES FIXTURES_REQUIRED ui_live SKIP_RETURN_CODE 77 TIMEOUT 30)
 endforeach()

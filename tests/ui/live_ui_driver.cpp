@@ -7,6 +7,11 @@
 //   pixels elsewhere, the tint inside the palm; space -> tracking, compared
 //   with the ground truth and with `digiteyes track`; s -> the saved files; q
 //   -> a clean exit without GL errors; --record -> `track` replays it exactly.
+// A second launch, on stop-gesture without --init, checks the hand detector
+// in the view: the auto-alignment at the start and on `a` after a bad drag
+// (against the truth, and drawn), tracking from the detector's pose equal to
+// `digiteyes track --init detect` (re-acquisition included); a third, with
+// --detector off, that nothing is aligned and `a` says the detector is off.
 //
 // One session runs every check (one launch, one sequence) and writes one
 // result file per check into the results folder: "PASS|FAIL|SKIP" on the
@@ -22,6 +27,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -57,9 +63,10 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 const std::vector<std::string> kChecks = {
-    "ui_gl_context",      "ui_fingertip_drag",    "ui_reset_pose",   "ui_palm_drag",
-    "ui_screenshot_init", "ui_screenshot_track",  "ui_save_files",   "ui_no_gl_errors",
-    "ui_record_replay",   "ui_accuracy_vs_track", "ui_accuracy_bars"};
+    "ui_gl_context",      "ui_fingertip_drag",    "ui_reset_pose",    "ui_palm_drag",
+    "ui_screenshot_init", "ui_screenshot_track",  "ui_save_files",    "ui_no_gl_errors",
+    "ui_record_replay",   "ui_accuracy_vs_track", "ui_accuracy_bars", "ui_auto_align_start",
+    "ui_auto_align_key",  "ui_auto_align_track",  "ui_detector_off"};
 
 std::string g_results;
 std::map<std::string, bool> g_written;
@@ -496,6 +503,10 @@ std::vector<digiteyes::FrameRecord> trackLines(const std::string& path) {
   return out;
 }
 
+int seedCurlSession(const std::string& bin, const std::string& data, const std::string& work);
+void detectorSession(const std::string& bin, const std::string& work);
+void detectorOffSession(const std::string& bin, const std::string& data, const std::string& work);
+
 int runSession(const std::string& bin, const std::string& data, const std::string& work) {
   for (const char* tool : {"Xvfb", "xdotool", "import"})
     if (!have(tool)) {
@@ -539,6 +550,14 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
   unsetenv("WAYLAND_DISPLAY");
   std::cerr << "Xvfb on " << display << "\n";
 
+  seedCurlSession(bin, data, work);
+  detectorSession(bin, work);
+  detectorOffSession(bin, data, work);
+  return 0;
+}
+
+// The first launch: seed-curl from a pose beside the truth, the two-finger model.
+int seedCurlSession(const std::string& bin, const std::string& data, const std::string& work) {
   // ---- the sequence: seed-curl with its truth ----
   const std::string seq = work + "/seed-curl";
   if (sh("'" + bin + "' synth --scenario seed-curl --out '" + seq + "' > '" + work +
@@ -860,6 +879,293 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
     result("ui_accuracy_bars", ok ? "PASS" : "FAIL", d.str());
   }
   return 0;
+}
+
+// The drawn keypoints (a "drawn" event) against a frame's truth: the median
+// distance over the keypoints both have.
+double medianToTruth(const json& drawn, const digiteyes::FrameRecord& truth) {
+  std::vector<double> e;
+  for (const auto& [name, p] : truth.keypoints2d) {
+    if (!drawn["keypoints"].contains(name)) continue;
+    const auto& k = drawn["keypoints"][name];
+    e.push_back((Eigen::Vector2d(k[0].get<double>(), k[1].get<double>()) - p).norm());
+  }
+  if (e.empty()) return 1e9;
+  std::sort(e.begin(), e.end());
+  return e[e.size() / 2];
+}
+
+// The largest distance between the keypoints of two "drawn" events.
+double largestKeypointChange(const json& a, const json& b) {
+  double worst = 0;
+  for (auto it = a["keypoints"].begin(); it != a["keypoints"].end(); ++it) {
+    if (!b["keypoints"].contains(it.key())) return 1e9;
+    const auto& q = b["keypoints"][it.key()];
+    worst = std::max(worst, std::hypot((*it)[0].get<double>() - q[0].get<double>(),
+                                       (*it)[1].get<double>() - q[1].get<double>()));
+  }
+  return worst;
+}
+
+// The last "phase": "init" line of --out whose events hold `event` (the
+// record reader does not keep events: they are read here).
+std::optional<digiteyes::FrameRecord> initLineWith(const std::string& path,
+                                                   const std::string& event) {
+  std::optional<digiteyes::FrameRecord> found;
+  std::ifstream f(path);
+  std::string l;
+  for (int n = 1; std::getline(f, l); ++n) {
+    json j = json::parse(l, nullptr, false);
+    if (j.is_discarded() || j.value("phase", "") != "init" || !j.contains("events")) continue;
+    for (const auto& e : j["events"])
+      if (e == event) found = digiteyes::parseJsonLine(l, path + ":" + std::to_string(n));
+  }
+  return found;
+}
+
+// The largest distance between a --out line's keypoints and a "drawn" event's.
+double lineVsDrawn(const digiteyes::FrameRecord& line, const json& drawn) {
+  double worst = 0;
+  for (const auto& [name, p] : line.keypoints2d) {
+    if (!drawn["keypoints"].contains(name)) return 1e9;
+    const auto& k = drawn["keypoints"][name];
+    worst = std::max(worst, (Eigen::Vector2d(k[0].get<double>(), k[1].get<double>()) - p).norm());
+  }
+  return worst;
+}
+
+// The second and third launches: the hand detector in the view, on
+// stop-gesture (a flat hand that turns edge-on), where the detector's fit to
+// frame 0 is about 8 px from the truth (docs/detection.md). (On seed-curl the
+// detector finds no hand in frame 0: the renderer's two-finger hand is no hand
+// to the palm network.)
+void detectorSession(const std::string& bin, const std::string& work) {
+  const std::vector<std::string> mine = {"ui_auto_align_start", "ui_auto_align_key",
+                                         "ui_auto_align_track"};
+  std::map<std::string, bool> done;
+  auto report = [&](const std::string& check, bool ok, const std::string& detail) {
+    result(check, ok ? "PASS" : "FAIL", detail);
+    done[check] = true;
+  };
+  auto failRest = [&](const std::string& why) {
+    for (const auto& c : mine)
+      if (!done[c]) report(c, false, why);
+  };
+  const std::string seq = work + "/stop-gesture";
+  if (sh("'" + bin + "' synth --scenario stop-gesture --out '" + seq + "' > '" + work +
+         "/synth-stop.log' 2>&1") != 0) {
+    failRest("digiteyes synth --scenario stop-gesture failed (see " + work + "/synth-stop.log)");
+    return;
+  }
+  const auto truth = digiteyes::readJsonLines(seq + "/truth.jsonl");
+  const cv::Mat frame0 = cv::imread(seq + "/000000.png", cv::IMREAD_COLOR);
+  const double kBarPx = 10;  // median 2D keypoint distance to the truth after an auto-alignment
+
+  // ---- launch live without --init: the detector aligns the first frame by itself ----
+  const std::string out = work + "/detector-live.jsonl";
+  Live live;
+  live.child = Child::spawn(
+      {bin, "live", "--source", seq, "--out", out, "--test-mode", "--window-pos", "0", "0"},
+      work + "/detector-live.stderr");
+  struct KillLive {
+    Child* c;
+    ~KillLive() { c->kill(); }
+  } kill_live{&live.child};
+  if (!live.event("ready", 60)) {
+    failRest("live printed no ready event (see " + work + "/detector-live.stderr)");
+    return;
+  }
+  live.ready = live.events.back();
+  if (!live.event("drawn", 60)) {
+    failRest("live drew nothing");
+    return;
+  }
+  live.settle();
+  // The start's alignment is told before the first frame is drawn.
+  bool start_event = false;
+  json start_align = json::object();
+  for (const auto& e : live.events)
+    if (e["event"] == "auto_align" && !start_event) start_event = true, start_align = e;
+  const json start_drawn = live.last_drawn;
+  {
+    const bool ok_event =
+        start_event && start_align.value("ok", false) && start_align.value("frame", -1) == 0;
+    const double med = medianToTruth(start_drawn, truth[0]);
+    auto line = initLineWith(out, "auto-align-start");
+    const double vs_out = line ? lineVsDrawn(*line, start_drawn) : 1e9;
+    const bool ok =
+        ok_event && start_drawn.value("phase", "") == "init" && med < kBarPx && vs_out < 0.01;
+    report("ui_auto_align_start", ok,
+           "event: " + (start_event ? start_align.dump() : std::string("none")) +
+               fmt("; drawn pose vs the truth of frame 0: median %.2f px (bar %.0f px); ", med,
+                   kBarPx) +
+               (line ? fmt("the --out auto-align-start line within %.4f px of the drawn keypoints "
+                           "(bar 0.01)",
+                           vs_out)
+                     : std::string("no auto-align-start line in --out")));
+  }
+
+  // ---- a bad palm drag, then a: back on the hand ----
+  {
+    const Eigen::Vector2d w = live.keypoint("wrist"), m = live.keypoint("middle_finger_mcp");
+    const Eigen::Vector2d grab = 0.5 * (w + m);  // the palm's middle
+    const Eigen::Vector2i a = screenPx(live.toWindow(grab)),
+                          b = screenPx(live.toWindow(grab + Eigen::Vector2d(150, 60)));
+    drag(a, b);
+    const bool released = live.event("release", 10);
+    live.settle();
+    std::string press_kind;
+    for (const auto& e : live.events)
+      if (e["event"] == "press") press_kind = e.value("kind", "");
+    const json bad_drawn = live.last_drawn;
+    const double bad = medianToTruth(bad_drawn, truth[0]);
+    key("a");
+    const bool got = live.until([](const json& e) { return e["event"] == "auto_align"; }, 30);
+    const json ev = got ? live.events.back() : json::object();
+    live.settle();
+    const json after = live.last_drawn;
+    const double med = medianToTruth(after, truth[0]);
+    const double vs_start = largestKeypointChange(after, start_drawn);
+    auto line = initLineWith(out, "auto-align");
+    const double vs_out = line ? lineVsDrawn(*line, after) : 1e9;
+    // What is drawn is the adopted pose: the screenshot's boundaries in their colours.
+    const std::string shot_path = work + "/shot-auto-align.png";
+    sh("import -window root '" + shot_path + "'");
+    cv::Mat shot = cv::imread(shot_path, cv::IMREAD_COLOR);
+    PixelCheck pc;
+    if (!shot.empty()) pc = checkScreenshot(shot, live, after, frame0, true);
+    const bool pixels_ok = !shot.empty() && pc.boundary_n >= 40 &&
+                           pc.boundary_ok >= 0.85 * pc.boundary_n &&
+                           pc.control_ok <= 0.1 * pc.control_n;
+    const bool ok = released && press_kind == "palm" && bad > 60 && got && ev.value("ok", false) &&
+                    med < kBarPx && vs_start < 0.01 && vs_out < 0.01 && pixels_ok;
+    report("ui_auto_align_key", ok,
+           "grabbed '" + press_kind + "'; after the drag the median distance to the truth is " +
+               fmt("%.1f px (must be > 60); after a: %.2f px (bar %.0f px), ", bad, med, kBarPx) +
+               fmt("%.4f px from the start's alignment (bar 0.01), --out line within %.4f px; ",
+                   vs_start, vs_out) +
+               "event " + (got ? ev.dump() : std::string("none")) + "; screenshot " +
+               (shot.empty() ? std::string("missing") : pc.detail) + " (" + shot_path + ")");
+  }
+
+  // ---- space: track to the end from the detector's pose; q ----
+  key("space");
+  const bool tracking =
+      live.until([](const json& e) { return e["event"] == "phase" && e["phase"] == "track"; }, 30);
+  const bool ended = tracking && live.event("end_of_stream", 300);
+  live.settle(0.8);
+  key("q");
+  const bool exit_event = live.event("exit", 30);
+  const int gl_errors = exit_event ? live.events.back().value("gl_errors", -1) : -1;
+  live.child.wait(30);
+  {
+    std::ostringstream d;
+    bool ok = ended && live.child.exited && live.child.status == 0 && gl_errors == 0;
+    d << "exit status " << live.child.status << ", GL errors " << gl_errors << "; ";
+    std::vector<digiteyes::FrameRecord> live_track;
+    try {
+      live_track = trackLines(out);
+    } catch (const std::exception& e) {
+      d << e.what() << "; ";
+    }
+    // `track` started by the detector on the same frames: the same fit, the
+    // same tracker, the same re-acquisitions.
+    const std::string ref = work + "/detector-track.jsonl";
+    const int st = sh("'" + bin + "' track --source '" + seq + "' --init detect --out '" + ref +
+                      "' --quiet > '" + work + "/detector-track.log' 2>&1");
+    std::vector<digiteyes::FrameRecord> ref_track;
+    if (st == 0) ref_track = trackLines(ref);
+    double worst = 0;
+    int reacquired = 0;
+    const bool same_frames = live_track.size() == truth.size() && ref_track.size() == truth.size();
+    for (size_t i = 0; same_frames && i < live_track.size(); ++i) {
+      if (live_track[i].frame != ref_track[i].frame) worst = 1e9;
+      for (const auto& [name, v] : ref_track[i].state)
+        worst = std::max(worst, std::abs(live_track[i].stateValue(name, 1e9) - v));
+    }
+    {
+      // The record reader keeps no events: count them in the raw lines.
+      std::ifstream f(out);
+      std::string l;
+      while (std::getline(f, l)) {
+        const json j = json::parse(l, nullptr, false);
+        if (j.is_discarded() || !j.contains("events")) continue;
+        for (const auto& e : j["events"])
+          reacquired += e.is_string() && e.get<std::string>().rfind("re-acquired", 0) == 0;
+      }
+    }
+    ok = ok && st == 0 && same_frames && worst < 1e-6;
+    d << "live tracked " << live_track.size() << " frames, track --init detect " << ref_track.size()
+      << " (of " << truth.size() << ")"
+      << (st == 0 ? "" : " (track failed: " + work + "/detector-track.log)")
+      << fmt("; largest state difference %.2e (bar 1e-6); ", worst) << reacquired
+      << " re-acquisitions in live's lines";
+    // Against the truth (reported, not gated: the start is the detector's,
+    // about 8 px from the truth, and the tracker keeps what it starts with).
+    const DofErrors err = compare(live_track, truth, {"index_mcp", "index_pip", "index_dip"});
+    d << "; against the truth: " << err.lost << " lost, index RMS";
+    for (const auto& n : {"index_mcp", "index_pip", "index_dip"})
+      d << " " << n << fmt(" %.3f", err.rms.count(n) ? err.rms.at(n) : -1.0);
+    d << " rad (reported)";
+    report("ui_auto_align_track", ok, d.str());
+  }
+}
+
+// The third launch: --detector off on the same folder (rendered by detectorSession).
+void detectorOffSession(const std::string& bin, const std::string& data, const std::string& work) {
+  const std::string seq = work + "/stop-gesture";
+  if (!fs::exists(seq + "/000000.png")) {
+    result("ui_detector_off", "FAIL", "no stop-gesture sequence in " + seq);
+    return;
+  }
+  // Live's default model, whose default pose --detector off must start from.
+  const digiteyes::HandModel model = digiteyes::loadModel(data + "/models/full-hand.yaml");
+  // ---- --detector off: no alignment at the start, and a says so ----
+  {
+    Live off;
+    off.child = Child::spawn({bin, "live", "--source", seq, "--detector", "off", "--test-mode",
+                              "--window-pos", "0", "0"},
+                             work + "/detector-off.stderr");
+    struct KillOff {
+      Child* c;
+      ~KillOff() { c->kill(); }
+    } kill_off{&off.child};
+    if (!off.event("ready", 60) || !off.event("drawn", 30)) {
+      result("ui_detector_off", "FAIL",
+             "live --detector off drew nothing (see " + work + "/detector-off.stderr)");
+      return;
+    }
+    off.ready = off.events.front();
+    off.settle();
+    bool aligned_at_start = false;
+    for (const auto& e : off.events)
+      aligned_at_start = aligned_at_start || e["event"] == "auto_align";
+    const json before = off.last_drawn;
+    // The model's default pose, as without a detector.
+    double state_diff = 0;
+    for (const auto& [name, v] : digiteyes::stateToNamed(model, digiteyes::HandState::rest(model)))
+      state_diff = std::max(state_diff, std::abs(before["state"].value(name, 1e9) - v));
+    key("a");
+    const bool got = off.until([](const json& e) { return e["event"] == "auto_align"; }, 20);
+    const json ev = got ? off.events.back() : json::object();
+    off.settle();
+    const double moved = largestKeypointChange(off.last_drawn, before);
+    key("q");
+    off.event("exit", 30);
+    off.child.wait(30);
+    const std::string msg = ev.value("message", "");
+    const bool ok = !aligned_at_start && state_diff < 1e-3 && got && !ev.value("ok", true) &&
+                    msg.find("detector is off") != std::string::npos && moved < 1e-6 &&
+                    off.child.exited && off.child.status == 0;
+    result("ui_detector_off", ok ? "PASS" : "FAIL",
+           std::string(aligned_at_start ? "an auto-alignment at the start"
+                                        : "no auto-alignment at the start") +
+               fmt("; start pose within %.1e of the model's default (bar 1e-3); after a: ",
+                   state_diff) +
+               (got ? ev.dump() : std::string("no auto_align event")) +
+               fmt(", keypoints moved %.1e px; exit status ", moved) +
+               std::to_string(off.child.status));
+  }
 }
 
 }  // namespace
