@@ -224,10 +224,11 @@ TEST(Detector, NoHandOnATableOrABlankFrame) {
   EXPECT_FALSE(d.found);
   EXPECT_TRUE(d.from_palm);
   EXPECT_EQ(d.palms, 0);
-  // Gray input is accepted; an empty or float image is not.
+  // Gray input is accepted, a float image is refused, an empty one has no hand.
   det.reset();
   EXPECT_FALSE(det.detect(cv::Mat(240, 320, CV_8UC1, cv::Scalar(0))).found);
   EXPECT_THROW(det.detect(cv::Mat(10, 10, CV_32FC1)), InputError);
+  EXPECT_FALSE(det.detect(cv::Mat()).found);
 }
 
 TEST(Detector, UnusableDetectionsAreRefused) {

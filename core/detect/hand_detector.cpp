@@ -154,6 +154,7 @@ HandDetection HandDetector::landmarks(const cv::Mat& image, const HandRect& rect
 HandDetection HandDetector::detect(const cv::Mat& image) {
   const auto t0 = std::chrono::steady_clock::now();
   HandDetection best;
+  if (image.empty()) return best;  // nothing to see: no hand
   double landmark_ms = 0;
   if (cfg_.track && next_) {
     const auto t1 = std::chrono::steady_clock::now();
