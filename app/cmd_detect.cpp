@@ -200,6 +200,10 @@ int runDetect(const DetectOpts& o) {
   const std::string data_dir = dataPath("");
   const auto synth = synthSequenceFor(o.source, so, data_dir);
   std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
+  // Outputs never destroy inputs (the source, the camera and model files).
+  const std::vector<std::string> inputs = {o.source, o.camera, o.model, o.models};
+  refuseOverwritingInputs("--out", o.out, inputs);
+  refuseOverwritingInputs("--overlay-dir", o.overlay_dir, inputs);
   DetectSession session(o);
   session.prepare(synth.get());
 

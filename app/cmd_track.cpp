@@ -493,6 +493,13 @@ int runTrack(const TrackOpts& o) {
     source = std::make_unique<LoopingSource>(std::move(source),
                                              [uri = o.source, so, data_dir] { return openAppSource(uri, so, data_dir); });
 
+  // Outputs never destroy inputs (the source folder or file, the files the run reads).
+  const std::vector<std::string> inputs = {o.source, o.camera, o.model, o.init, o.templates_in,
+                                           o.tracking.detector_models};
+  for (const auto& [opt, path] : {std::pair<const char*, const std::string&>{"--out", o.out},
+                                  {"--overlay-dir", o.overlay_dir},
+                                  {"--templates-out", o.templates_out}})
+    refuseOverwritingInputs(opt, path, inputs);
   TrackSession session(o, live);
   session.prepare(synth.get());
 

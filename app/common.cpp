@@ -13,6 +13,33 @@ std::string dataPath(const std::string& relative) {
   return (base / relative).string();
 }
 
+void refuseOverwritingInputs(const std::string& option, const std::string& output,
+                             const std::vector<std::string>& inputs) {
+  if (output.empty()) return;
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path out = fs::weakly_canonical(fs::absolute(output, ec), ec);
+  if (ec) return;
+  auto inside = [](const fs::path& child, const fs::path& parent) {
+    auto c = child.begin(), p = parent.begin();
+    for (; p != parent.end(); ++p, ++c)
+      if (c == child.end() || *c != *p) return false;
+    return true;
+  };
+  for (const auto& in : inputs) {
+    if (in.empty()) continue;
+    std::error_code e2;
+    if (!fs::exists(in, e2)) continue;  // a URI or nothing: not a file that could be overwritten
+    const fs::path ip = fs::weakly_canonical(fs::absolute(in, e2), e2);
+    if (e2) continue;
+    const bool in_dir = fs::is_directory(ip, e2);
+    if (out == ip || (in_dir && inside(out, ip)) || (!in_dir && inside(ip, out)))
+      throw InputError(option + " " + output + ": would overwrite the input " + in +
+                       (in_dir ? " (an output may not be the source folder or inside it)" : "") +
+                       "; choose another path");
+  }
+}
+
 detect::DetectorConfig detectorConfig(const std::string& folder) {
   return folder.empty() ? detect::defaultDetectorConfig(dataPath("")) : detect::detectorConfigIn(folder);
 }

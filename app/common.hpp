@@ -4,6 +4,7 @@
 
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "core/camera.hpp"
 #include "core/detect/hand_detector.hpp"
@@ -18,6 +19,12 @@ HandModel loadModelForHand(const std::string& path, const std::string& hand);
 // The hand detector's settings with the model files in `folder`
 // (--detector-models), or the shipped ones when it is "".
 detect::DetectorConfig detectorConfig(const std::string& folder);
+// Outputs never destroy inputs: throws InputError when `output` (a file or a
+// folder, named by `option`) is one of `inputs`, lies inside an input folder,
+// or (a folder) contains an input file. Paths compared after resolving
+// symlinks and `..`; inputs that are URIs (v4l2:, synth:) are ignored.
+void refuseOverwritingInputs(const std::string& option, const std::string& output,
+                             const std::vector<std::string>& inputs);
 // From --camera, or from --fov and an image size when no file is given.
 Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height);
 

@@ -142,4 +142,28 @@ TEST(DetectCli, DetectorOffIsThePureMethod) {
   }
 }
 
+// Outputs never destroy inputs (issue 18 item 2, for detect and track): an
+// overlay folder or an output file in the source folder, or equal to a file
+// the run reads, is refused before anything is written.
+TEST(DetectCli, OutputsNeverOverwriteInputs) {
+  const std::string s = synthFolder("full-hand", 12);
+  const auto before = std::filesystem::last_write_time(s + "/000000.png");
+  const auto truth_size = std::filesystem::file_size(s + "/truth.jsonl");
+  expectError(bin() + " detect --source " + s + " --overlay-dir " + s, {"--overlay-dir", "would overwrite", s});
+  expectError(bin() + " detect --source " + s + " --overlay-dir " + s + "/sub", {"--overlay-dir", "would overwrite"});
+  expectError(bin() + " track --source " + s + " --overlay-dir " + s + "/.", {"--overlay-dir", "would overwrite"});
+  expectError(bin() + " track --source " + s + " --out " + s + "/truth.jsonl", {"--out", "would overwrite"});
+  expectError(bin() + " track --source " + s + " --out " + data("camera-640x480.yaml") + " --camera " +
+                  data("camera-640x480.yaml"),
+              {"--out", "would overwrite"});
+  expectError(bin() + " detect --source " + data("images/table.jpg") + " --out " + data("images/table.jpg"),
+              {"--out", "would overwrite"});
+  // A folder holding an input file is refused too.
+  expectError(bin() + " detect --source " + data("images/table.jpg") + " --overlay-dir " + data("images"),
+              {"--overlay-dir", "would overwrite"});
+  EXPECT_EQ(std::filesystem::last_write_time(s + "/000000.png"), before);
+  EXPECT_EQ(std::filesystem::file_size(s + "/truth.jsonl"), truth_size);
+  EXPECT_FALSE(std::filesystem::exists(s + "/sub"));
+}
+
 }  // namespace
