@@ -64,15 +64,4 @@ Eigen::VectorXd keypointCurvatureDiagonal(const HandModel& model, const Camera& 
   return H.diagonal();
 }
 
-double keypointCurvatureScale(const HandModel& model, const Camera& cam, const HandState& s,
-                              const std::vector<KeypointObservation>& obs, const Eigen::VectorXd& diag_image) {
-  const int n = static_cast<int>(diag_image.size());
-  const Eigen::VectorXd d = keypointCurvatureDiagonal(model, cam, s, obs, n);
-  double sum = 0;
-  int c = 0;
-  for (int k = 0; k < n; ++k)
-    if (diag_image[k] > 0 && d[k] > 0) sum += d[k], ++c;
-  return c ? sum / c : 0;
-}
-
 }  // namespace digiteyes

@@ -37,10 +37,6 @@ double addKeypointTerm(const HandModel& model, const Camera& cam, const HandStat
                        const std::vector<KeypointObservation>& obs, double delta_px, double scale,
                        Eigen::MatrixXd& H, Eigen::VectorXd& b);
 
-// The mean diagonal of J^T J over the DOFs with image curvature (diag_image > 0):
-// the keypoint term's own scale, to weigh it against the SSD's.
-double keypointCurvatureScale(const HandModel& model, const Camera& cam, const HandState& s,
-                              const std::vector<KeypointObservation>& obs, const Eigen::VectorXd& diag_image);
 // The diagonal of the keypoint term's plain curvature J^T J (unit weights, no
 // Huber, no tolerance).
 Eigen::VectorXd keypointCurvatureDiagonal(const HandModel& model, const Camera& cam, const HandState& s,

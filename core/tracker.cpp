@@ -375,7 +375,6 @@ void Tracker::setProposal(const HandState& p) {
 
 void Tracker::setEvidence(const KeypointEvidence& e) {
   obs0_.clear();
-  obs_keypoint_.clear();
   const auto& conv = keypointConvention();
   const auto names = model_.keypointNames();
   for (size_t i = 0; i < conv.size() && i < e.px.size(); ++i) {
@@ -396,7 +395,6 @@ void Tracker::setEvidence(const KeypointEvidence& e) {
     if (cfg_.hidden_keypoint_factor != 1.0 && k < static_cast<int>(last_kp_visible_.size()) && !last_kp_visible_[k])
       o.weight *= cfg_.hidden_keypoint_factor;
     obs0_.push_back(o);
-    obs_keypoint_.push_back(k);
   }
 }
 
@@ -843,7 +841,6 @@ TrackOutput Tracker::track(const cv::Mat& image) {
       out.evidence_px = d[d.size() / 2];
     }
     obs0_.clear();  // one frame's evidence
-    obs_keypoint_.clear();
   }
   out.timings.total_ms = msSince(t_start);
   return out;

@@ -268,7 +268,6 @@ class Tracker {
   std::vector<KeypointObservation> obs0_;
   std::vector<HandState> hypotheses_;    // this frame's proposed states
   std::optional<HandState> proposal_;    // this frame's proposed whole state
-  std::vector<int> obs_keypoint_;        // per observation: its keypointNames index
   std::vector<bool> last_kp_visible_;    // keypointNames order, the last frame's
   double kp_scale0_ = 0;                 // level 0's keypoint weight, this frame
   std::vector<KeypointObservation> levelObs(int level) const;

@@ -81,15 +81,6 @@ void GuidedTracker::startWithTemplates(TemplateSet templates, const HandState& s
   side_fixed_ = true;
 }
 
-GuidedTracker::Fit GuidedTracker::detectAndFit(const cv::Mat& image, const HandState* near) {
-  if (!detector_) {
-    Fit f;
-    f.why = "no detector";
-    return f;
-  }
-  return fitTo(detector_->detect(image), image.cols, image.rows, near);
-}
-
 KeypointEvidence GuidedTracker::evidenceOf(const HandDetection& d) {
   KeypointEvidence e;
   for (size_t i = 0; i < e.px.size(); ++i) {

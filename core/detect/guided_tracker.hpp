@@ -88,14 +88,13 @@ class GuidedTracker {
   // The crop the detector should try for the next frame (the tracker's projected keypoints).
   std::optional<HandRect> nextRegion() const;
 
-  // The detector's view of `image` as it would be used to (re)start: the
+  // A detection and what it gives to (re)start from: the
   // detection, and the state fitted to it when usable (nullopt otherwise).
   struct Fit {
     HandDetection detection;
     std::string why;  // "" when usable
     std::optional<IkResult> ik;
   };
-  Fit detectAndFit(const cv::Mat& image, const HandState* near = nullptr);
   Fit fitTo(const HandDetection& d, int width, int height, const HandState* near = nullptr,
             const IkOptions* opt = nullptr);
   // The evidence of a usable detection (weight: the presence).
