@@ -15,6 +15,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 
 namespace digiteyes::app {
 
@@ -462,12 +463,11 @@ void checkCalibrationOutPath(const std::string& path, const std::string& option)
 
 void writeCalibrationYaml(const std::string& path, const CalibrationResult& r,
                           const BoardGeometry& board) {
-  fs::path out(path);
-  fs::path dir = out.parent_path().empty() ? fs::path(".") : out.parent_path();
-  // Same folder (rename stays atomic), hidden, same extension (FileStorage picks
-  // the format from it).
-  fs::path tmp = dir / ("." + out.stem().string() + ".partial-" + std::to_string(::getpid()) +
-                        out.extension().string());
+  // A hidden temporary beside the target with its extension (FileStorage picks
+  // the format from it), renamed over it when read back; a device is written
+  // in place (core/output_file).
+  OutputFile out(path);
+  const fs::path tmp = out.path();
   try {
     saveCamera(r.camera, tmp.string());
     // The extra keys go into the same YAML document (FileStorage's APPEND mode would
@@ -499,10 +499,8 @@ void writeCalibrationYaml(const std::string& path, const CalibrationResult& r,
         static_cast<int>(check["nr_of_frames"]) != static_cast<int>(r.views.size()))
       throw InputError(path + ": calibration file did not read back as written");
     check.release();
-    fs::rename(tmp, out);
+    out.commit();
   } catch (const std::exception& e) {
-    std::error_code ec;
-    fs::remove(tmp, ec);
     if (dynamic_cast<const InputError*>(&e) && std::string(e.what()).rfind(path, 0) == 0) throw;
     throw InputError(path + ": cannot write the calibration file (" + e.what() + ")");
   }

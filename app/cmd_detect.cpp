@@ -26,6 +26,7 @@
 #include "core/detect/draw_detection.hpp"
 #include "core/detect/hand_detector.hpp"
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 #include "core/kinematics.hpp"
 #include "core/record.hpp"
 
@@ -63,15 +64,15 @@ class DetectSession {
     fit_ = !o_.no_fit && (file_camera_ || o_.fov > 0);
     if (fit_) {
       // A synth folder names its model (model.yaml beside the frames).
-      const std::filesystem::path folder_model = std::filesystem::path(o_.source) / "model.yaml";
-      const std::string mp = !o_.model.empty()                                                  ? o_.model
-                             : synth                                                            ? synth->modelPath()
-                             : std::filesystem::is_regular_file(folder_model, ec)               ? folder_model.string()
-                                                                                                : defaultModelPath();
+      const std::string folder_model = folderFile(o_.source, "model.yaml");
+      const std::string mp = !o_.model.empty()        ? o_.model
+                             : synth                  ? synth->modelPath()
+                             : !folder_model.empty()  ? folder_model
+                                                      : defaultModelPath();
       model_ = loadModelForHand(mp, o_.hand);
     }
     if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
-    if (!o_.overlay_dir.empty()) std::filesystem::create_directories(o_.overlay_dir);
+    if (!o_.overlay_dir.empty()) makeOutputFolder(o_.overlay_dir, "--overlay-dir");
   }
 
   DetectStep process(const Frame& frame) {
@@ -176,7 +177,7 @@ class DetectSession {
     detect::drawDetection(ov, shown, status);
     char name[64];
     std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
-    if (!cv::imwrite(o_.overlay_dir + name, ov)) throw InputError(o_.overlay_dir + name + ": cannot write overlay");
+    writeImageFile(o_.overlay_dir + name, ov);
   }
 
   const DetectOpts& o_;
@@ -239,12 +240,14 @@ void addDetectCommand(CLI::App& app, Run& run) {
   c->add_option("--source", o->source, "Image, image folder, video file, or URI (v4l2:/dev/video0, synth:NAME)")
       ->required();
   c->add_option("--camera", o->camera, "OpenCV calibration YAML: also fit the model in 3D (default: the folder's camera.yaml)");
-  c->add_option("--fov", o->fov, "No calibration: horizontal field of view, degrees (also fits the model)");
+  c->add_option("--fov", o->fov, "No calibration: horizontal field of view, degrees (also fits the model)")
+      ->check(fovDegrees());
   c->add_option("--model", o->model, "Hand model YAML for the 3D fit (default: data/models/full-hand.yaml)");
   c->add_option("--hand", o->hand, "left or right for the fit (default: the detector's handedness)");
   c->add_option("--out", o->out, "JSON lines output, one per frame");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the keypoints and the crop");
-  c->add_option("--max-frames", o->max_frames, "Stop after N frames");
+  c->add_option("--max-frames", o->max_frames, "Stop after N frames")
+      ->check(numberIn(1, 1e9, "a number of frames, 1 or more", true));
   c->add_option("--detector-models", o->models,
                  "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
                  "data/models/mediapipe-hands)");

@@ -5,7 +5,9 @@
 #include <iostream>
 
 #include "app/commands.hpp"
+#include "app/common.hpp"
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 #include "core/eval.hpp"
 
 namespace digiteyes::app {
@@ -26,18 +28,13 @@ void addEvalCommand(CLI::App& app, Run& run) {
   c->add_option("--note", o->note, "A note added to the plot titles (e.g. what the track is)");
   c->callback([o, &run] {
     run = [o]() {
+      refuseOverwritingInputs("--json", o->json, {o->truth, o->track});
+      refuseOverwritingInputs("--plots", o->plots, {o->truth, o->track});
+      if (!o->json.empty()) OutputFile check(o->json);  // its folder exists: before the work and the table
       const EvalResult r = evaluateFiles(o->truth, o->track);
       std::cout << formatEvalTable(r);
       if (!o->json.empty()) {
-        const std::string part = o->json + ".part";
-        {
-          std::ofstream f(part, std::ios::binary);
-          f << evalToJson(r);
-          if (!f.flush()) throw InputError(o->json + ": cannot write");
-        }
-        std::error_code ec;
-        std::filesystem::rename(part, o->json, ec);
-        if (ec) throw InputError(o->json + ": cannot write: " + ec.message());
+        writeOutputFile(o->json, evalToJson(r));
         std::cout << "\nwrote " << o->json << "\n";
       }
       if (!o->plots.empty())

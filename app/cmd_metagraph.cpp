@@ -15,6 +15,7 @@
 #include "app/commands.hpp"
 #include "app/common.hpp"
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 #include "core/visibility.hpp"
 
 namespace digiteyes::app {
@@ -62,12 +63,14 @@ void addMetagraphCommand(CLI::App& app, Run& run) {
   c->add_option("--links", o->links, "The two links whose joints are swept, 'A,B'")->required();
   c->add_option("--out", o->out, "Output PNG")->required();
   c->add_option("--camera", o->camera, "OpenCV calibration YAML (else --fov)");
-  c->add_option("--fov", o->fov, "Horizontal field of view when no --camera, degrees");
+  c->add_option("--fov", o->fov, "Horizontal field of view when no --camera, degrees")->check(fovDegrees());
   c->add_option("--bound-deg", o->bound_deg,
                 "Per-frame motion bound of each joint, degrees (report: Delta theta)");
   c->add_option("--grid", o->grid, "Grid points per joint");
   c->callback([o, &run] {
     run = [o]() {
+      refuseOverwritingInputs("--out", o->out, {o->model, o->camera});
+      checkImageOutput(o->out);  // before any work: a known image type, an existing folder
       const HandModel model = loadModel(o->model);
       const Camera cam = cameraFromOptions(o->camera, o->fov, o->width, o->height);
       if (!(o->bound_deg >= 0 && o->bound_deg < 90))
@@ -315,7 +318,7 @@ void addMetagraphCommand(CLI::App& app, Run& run) {
         text(clip(line.str()), {lx + 28, y}, 0.4);
         y += 16;
       }
-      if (!cv::imwrite(o->out, img)) throw InputError(o->out + ": cannot write image");
+      writeImageFile(o->out, img);
       std::cout << "wrote " << o->out << ": " << sigs.size()
                 << " regions of constant occlusion graph over " << J1.name << " x " << J2.name
                 << "\n";

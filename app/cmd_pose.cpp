@@ -8,6 +8,7 @@
 #include "app/common.hpp"
 #include "core/draw.hpp"
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 #include "core/init.hpp"
 #include "core/ik.hpp"
 
@@ -23,7 +24,7 @@ void addPoseCommand(CLI::App& app, Run& run) {
   auto* c = app.add_subcommand("pose", "Draw the model at a state over an image");
   c->add_option("--model", o->model, "Hand model YAML")->default_str("data/models/full-hand.yaml");
   c->add_option("--camera", o->camera, "OpenCV calibration YAML (else --fov)");
-  c->add_option("--fov", o->fov, "Horizontal field of view when no --camera, degrees");
+  c->add_option("--fov", o->fov, "Horizontal field of view when no --camera, degrees")->check(fovDegrees());
   c->add_option("--init", o->init, "Initial pose JSON (state or keypoints); default: the model's rest pose");
   c->add_option("--image", o->image, "Background image")->required();
   c->add_option("--out", o->out, "Output PNG")->required();
@@ -31,6 +32,8 @@ void addPoseCommand(CLI::App& app, Run& run) {
   c->add_flag("--names", o->names, "Write keypoint names");
   c->callback([o, &run] {
     run = [o]() {
+      refuseOverwritingInputs("--out", o->out, {o->image, o->model, o->camera, o->init});
+      checkImageOutput(o->out);  // before any work: a known image type, an existing folder
       HandModel model = loadModelForHand(o->model.empty() ? defaultModelPath() : o->model, o->hand);
       cv::Mat img = cv::imread(o->image, cv::IMREAD_COLOR);
       if (img.empty()) throw InputError(o->image + ": cannot read image");
@@ -41,7 +44,7 @@ void addPoseCommand(CLI::App& app, Run& run) {
       d.keypoint_names = o->names;
       d.thickness = 2;
       drawModel(img, model, cam, s, d);
-      if (!cv::imwrite(o->out, img)) throw InputError(o->out + ": cannot write image");
+      writeImageFile(o->out, img);
       std::cout << "wrote " << o->out << "\n";
       return 0;
     };

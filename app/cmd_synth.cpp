@@ -17,6 +17,7 @@
 #include "app/commands.hpp"
 #include "app/common.hpp"
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 #include "core/record.hpp"
 #include "core/scenarios.hpp"
 
@@ -27,23 +28,16 @@ namespace fs = std::filesystem;
 namespace {
 
 cv::Size parseSize(const std::string& s) {
-  static const std::regex re(R"(^\s*([0-9]{1,5})\s*[xX]\s*([0-9]{1,5})\s*$)");
+  static const std::regex re(R"(^\s*([0-9]+)\s*[xX]\s*([0-9]+)\s*$)");
   std::smatch m;
   if (!std::regex_match(s, m, re))
     throw InputError("--size: expected WIDTHxHEIGHT such as 640x480, got '" + s + "'");
-  return {std::stoi(m[1].str()), std::stoi(m[2].str())};
-}
-
-void writeTextAtomically(const fs::path& path, const std::string& text) {
-  const fs::path part = path.string() + ".part";
-  {
-    std::ofstream o(part, std::ios::binary);
-    o << text;
-    if (!o.flush()) throw InputError(part.string() + ": write failed");
-  }
-  std::error_code ec;
-  fs::rename(part, path, ec);
-  if (ec) throw InputError(path.string() + ": cannot rename from .part: " + ec.message());
+  auto side = [&](const std::string& v) {
+    if (v.size() > 5 || std::stoi(v) < 32 || std::stoi(v) > 8192)
+      throw InputError("--size: " + s + ": width and height from 32 to 8192 px");
+    return std::stoi(v);
+  };
+  return {side(m[1].str()), side(m[2].str())};
 }
 
 std::string scenarioList() {
@@ -60,7 +54,7 @@ void addSynthCommand(CLI::App& app, Run& run) {
     std::string scenario, out, size = "640x480";
     uint64_t seed = 1;
     int frames = 0;
-    bool list = false, maps = false;
+    bool list = false, maps = false, force = false;
   };
   auto o = std::make_shared<Opts>();
   auto* c = app.add_subcommand(
@@ -70,11 +64,14 @@ void addSynthCommand(CLI::App& app, Run& run) {
   c->add_option("--size", o->size, "Image size WIDTHxHEIGHT")->default_str("640x480");
   c->add_option("--seed", o->seed, "Seed of the background texture and sensor noise")
       ->default_str("1");
-  c->add_option("--frames", o->frames, "Render only the first N frames (default: all)");
+  c->add_option("--frames", o->frames, "Render only the first N frames (default: all)")
+      ->check(numberIn(1, 1e6, "a number of frames, 1 or more", true));
   c->add_flag("--maps", o->maps,
               "Also write labels/NNNNNN.png (16-bit: 0 none, k+1 link k) and depth/NNNNNN.png "
               "(16-bit, 0.1 mm)");
   c->add_flag("--list", o->list, "List the scenarios and what each tests");
+  c->add_flag("--force", o->force,
+              "Render into a folder that synth did not write (its NNNNNN.png frames are replaced)");
   c->callback([o, &run] {
     run = [o]() {
       if (o->list) {
@@ -99,6 +96,17 @@ void addSynthCommand(CLI::App& app, Run& run) {
 
       const fs::path dir(o->out);
       std::error_code ec;
+      // Re-rendering replaces the NNNNNN.png frames of the folder: only a
+      // folder synth wrote (its sequence.json or truth.jsonl, or the
+      // truth.jsonl.part of a run cut short), an empty one, or --force.
+      if (fs::is_directory(dir, ec) && !o->force && !fs::exists(dir / "sequence.json", ec) &&
+          !fs::exists(dir / "truth.jsonl", ec) && !fs::exists(dir / "truth.jsonl.part", ec) &&
+          fs::directory_iterator(dir, ec) != fs::directory_iterator())
+        throw InputError("--out " + o->out +
+                         ": the folder has files and is not one `digiteyes synth` wrote (no sequence.json); "
+                         "its NNNNNN.png frames would be replaced: choose a new folder, or pass --force");
+      if (fs::exists(dir, ec) && !fs::is_directory(dir, ec))
+        throw InputError("--out " + o->out + ": is a file, expected a folder");
       fs::create_directories(dir, ec);
       if (!fs::is_directory(dir))
         throw InputError(o->out + ": cannot create the output folder" +
@@ -166,7 +174,7 @@ void addSynthCommand(CLI::App& app, Run& run) {
                              {"scenario_frames", total}, {"fps", seq.fps()},
                              {"model", "model.yaml"},    {"model_source", seq.info().model_file},
                              {"camera", "camera.yaml"},  {"truth", "truth.jsonl"}};
-      writeTextAtomically(dir / "sequence.json", meta.dump(2) + "\n");
+      writeOutputFile((dir / "sequence.json").string(), meta.dump(2) + "\n");
       fs::rename(part, truth, ec);
       if (ec) throw InputError(truth.string() + ": cannot rename from .part: " + ec.message());
       std::cout << "wrote " << n << " frames of " << o->scenario << " (" << size.width << "x"

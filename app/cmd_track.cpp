@@ -36,6 +36,7 @@
 #include "core/detect/guided_tracker.hpp"
 #include "core/draw.hpp"
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 #include "core/ik.hpp"
 #include "core/init.hpp"
 #include "core/record.hpp"
@@ -57,12 +58,6 @@ struct TrackOpts {
 };
 
 // Folder sequences made by `digiteyes synth` carry camera.yaml and truth.jsonl.
-std::string siblingFile(const std::string& source, const std::string& name) {
-  std::filesystem::path p(source);
-  if (std::filesystem::is_directory(p) && std::filesystem::exists(p / name)) return (p / name).string();
-  return "";
-}
-
 void progress(int64_t done, int total, double fps) {
   if (!isatty(STDERR_FILENO)) return;
   const int width = 30;
@@ -142,15 +137,21 @@ class TrackSession {
   // What can be decided before the source streams (the model, the camera
   // file, the initial pose's file): errors come before a device is started.
   void prepare(const SyntheticSequence* synth) {
-    const std::string model_path =
-        !o_.model.empty() ? o_.model : synth ? synth->modelPath() : defaultModelPath();
+    // --model, else the synth: scenario's, else the model.yaml of a synth
+    // folder (the model its truth is in), else the full hand.
+    const std::string folder_model = folderFile(o_.source, "model.yaml");
+    const std::string model_path = !o_.model.empty() ? o_.model
+                                   : synth           ? synth->modelPath()
+                                   : !folder_model.empty() ? folder_model
+                                                           : defaultModelPath();
     model_ = loadModelForHand(model_path, o_.hand);
-    cam_path_ = o_.camera.empty() ? siblingFile(o_.source, "camera.yaml") : o_.camera;
+    cam_path_ = o_.camera.empty() ? folderFile(o_.source, "camera.yaml") : o_.camera;
     if (synth && o_.camera.empty() && !(o_.fov > 0)) synth_camera_ = synth->camera();
     if (cam_path_.empty() && !synth_camera_ && !(o_.fov > 0))
       throw InputError(
           "no camera: pass --camera FILE (OpenCV calibration YAML; `digiteyes calibrate` makes one) or --fov DEG");
     if (!cam_path_.empty() && !(o_.fov > 0)) file_camera_ = loadCamera(cam_path_);
+    if (!o_.templates_out.empty()) OutputFile check(o_.templates_out);  // its folder exists, before any work
     use_detector_ = o_.tracking.detectorOn();
     if (o_.init == "detect" && !use_detector_)
       throw InputError("--init detect starts from the hand detector, but --detector is off");
@@ -173,7 +174,7 @@ class TrackSession {
       init_named_ = std::map<std::string, double>(named.begin(), named.end());
       init_origin_ = o_.source + " frame 0";
     } else {
-      std::string truth = siblingFile(o_.source, "truth.jsonl");
+      std::string truth = folderFile(o_.source, "truth.jsonl");
       if (truth.empty() && use_detector_) {
         init_from_detector_ = true;
       } else {
@@ -191,7 +192,7 @@ class TrackSession {
       throw InputError("--templates-in needs the pose they were captured at: pass --init FILE");
     if (std::filesystem::is_directory(o_.source)) folder_files_ = listImageFolder(o_.source);
     if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
-    if (!o_.overlay_dir.empty()) std::filesystem::create_directories(o_.overlay_dir);
+    if (!o_.overlay_dir.empty()) makeOutputFolder(o_.overlay_dir, "--overlay-dir");
   }
 
   // Tracker thread.
@@ -430,7 +431,7 @@ class TrackSession {
     drawTrackOverlay(ov, model_, cam_, out.state, out.order, out.lost, status_line);
     char name[64];
     std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
-    if (!cv::imwrite(o_.overlay_dir + name, ov)) throw InputError(o_.overlay_dir + name + ": cannot write overlay");
+    writeImageFile(o_.overlay_dir + name, ov);
   }
 
   const TrackOpts& o_;
@@ -563,7 +564,7 @@ void addTrackCommand(CLI::App& app, Run& run) {
   auto* c = app.add_subcommand("track", "Track a hand through a video, image folder or camera, headless");
   c->add_option("--source", o->source, "Image folder, video file, or URI (v4l2:/dev/video0, libcamera:0, synth:NAME)")->required();
   c->add_option("--camera", o->camera, "OpenCV calibration YAML (default: the folder's camera.yaml)");
-  c->add_option("--fov", o->fov, "No calibration: horizontal field of view, degrees");
+  c->add_option("--fov", o->fov, "No calibration: horizontal field of view, degrees")->check(fovDegrees());
   c->add_option("--model", o->model, "Hand model YAML (default: data/models/full-hand.yaml)");
   c->add_option("--hand", o->hand, "left or right (default: as fitted, or as in the model)");
   c->add_option("--init", o->init,
@@ -574,9 +575,11 @@ void addTrackCommand(CLI::App& app, Run& run) {
               "finger anchors in the palm)");
   c->add_option("--out", o->out, "JSON lines output, one per frame (with latency_ms: capture -> result)");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the segmentation, templates and skeleton");
-  c->add_option("--max-frames", o->max_frames, "Stop after N frames");
+  c->add_option("--max-frames", o->max_frames, "Stop after N frames")
+      ->check(numberIn(1, 1e9, "a number of frames, 1 or more", true));
   c->add_option("--size", o->size, "Cameras and synth:: capture size WIDTHxHEIGHT (default: 640x480 when offered)");
-  c->add_option("--fps", o->fps, "Cameras: requested frame rate; synth:: its rate; folders: timestamps (default 30)");
+  c->add_option("--fps", o->fps, "Cameras: requested frame rate; synth:: its rate; folders: timestamps (default 30)")
+      ->check(numberIn(0.01, 1000, "frames/s in [0.01, 1000]"));
   c->add_option("--stall-timeout", o->stall_timeout_s,
                  "Cameras and synth:: end the run with an error when no frame comes for this many seconds (default 5)");
   c->add_option("--templates-in", o->templates_in, "Load templates instead of capturing them from the first frame");

@@ -1,5 +1,8 @@
 #include "app/common.hpp"
 
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
 
 #include "core/error.hpp"
@@ -40,8 +43,41 @@ void refuseOverwritingInputs(const std::string& option, const std::string& outpu
   }
 }
 
+CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whole) {
+  return CLI::Validator(
+      [lo, hi, what, whole](std::string& text) -> std::string {
+        const char* b = text.c_str();
+        char* end = nullptr;
+        errno = 0;
+        const double v = std::strtod(b, &end);
+        const bool parsed = end != b && *end == '\0' && errno != ERANGE;
+        if (parsed && std::isfinite(v) && v >= lo && v <= hi && (!whole || v == std::floor(v))) return "";
+        return "expected " + what + ", got '" + text + "'";
+      },
+      what);
+}
+
+CLI::Validator fovDegrees() {
+  return CLI::Validator(
+      [](std::string& text) -> std::string {
+        const char* b = text.c_str();
+        char* end = nullptr;
+        const double v = std::strtod(b, &end);
+        if (end != b && *end == '\0' && v > 1 && v < 179) return "";
+        return "expected degrees in (1, 179), got '" + text + "'";
+      },
+      "DEG in (1, 179)");
+}
+
 detect::DetectorConfig detectorConfig(const std::string& folder) {
   return folder.empty() ? detect::defaultDetectorConfig(dataPath("")) : detect::detectorConfigIn(folder);
+}
+
+std::string folderFile(const std::string& source, const std::string& name) {
+  const std::filesystem::path p(source);
+  std::error_code ec;
+  if (std::filesystem::is_directory(p, ec) && std::filesystem::exists(p / name, ec)) return (p / name).string();
+  return "";
 }
 
 std::string defaultModelPath() { return dataPath("models/full-hand.yaml"); }

@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include <CLI/CLI.hpp>
+
 #include "core/camera.hpp"
 #include "core/detect/hand_detector.hpp"
 #include "core/model.hpp"
@@ -25,6 +27,17 @@ detect::DetectorConfig detectorConfig(const std::string& folder);
 // symlinks and `..`; inputs that are URIs (v4l2:, synth:) are ignored.
 void refuseOverwritingInputs(const std::string& option, const std::string& output,
                              const std::vector<std::string>& inputs);
+// Command-line numbers are refused, not replaced (issue 18): a CLI11 check
+// that the option's text is one finite number in [lo, hi] (whole when
+// `whole`), else "expected WHAT, got 'TEXT'". CLI errors exit 2 (app/main.cpp).
+CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whole = false);
+// The field of view in degrees, (1, 179), as --fov takes it.
+CLI::Validator fovDegrees();
+
+// `name` inside the folder `source` when the source is a folder that has it
+// (camera.yaml, model.yaml, truth.jsonl of a synth folder), else "".
+std::string folderFile(const std::string& source, const std::string& name);
+
 // From --camera, or from --fov and an image size when no file is given.
 Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height);
 

@@ -1,5 +1,6 @@
 // The digiteyes executable: parses the command line and runs one subcommand.
 // Bad input surfaces as InputError: printed once, exit status 2.
+#include <cstdlib>
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -13,8 +14,12 @@
 #endif
 
 int main(int argc, char** argv) {
-  // Our own messages name the file and problem; OpenCV's warnings would repeat them.
-  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
+  // Our own messages name the file and problem; the libraries' own lines would
+  // repeat them raw (issue 18): OpenCV's log ("[ERROR:0@...] persistence.cpp")
+  // off, FFmpeg's ("moov atom not found") quiet unless the user asks for it
+  // (OPENCV_FFMPEG_LOGLEVEL, read when OpenCV first opens a video).
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
+  ::setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", 0);  // AV_LOG_QUIET
   CLI::App app{"digiteyes: layered-template articulated hand tracking (Rehg & Kanade, 1994)"};
   app.set_version_flag("--version", std::string("digiteyes ") + DIGITEYES_VERSION);
   app.require_subcommand(1);
@@ -33,7 +38,15 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version print and exit 0; every command-line error is one
+    // message and the usage line, exit status 2 (as every other bad input).
+    if (e.get_exit_code() == 0) return app.exit(e);
+    std::string command;
+    for (const CLI::App* sub : app.get_subcommands()) command = sub->get_name();
+    std::cerr << "digiteyes: error: " << e.what() << "\n"
+              << "usage: digiteyes " << (command.empty() ? "COMMAND" : command) << " [OPTIONS]  (digiteyes "
+              << (command.empty() ? "" : command + " ") << "--help lists them)\n";
+    return 2;
   }
   try {
     return run ? run() : 0;

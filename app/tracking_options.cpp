@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <thread>
 
+#include "app/common.hpp"
 #include "core/error.hpp"
 #include "core/visibility.hpp"
 
@@ -59,7 +60,8 @@ void TrackingOptions::add(CLI::App& c) {
                "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
                "data/models/mediapipe-hands)");
   c.add_option("--optimizer", optimizer, "gd (the report's gradient descent), gn or lm")->capture_default_str();
-  c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)");
+  c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)")
+      ->check(numberIn(1, 100, "1..100 iterations", true));
   c.add_option("--pyramid", pyramid, "Pyramid levels, coarse to fine (1 = none)")->capture_default_str();
   c.add_option("--max-width", max_width,
                "Track frames wider than this at half size (or a quarter...): the scale the tracker is tuned "
@@ -102,7 +104,8 @@ TrackerConfig TrackingOptions::config() const {
   TrackerConfig cfg;
   cfg.optimizer = parseOptimizer(optimizer);
   cfg.iterations = iterations > 0 ? iterations : (cfg.optimizer == Optimizer::GradientDescent ? 2 : 5);
-  if (iterations == 0 || iterations > 100) throw InputError("--iterations: expected 1..100");
+  if (iterations != -1 && (iterations < 1 || iterations > 100))
+    throw InputError("--iterations: expected 1..100, got " + std::to_string(iterations));
   if (pyramid < 1 || pyramid > 5) throw InputError("--pyramid: expected 1..5 levels");
   cfg.pyramid_levels = pyramid;
   if (max_width != 0 && (max_width < 64 || max_width > 100000))
@@ -118,7 +121,7 @@ TrackerConfig TrackingOptions::config() const {
   cfg.threads = threads > 0 ? threads : std::clamp(static_cast<int>(std::thread::hardware_concurrency()), 1, 2);
   cfg.pass_config.boundary_term = !no_boundary;
   cfg.pass_config.windows = !no_windows;
-  if (huber < 0) throw InputError("--huber: must be >= 0");
+  if (!(huber >= 0 && huber <= 1e6)) throw InputError("--huber: expected 0..1e6 LoG units");
   cfg.pass_config.huber_k = huber;
   if (log_size < 3 || log_size % 2 == 0 || log_size > 61) throw InputError("--log-size: expected an odd size 3..61");
   if (!(log_sigma > 0.3 && log_sigma < 20)) throw InputError("--log-sigma: expected 0.3..20");
@@ -132,7 +135,7 @@ TrackerConfig TrackingOptions::config() const {
   cfg.finger_search = !no_finger_search;
   if (!(finger_search_slack >= 0 && finger_search_slack <= 1)) throw InputError("--finger-search-slack: expected 0..1");
   cfg.finger_search_slack = finger_search_slack;
-  if (prior < 0 || prior > 10) throw InputError("--prior: expected 0..10");
+  if (!(prior >= 0 && prior <= 10)) throw InputError("--prior: expected 0..10");
   cfg.temporal_prior = prior;
   if (!(coupling >= 0 && coupling <= 100)) throw InputError("--coupling: expected 0..100");
   cfg.coupling_prior = coupling;

@@ -231,6 +231,7 @@ class ImageFolderSource final : public FrameSource {
   bool decode(cv::Mat& image) {
     // Common PNGs: the fast path (the same pixels as imdecode, in about 40 % of the time).
     if (png_.decode(bytes_, image, options_.gray)) return true;
+    if (png_.corrupt()) return false;  // libpng would reject it too, after printing its error
     try {
       // Not imdecode(..., &image): when the header is bad it leaves the
       // previous pixels in place and returns them, so failure is invisible.

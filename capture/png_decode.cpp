@@ -80,7 +80,14 @@ PngFastDecoder::~PngFastDecoder() {
 
 bool PngFastDecoder::decode(const uint8_t* data, size_t size, cv::Mat& out, bool gray) {
   static const uint8_t kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  if (!inflater_ || size < 8 + 25 || std::memcmp(data, kSignature, 8) != 0) return false;
+  corrupt_ = false;
+  if (!inflater_ || size < 8 || std::memcmp(data, kSignature, 8) != 0) return false;
+  // What libpng rejects too: the caller skips cv::imdecode (and its noise).
+  auto broken = [this] {
+    corrupt_ = true;
+    return false;
+  };
+  if (size < 8 + 25) return broken();  // not even a whole IHDR
   uint32_t width = 0, height = 0;
   int channels = 0;
   bool have_header = false, have_end = false, idat_done = false;
@@ -88,10 +95,11 @@ bool PngFastDecoder::decode(const uint8_t* data, size_t size, cv::Mat& out, bool
   size_t p = 8;
   while (p + 12 <= size) {
     const uint32_t len = be32(data + p);
-    if (len > 0x7fffffffu || len > size - p - 12) return false;  // short file
+    if (len > 0x7fffffffu || len > size - p - 12) return broken();  // short file
     const uint8_t* type = data + p + 4;
     const uint8_t* body = type + 4;
-    if (libdeflate_crc32(0, type, len + 4) != be32(body + len)) return false;  // bad CRC
+    if (libdeflate_crc32(0, type, len + 4) != be32(body + len))  // bad CRC: libpng's error for a critical chunk
+      return (type[0] & 0x20) ? false : broken();
     if (!have_header) {
       // IHDR first: 8-bit, compression 0, filter method 0, no interlace; grey, RGB or RGBA.
       if (!isType(type, "IHDR") || len != 13) return false;
@@ -118,6 +126,7 @@ bool PngFastDecoder::decode(const uint8_t* data, size_t size, cv::Mat& out, bool
     }
     p += 12 + size_t{len};
   }
+  if (have_header && !have_end) return broken();  // cut short before IEND
   if (!have_header || !have_end || idat_.empty()) return false;
 
   const size_t row_bytes = size_t{width} * static_cast<size_t>(channels);
@@ -126,12 +135,12 @@ bool PngFastDecoder::decode(const uint8_t* data, size_t size, cv::Mat& out, bool
   // Exactly the image's bytes, no more and no fewer; Adler-32 checked.
   if (libdeflate_zlib_decompress(inflater_, idat_.data(), idat_.size(), raw_.data(), raw_.size(), nullptr) !=
       LIBDEFLATE_SUCCESS)
-    return false;
+    return broken();  // corrupt or short image data (a format this decoder handles in full)
   zero_row_.assign(row_bytes, 0);
   const bool ok = channels == 1   ? unfilterImage<1>(raw_.data(), zero_row_.data(), row_bytes, height)
                   : channels == 3 ? unfilterImage<3>(raw_.data(), zero_row_.data(), row_bytes, height)
                                   : unfilterImage<4>(raw_.data(), zero_row_.data(), row_bytes, height);
-  if (!ok) return false;
+  if (!ok) return broken();  // a filter type that does not exist
   const cv::Mat rows(static_cast<int>(height), static_cast<int>(width), CV_8UC(channels), raw_.data() + 1, stride);
   if (gray) {
     // The same fixed-point luma as BGR2GRAY of the swapped image (the weights

@@ -35,10 +35,16 @@ class PngFastDecoder {
   bool decode(const std::vector<uint8_t>& bytes, cv::Mat& out, bool gray = false) {
     return decode(bytes.data(), bytes.size(), out, gray);
   }
+  // After a false decode(): true when the bytes are a PNG that libpng rejects
+  // as well (cut short, no IEND, a critical chunk's CRC wrong, corrupt image
+  // data), so the caller need not hand it to cv::imdecode, whose libpng
+  // prints "libpng error: ..." on the terminal (issue 18: library noise).
+  bool corrupt() const { return corrupt_; }
 
  private:
   libdeflate_decompressor* inflater_ = nullptr;
   std::vector<uint8_t> idat_, raw_, zero_row_;
+  bool corrupt_ = false;
 };
 
 }  // namespace digiteyes

@@ -12,6 +12,7 @@ add_library(digiteyes_core STATIC
   kinematics.cpp
   log_filter.cpp
   model.cpp
+  output_file.cpp
   onepass.cpp
   plot.cpp
   record.cpp

@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include <stdio_ext.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
@@ -177,12 +178,17 @@ std::vector<FrameRecord> readJsonLines(const std::string& path) {
 }
 
 JsonLinesWriter::JsonLinesWriter(const std::string& path) : path_(path) {
+  struct stat st;
+  created_ = ::stat(path.c_str(), &st) != 0 && errno == ENOENT;
   f_ = std::fopen(path.c_str(), "wb");
   if (!f_) throw InputError(path + ": cannot open for writing: " + std::strerror(errno));
 }
 
 JsonLinesWriter::~JsonLinesWriter() {
-  if (f_) std::fclose(f_);
+  if (f_) {
+    std::fclose(f_);
+    if (created_ && !wrote_) ::unlink(path_.c_str());
+  }
 }
 
 void JsonLinesWriter::write(const FrameRecord& r) { writeRaw(toJsonLine(r)); }
@@ -205,8 +211,10 @@ void JsonLinesWriter::writeRaw(const std::string& s) {
       // Nothing more to do: the reader reports the incomplete last line.
     }
     std::fclose(f);
+    if (created_ && !wrote_) ::unlink(path_.c_str());  // nothing of this run in it
     throw InputError(path_ + ": write failed: " + std::strerror(err));
   }
+  wrote_ = true;
 }
 
 void JsonLinesWriter::close() {
@@ -214,6 +222,7 @@ void JsonLinesWriter::close() {
     f_ = nullptr;
     throw InputError(path_ + ": close failed: " + std::strerror(errno));
   }
+  if (f_ && created_ && !wrote_) ::unlink(path_.c_str());  // a run that wrote nothing leaves nothing
   f_ = nullptr;
 }
 

@@ -61,7 +61,9 @@ struct NumberedRecord {
 std::vector<NumberedRecord> readNumberedJsonLines(const std::string& path);
 
 // Appends complete lines to a file, flushing each; write failures (disk full)
-// throw InputError naming the file. Thread-bound.
+// throw InputError naming the file. A file the writer created and never wrote
+// a line to is removed when it closes (a run that failed before its first
+// line leaves no empty output behind). Thread-bound.
 class JsonLinesWriter {
  public:
   explicit JsonLinesWriter(const std::string& path);
@@ -76,6 +78,8 @@ class JsonLinesWriter {
  private:
   std::string path_;
   std::FILE* f_ = nullptr;
+  bool created_ = false;  // the file did not exist before: removed if the run ends with nothing in it
+  bool wrote_ = false;
 };
 
 }  // namespace digiteyes

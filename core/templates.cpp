@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "core/error.hpp"
+#include "core/output_file.hpp"
 #include "core/yaml_util.hpp"
 
 namespace digiteyes {
@@ -39,9 +40,9 @@ int TemplateSet::bestView(int level, int link, const Eigen::Vector3d& d) const {
 }
 
 void saveTemplates(const TemplateSet& t, const std::string& path) {
-  const std::string tmp = path + ".part";
+  OutputFile out(path);  // never a half-written file, never renamed over a device (core/output_file)
   {
-    cv::FileStorage fs(tmp, cv::FileStorage::WRITE);
+    cv::FileStorage fs(out.path(), cv::FileStorage::WRITE);
     if (!fs.isOpened()) throw InputError(path + ": cannot write template file");
     fs << "digiteyes_templates" << 1 << "model" << t.model_name << "image_width" << t.image_width
        << "image_height" << t.image_height << "levels" << "[";
@@ -59,7 +60,7 @@ void saveTemplates(const TemplateSet& t, const std::string& path) {
     }
     fs << "]";
   }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw InputError(path + ": cannot write template file");
+  out.commit();
 }
 
 TemplateSet loadTemplates(const std::string& path) {

@@ -16,6 +16,7 @@ digiteyes_test(test_model test_model.cpp)
 digiteyes_test(test_kinematics test_kinematics.cpp)
 digiteyes_test(test_camera test_camera.cpp)
 digiteyes_test(test_cli test_cli.cpp)
+digiteyes_test(test_output_file test_output_file.cpp)
 # Ground truth: the independent renderer, scenarios and synth; the evaluator, plots and eval.
 digiteyes_test(test_render test_render.cpp)
 digiteyes_test(test_eval test_eval.cpp)

@@ -97,3 +97,123 @@ TEST(Cli, TrackThreadsOutOfRangeExitsNonZero) {
   expectError(bin() + " track --source synth:full-hand --coupling -1", {"--coupling", "0..100"});
   expectError(bin() + " track --source synth:full-hand --finger-search-slack 2", {"--finger-search-slack", "0..1"});
 }
+
+// Issue 18: every command as a user meets it.
+namespace {
+
+std::string freshDir(const std::string& name) {
+  const std::string d = testing::TempDir() + "/" + name;
+  std::filesystem::remove_all(d);
+  std::filesystem::create_directories(d);
+  return d;
+}
+
+// Exit 2, the message names every needle, and the usage line follows it.
+void expectUsageError(const std::string& cmd, const std::vector<std::string>& needles, const std::string& command) {
+  std::string out;
+  EXPECT_EQ(run(cmd, &out), 2) << cmd << "\n" << out;
+  EXPECT_EQ(out.rfind("digiteyes: error: ", 0), 0u) << out;
+  for (const auto& n : needles) EXPECT_NE(out.find(n), std::string::npos) << "missing '" << n << "' in: " << out;
+  EXPECT_NE(out.find("usage: digiteyes " + command + " [OPTIONS]"), std::string::npos) << out;
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 2) << out;
+}
+
+}  // namespace
+
+TEST(CliUser, CommandLineErrorsExitTwoWithTheUsageLine) {
+  expectUsageError(bin() + " track --source synth:full-hand --bogus", {"--bogus"}, "track");
+  expectUsageError(bin() + " track", {"--source is required"}, "track");
+  expectUsageError(bin() + " eval --truth x", {"--track"}, "eval");
+  std::string out;
+  EXPECT_EQ(run(bin() + " nosuchcommand", &out), 2) << out;
+  EXPECT_EQ(run(bin() + " track --help", &out), 0) << out;  // help is not an error
+}
+
+TEST(CliUser, InvalidNumbersAreRefusedNotReplaced) {
+  const std::string t = bin() + " track --source synth:seed-curl --model " + data("models/two-finger.yaml");
+  expectUsageError(t + " --iterations -7", {"--iterations", "1..100", "'-7'"}, "track");
+  expectUsageError(t + " --iterations 0", {"--iterations", "'0'"}, "track");
+  expectUsageError(t + " --max-frames -3", {"--max-frames", "'-3'"}, "track");
+  expectUsageError(t + " --max-frames 0", {"--max-frames", "'0'"}, "track");
+  expectUsageError(t + " --fov -10", {"--fov", "(1, 179)", "'-10'"}, "track");
+  expectUsageError(t + " --fov nan", {"--fov", "'nan'"}, "track");
+  expectUsageError(t + " --fps 0", {"--fps", "'0'"}, "track");
+  expectUsageError(bin() + " detect --source synth:seed-curl --fov inf", {"--fov", "'inf'"}, "detect");
+  expectUsageError(bin() + " detect --source synth:seed-curl --max-frames 1.5", {"--max-frames", "'1.5'"}, "detect");
+  expectUsageError(bin() + " synth --scenario seed-curl --frames 0 --out " + testing::TempDir() + "/f0",
+                   {"--frames", "'0'"}, "synth");
+  expectError(bin() + " synth --scenario seed-curl --size 100000x100000 --out " + testing::TempDir() + "/big",
+              {"--size", "100000x100000", "from 32 to 8192"});
+  expectError(t + " --huber nan", {"--huber"});
+  // A folder with a camera.yaml does not make a bad --fov acceptable.
+  const std::string d = freshDir("cli_fov");
+  ASSERT_EQ(run(bin() + " synth --scenario seed-curl --frames 2 --out " + d + "/seq"), 0);
+  expectUsageError(bin() + " track --source " + d + "/seq --fov -10", {"--fov", "'-10'"}, "track");
+}
+
+TEST(CliUser, WriteFailuresAreUserErrorsAndLeaveNoEmptyFile) {
+  const std::string d = freshDir("cli_write");
+  ASSERT_EQ(run(bin() + " synth --scenario seed-curl --frames 2 --out " + d + "/seq"), 0);
+  const std::string seq = d + "/seq", truth = seq + "/truth.jsonl";
+  std::ofstream(d + "/afile") << "x";
+  expectError(bin() + " track --source " + seq + " --overlay-dir " + d + "/afile", {"--overlay-dir", "is a file"});
+  expectError(bin() + " track --source " + seq + " --overlay-dir /proc/no/such", {"--overlay-dir", "cannot create"});
+  expectError(bin() + " pose --image " + data("images/table.jpg") + " --out " + d + "/x.xyz", {"x.xyz", "'.xyz'"});
+  expectError(bin() + " metagraph --model " + data("models/two-link.yaml") + " --links a,b --out " + d + "/m.xyz",
+              {"m.xyz", "'.xyz'"});
+  expectError(bin() + " eval --truth " + truth + " --track " + truth + " --json " + d + "/no/such/e.json",
+              {"e.json", "does not exist"});
+  // A run that fails before its first line leaves no empty --out behind.
+  std::string out;
+  EXPECT_EQ(run(bin() + " track --source " + seq + " --out " + d + "/o.jsonl --templates-out " + d + "/no/t.yaml", &out),
+            2)
+      << out;
+  EXPECT_NE(out.find("t.yaml"), std::string::npos) << out;
+  EXPECT_FALSE(std::filesystem::exists(d + "/o.jsonl"));
+}
+
+TEST(CliUser, SynthDoesNotReplaceAUsersFrames) {
+  const std::string d = freshDir("cli_synth_user");
+  cv::imwrite(d + "/000000.png", cv::Mat(8, 8, CV_8UC3, cv::Scalar(9, 9, 9)));
+  std::ofstream(d + "/notes.txt") << "mine";
+  expectError(bin() + " synth --scenario seed-curl --frames 2 --out " + d, {"--out", "--force", "sequence.json"});
+  EXPECT_EQ(cv::imread(d + "/000000.png").cols, 8);  // untouched
+  std::string out;
+  EXPECT_EQ(run(bin() + " synth --scenario seed-curl --frames 2 --force --out " + d, &out), 0) << out;
+  EXPECT_EQ(cv::imread(d + "/000000.png").cols, 640);
+  EXPECT_TRUE(std::filesystem::exists(d + "/notes.txt"));
+  // A synth folder is re-rendered without --force.
+  EXPECT_EQ(run(bin() + " synth --scenario seed-curl --frames 3 --out " + d, &out), 0) << out;
+}
+
+TEST(CliUser, TrackUsesTheSynthFoldersModel) {
+  const std::string d = freshDir("cli_folder_model");
+  ASSERT_EQ(run(bin() + " synth --scenario seed-curl --frames 4 --out " + d + "/seq"), 0);
+  std::string out;
+  ASSERT_EQ(run(bin() + " track --source " + d + "/seq --out " + d + "/t.jsonl --quiet", &out), 0) << out;
+  std::ifstream in(d + "/t.jsonl");
+  std::string line;
+  ASSERT_TRUE(std::getline(in, line));
+  EXPECT_NE(line.find("\"index_mcp\""), std::string::npos) << line;
+  EXPECT_EQ(line.find("\"ring_mcp\""), std::string::npos) << "tracked with the full hand: " << line;
+  EXPECT_EQ(run(bin() + " eval --truth " + d + "/seq/truth.jsonl --track " + d + "/t.jsonl", &out), 0) << out;
+}
+
+TEST(CliUser, LibraryNoiseIsFoldedIntoOneMessage) {
+  const std::string d = freshDir("cli_noise");
+  // A video cut short (FFmpeg: "moov atom not found") and a corrupt PNG frame (libpng: "libpng error").
+  ASSERT_EQ(run(bin() + " synth --scenario seed-curl --frames 3 --out " + d + "/seq"), 0);
+  {
+    std::ifstream in(d + "/seq/000001.png", std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::ofstream(d + "/seq/000001.png", std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  }
+  std::string out;
+  EXPECT_EQ(run(bin() + " track --source " + d + "/seq --quiet --out " + d + "/t.jsonl", &out), 0) << out;
+  EXPECT_EQ(out.find("libpng"), std::string::npos) << out;
+  EXPECT_NE(out.find("000001.png"), std::string::npos) << out;
+  std::ofstream(d + "/cut.mp4", std::ios::binary) << std::string("\0\0\0\x18" "ftypmp42", 12) << std::string(4000, 'x');
+  EXPECT_EQ(run(bin() + " track --source " + d + "/cut.mp4 --fov 40", &out), 2) << out;
+  EXPECT_EQ(out.find("moov"), std::string::npos) << out;
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << out;
+}

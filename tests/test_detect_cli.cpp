@@ -31,13 +31,15 @@ std::vector<nlohmann::json> lines(const std::string& path) {
   return v;
 }
 
-// Exit 2 and one message line holding every needle.
+// Exit 2 and one message line holding every needle (a command-line error
+// adds the usage line).
 void expectError(const std::string& cmd, const std::vector<std::string>& needles) {
   std::string out;
   const int st = run(cmd + " --quiet", &out);
   EXPECT_EQ(st, 2) << cmd << "\n" << out;
   for (const auto& n : needles) EXPECT_NE(out.find(n), std::string::npos) << "missing '" << n << "' in: " << out;
-  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << "expected one message line: " << out;
+  const bool usage = out.find("\nusage: digiteyes ") != std::string::npos;
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), usage ? 2 : 1) << "expected one message line: " << out;
 }
 
 // A synth folder rendered once per test binary run.

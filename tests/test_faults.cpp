@@ -13,6 +13,8 @@
 #include <signal.h>
 #include <spawn.h>
 #include <sys/mount.h>
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -371,7 +373,12 @@ TEST(Faults, DiskFullAtFileSizeLimit) {
 
 // /dev/full: the very first line fails.
 TEST(Faults, DiskFullDevFull) {
-  if (!fs::exists("/dev/full")) GTEST_SKIP() << "no /dev/full";
+  // The kernel's full device (a character device, major 1, minor 7), not a
+  // file of that name that an earlier writer may have left.
+  struct stat dev;
+  if (::stat("/dev/full", &dev) != 0) GTEST_SKIP() << "no /dev/full";
+  if (!S_ISCHR(dev.st_mode) || major(dev.st_rdev) != 1 || minor(dev.st_rdev) != 7)
+    GTEST_SKIP() << "/dev/full is not the kernel's full device (a character device 1, 7) on this machine";
   std::string log;
   int st = test::run(track(sequence(), "/dev/full"), &log);
   EXPECT_EQ(st, 2) << log;

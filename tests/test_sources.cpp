@@ -484,8 +484,14 @@ TEST(PngFast, LeavesEverythingElseToLibpngAndOutUntouched) {
   PngFastDecoder dec;
   cv::Mat out(2, 2, CV_8UC3, cv::Scalar(1, 2, 3));
   const uint8_t* before = out.data;
-  auto refused = [&](const std::vector<uint8_t>& png, const std::string& what) {
+  // corrupt(): libpng rejects it too, so the caller skips cv::imdecode and
+  // libpng's "libpng error: ..." on the terminal (issue 18).
+  auto refused = [&](const std::vector<uint8_t>& png, const std::string& what, bool corrupt = false) {
     EXPECT_FALSE(dec.decode(png, out)) << what;
+    EXPECT_EQ(dec.corrupt(), corrupt) << what;
+    if (corrupt) {
+      EXPECT_TRUE(libpngColor(png).empty()) << what;
+    }
     EXPECT_EQ(out.data, before) << what;
     EXPECT_EQ(out.size(), cv::Size(2, 2)) << what;
     EXPECT_EQ(out.at<cv::Vec3b>(1, 1), cv::Vec3b(1, 2, 3)) << what;
@@ -503,13 +509,13 @@ TEST(PngFast, LeavesEverythingElseToLibpngAndOutUntouched) {
   // Broken files: refused here, and libpng rejects them too (the frame is skipped).
   std::vector<uint8_t> bad_crc = good;
   bad_crc[bad_crc.size() - 20] ^= 0x40;  // a byte of the IDAT data
-  refused(bad_crc, "IDAT byte flipped (CRC)");
+  refused(bad_crc, "IDAT byte flipped (CRC)", true);
   EXPECT_TRUE(libpngColor(bad_crc).empty());
   refused(std::vector<uint8_t>(good.begin(), good.begin() + static_cast<std::ptrdiff_t>(good.size() - 30)),
-          "truncated");
-  refused(handPng(img, [](int y) { return y == 3 ? 5 : 0; }), "filter type 5");
+          "truncated", true);
+  refused(handPng(img, [](int y) { return y == 3 ? 5 : 0; }), "filter type 5", true);
   EXPECT_TRUE(libpngColor(handPng(img, [](int y) { return y == 3 ? 5 : 0; })).empty());
-  refused(std::vector<uint8_t>(good.begin(), good.begin() + 8), "signature only");
+  refused(std::vector<uint8_t>(good.begin(), good.begin() + 8), "signature only", true);
   refused({'n', 'o', 't', ' ', 'a', ' ', 'p', 'n', 'g'}, "not a png");
   std::vector<uint8_t> jpg;
   ASSERT_TRUE(cv::imencode(".jpg", img, jpg));
