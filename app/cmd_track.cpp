@@ -532,7 +532,7 @@ int runTrack(const TrackOpts& o) {
   if (!session.started() && summary.error.empty() && summary.signal == 0) {
     if (!o.quiet) std::cerr << session.summary(summary);
     throw InputError(o.source + ": the hand detector found no hand in " + std::to_string(session.count()) +
-                     " frames (" + session.waitingWhy() + "); pass --init FILE to start from a pose");
+                     (session.count() == 1 ? " frame (" : " frames (") + session.waitingWhy() + "); pass --init FILE to start from a pose");
   }
   if (!summary.error.empty() && !told.load()) {
     std::lock_guard<std::mutex> lock(err_mutex);

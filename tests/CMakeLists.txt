@@ -101,6 +101,10 @@ target_compile_definitions(test_detect PRIVATE DIGITEYES_SHARED_DIR="${PROJECT_S
 add_test(NAME detect_models_reproducible COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/detect_models_reproducible.sh
   ${PROJECT_SOURCE_DIR})
 set_tests_properties(detect_models_reproducible PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+# docs/bad-input.md (issue 18): the table of bad inputs is what the program says today.
+add_test(NAME bad_input_table_current COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/bad_input_table_current.sh
+  $<TARGET_FILE:digiteyes> ${PROJECT_SOURCE_DIR})
+set_tests_properties(bad_input_table_current PROPERTIES TIMEOUT 300)
 digiteyes_test(test_detect_cli test_detect_cli.cpp)
 target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)
 # The detector's keypoints as a term of the tracker's energy: gradient and curvature against central differences.
