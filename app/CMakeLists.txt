@@ -6,6 +6,7 @@ add_executable(digiteyes
   cmd_devices.cpp
   pipeline.cpp
   source_schemes.cpp
+  source_cli.cpp
   cmd_track.cpp
   cmd_detect.cpp
   tracking_options.cpp

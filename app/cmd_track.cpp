@@ -29,6 +29,7 @@
 #include "app/commands.hpp"
 #include "app/common.hpp"
 #include "app/pipeline.hpp"
+#include "app/source_cli.hpp"
 #include "app/source_schemes.hpp"
 #include "app/tracking_options.hpp"
 #include "capture/source.hpp"
@@ -47,12 +48,12 @@ namespace {
 
 struct TrackOpts {
   std::string source, camera, model, hand, init, out, overlay_dir, templates_in, templates_out, size;
-  double fov = 0, fps = 0;
+  double fov = 0;
   double stall_timeout_s = 5;  // live sources: no frame for this long ends the run
   int max_frames = 0;
   bool fit_shape = false;
   bool quiet = false;
-  bool loop = false;
+  SourceCliOptions source_cli;  // --fps, --loop (shared with `live`)
   TrackingOptions tracking;
 };
 
@@ -73,57 +74,6 @@ void progress(int64_t done, int total, double fps) {
                fps);
   std::fflush(stderr);
 }
-
-// --loop: plays a file source again from the start at its end; frame numbers
-// and times continue across the passes. Runs on the capture thread, so a
-// failure to reopen becomes a read error, never an exception.
-class LoopingSource final : public FrameSource {
- public:
-  using Reopen = std::function<std::unique_ptr<FrameSource>()>;
-  LoopingSource(std::unique_ptr<FrameSource> first, Reopen reopen)
-      : inner_(std::move(first)), reopen_(std::move(reopen)) {}
-  void open() override {}
-  void start() override { inner_->start(); }
-  void stop() override { inner_->stop(); }
-  ReadStatus read(Frame& out, std::chrono::milliseconds timeout) override {
-    ReadStatus st = inner_->read(out, timeout);
-    if (st == ReadStatus::kEnd && served_this_pass_ > 0) {
-      inner_->stop();
-      const int64_t period_ns = last_index_ > 0 ? last_t_ns_ / last_index_ : 33'333'333;
-      frame_offset_ += last_index_ + 1;
-      t_offset_ns_ += last_t_ns_ + period_ns;
-      served_this_pass_ = 0;
-      try {
-        inner_ = reopen_();
-        inner_->start();
-      } catch (const InputError& e) {
-        error_ = std::string("--loop: reopening failed: ") + e.what();
-        return ReadStatus::kError;
-      }
-      st = inner_->read(out, timeout);
-    }
-    if (st == ReadStatus::kError) error_ = inner_->error();
-    if (st == ReadStatus::kFrame) {
-      ++served_this_pass_;
-      last_index_ = out.index;
-      last_t_ns_ = out.t_ns;
-      out.index += frame_offset_;
-      out.sequence += static_cast<uint64_t>(frame_offset_);
-      out.t_ns += t_offset_ns_;
-    }
-    return st;
-  }
-  bool isLive() const override { return inner_->isLive(); }
-  bool monotonicTimestamps() const override { return false; }
-  std::string description() const override { return inner_->description() + ", looped"; }
-  int width() const override { return inner_->width(); }
-  int height() const override { return inner_->height(); }
-
- private:
-  std::unique_ptr<FrameSource> inner_;
-  Reopen reopen_;
-  int64_t served_this_pass_ = 0, last_index_ = 0, last_t_ns_ = 0, frame_offset_ = 0, t_offset_ns_ = 0;
-};
 
 // One frame's outcome on the tracker thread; `have` is false for frames past
 // --max-frames (still in the ring when the stop came), which write nothing.
@@ -477,10 +427,9 @@ int runTrack(const TrackOpts& o) {
     so.width = w;
     so.height = h;
   }
-  if (o.fps < 0) throw InputError("--fps: expected a positive rate");
   if (!(o.stall_timeout_s > 0 && o.stall_timeout_s <= 3600))
     throw InputError("--stall-timeout: expected seconds in (0, 3600], got " + std::to_string(o.stall_timeout_s));
-  so.fps = o.fps;
+  o.source_cli.apply(so);  // --fps
   // Folders: the gray conversion the tracker would do first (bit for bit the
   // same) done on the capture thread, beside the tracking; an overlay needs
   // the colour frames, and so does the hand detector (its networks see colour).
@@ -489,9 +438,7 @@ int runTrack(const TrackOpts& o) {
   const auto synth = synthSequenceFor(o.source, so, data_dir);
   std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
   const bool live = source->isLive();
-  if (o.loop && !live)
-    source = std::make_unique<LoopingSource>(std::move(source),
-                                             [uri = o.source, so, data_dir] { return openAppSource(uri, so, data_dir); });
+  source = o.source_cli.wrap(std::move(source), !live, o.source, so, data_dir);  // --loop
 
   // Outputs never destroy inputs (the source folder or file, the files the run reads).
   const std::vector<std::string> inputs = {o.source, o.camera, o.model, o.init, o.templates_in,
@@ -576,13 +523,12 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the segmentation, templates and skeleton");
   c->add_option("--max-frames", o->max_frames, "Stop after N frames");
   c->add_option("--size", o->size, "Cameras and synth:: capture size WIDTHxHEIGHT (default: 640x480 when offered)");
-  c->add_option("--fps", o->fps, "Cameras: requested frame rate; synth:: its rate; folders: timestamps (default 30)");
   c->add_option("--stall-timeout", o->stall_timeout_s,
                  "Cameras and synth:: end the run with an error when no frame comes for this many seconds (default 5)");
   c->add_option("--templates-in", o->templates_in, "Load templates instead of capturing them from the first frame");
   c->add_option("--templates-out", o->templates_out, "Save the captured templates");
   c->add_flag("--quiet", o->quiet, "No progress or summary on stderr");
-  c->add_flag("--loop", o->loop, "Files and folders: start again at the end (until --max-frames or a signal)");
+  o->source_cli.add(*c);  // --fps, --loop
   o->tracking.add(*c);
   c->callback([o, &run] { run = [o]() { return runTrack(*o); }; });
 }
