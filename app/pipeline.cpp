@@ -90,7 +90,9 @@ bool PipelineBase::done() const {
 }
 
 double PipelineBase::recordLatency(const CapturedFrame& cf) {
-  const double ms = static_cast<double>(steadyNowNs() - cf.capture_ns) * 1e-6;
+  const int64_t now = steadyNowNs();
+  double ms = static_cast<double>(now - cf.capture_ns) * 1e-6;
+  if (config_.latency_excluded_ms) ms = std::max(0.0, ms - config_.latency_excluded_ms(cf.capture_ns, now));
   latencies_ms_.add(ms);
   return ms;
 }
@@ -122,6 +124,7 @@ void PipelineBase::trackerLoop() {
       // A failing tracker or sink ends the run: release a producer waiting for
       // room (blocking policy) and let wait() rethrow after the ordered shutdown.
       failure_ = std::current_exception();
+      failed_.store(true, std::memory_order_release);
       ring_->pop();
       ring_->cancel();
       break;

@@ -91,6 +91,10 @@ struct PipelineConfig {
   // ended with a source error (device vanished, stall): before the tracker
   // thread has finished the frame in hand, so the error can be told at once.
   std::function<void(const std::string&)> on_source_error;
+  // Time between a frame's capture and its result (steady-clock ns) not to
+  // count in its latency, ms: `live` leaves out the time it held a file or
+  // synth: source frozen. Called on the tracker thread; empty = none.
+  std::function<double(int64_t from_ns, int64_t to_ns)> latency_excluded_ms;
 };
 
 // What the tracker thread publishes for one frame; immutable once published.
@@ -160,6 +164,8 @@ class PipelineBase {
   void stop();
   // The pipeline has ended, or a stop (or signal) was asked for: call wait().
   bool done() const;
+  // The tracker thread ended with an error (wait() rethrows it). Any thread.
+  bool failed() const { return failed_.load(std::memory_order_acquire); }
 
  protected:
   using Step = std::function<void(const CapturedFrame&)>;
@@ -188,6 +194,7 @@ class PipelineBase {
 
   std::atomic<bool> stop_requested_{false};
   std::atomic<bool> tracker_done_{false};
+  std::atomic<bool> failed_{false};
   std::mutex done_mutex_;
   std::condition_variable done_cv_;
 
