@@ -63,6 +63,8 @@ ViewMapping ViewMapping::fit(int fbw, int fbh, double fb_per_window, int iw, int
   m.framebuffer_per_window = fb_per_window > 0 ? fb_per_window : 1;
   m.image_width = std::max(iw, 1);
   m.image_height = std::max(ih, 1);
+  m.top_bar_px = top;
+  m.bottom_bar_px = bottom;
   const double area_h = std::max(1, fbh - top - bottom);
   m.scale = std::min(double(m.framebuffer_width) / m.image_width, area_h / m.image_height);
   // Whole-pixel offsets keep a 1:1 view exactly on the pixel grid.
@@ -312,7 +314,6 @@ void SceneRenderer::drawWindows(const Scene& s, const std::vector<LinkWarp>& war
   glUniformMatrix3fv(window_program_.uniform("u_image_to_ndc"), 1, GL_FALSE, image_to_ndc);
   glUniform1i(window_program_.uniform("u_template"), 0);
   glUniform1f(window_program_.uniform("u_tpl_gain"), template_gain_);
-  glUniform1f(window_program_.uniform("u_tpl_alpha"), kTemplateAlpha);
   glBindVertexArray(window_vao_.id());
   glEnableVertexAttribArray(0);
   for (size_t r = 0; r < order.size(); ++r) {
@@ -332,6 +333,8 @@ void SceneRenderer::drawWindows(const Scene& s, const std::vector<LinkWarp>& war
     const Eigen::Vector3f tint = chainRgb(model.links[j].chain);
     const float tint_a = s.show_tint ? kTintAlpha : 0.0f;
     glUniform4f(window_program_.uniform("u_tint"), tint.x(), tint.y(), tint.z(), tint_a);
+    glUniform1f(window_program_.uniform("u_tpl_alpha"),
+                model.links[j].parent < 0 ? kPalmTemplateAlpha : kTemplateAlpha);
     bool has_template = false;
     if (with_templates && j < int(template_textures_.size()) && !template_textures_[j].empty()) {
       const Eigen::Vector3d dir = pose.camera_T_link[j].linear().transpose() *
@@ -522,51 +525,29 @@ DrawReport SceneRenderer::draw(const Scene& s, const Hud& hud, const ViewMapping
   // HUD bars: above and below the image, so they never hide it.
   const float W = float(map.framebuffer_width), Hh = float(map.framebuffer_height);
   const Eigen::Vector4f bar(0.06f, 0.06f, 0.07f, 1);
-  rect(0, 0, W, float(kTopBarPx), bar);
-  rect(0, Hh - kBottomBarPx, W, Hh, bar);
+  const int top_bar = map.top_bar_px > 0 ? map.top_bar_px : kTopBarPx;
+  const int bottom_bar = map.bottom_bar_px > 0 ? map.bottom_bar_px : kBottomBarPx;
+  rect(0, 0, W, float(top_bar), bar);
+  rect(0, Hh - bottom_bar, W, Hh, bar);
   flushShapes(fb_ndc);
-  // Lines wider than the window wrap at " | " (or a space); what does not fit
-  // in a bar is left out rather than drawn over the image.
+  // Lines wider than the window wrap (wrapHudLines); what does not fit in a
+  // bar is left out rather than drawn over the image (and counted).
   const float lh = text_->lineHeight();
-  auto wrap = [&](const std::vector<HudLine>& lines) {
-    std::vector<HudLine> out;
-    const float max_w = W - 12;
-    for (const auto& l : lines) {
-      std::string rest = l.text;
-      while (!rest.empty()) {
-        if (text_->width(rest) <= max_w) {
-          out.push_back({rest, l.rgba});
-          break;
-        }
-        size_t cut = std::string::npos;
-        for (size_t i = rest.size(); i-- > 1;) {
-          const bool sep =
-              rest.compare(i, 3, " | ") == 0 || (rest[i] == ' ' && cut == std::string::npos);
-          if (!sep || text_->width(rest.substr(0, i)) > max_w) continue;
-          if (rest.compare(i, 3, " | ") == 0) {
-            cut = i;
-            break;
-          }
-          if (cut == std::string::npos) cut = i;
-        }
-        if (cut == std::string::npos || cut == 0) cut = std::max<size_t>(1, rest.size() / 2);
-        out.push_back({rest.substr(0, cut), l.rgba});
-        size_t next = cut;
-        while (next < rest.size() && (rest[next] == ' ' || rest[next] == '|')) ++next;
-        rest = rest.substr(next);
-      }
-    }
-    return out;
-  };
+  const int top_px = map.top_bar_px > 0 ? map.top_bar_px : kTopBarPx;
+  const int bottom_px = map.bottom_bar_px > 0 ? map.bottom_bar_px : kBottomBarPx;
+  auto wrap = [&](const std::vector<HudLine>& lines) { return wrapHudLines(lines, W - 12); };
   const auto top = wrap(hud.top);
   const auto bottom = wrap(hud.bottom);
-  const size_t top_fit = size_t(std::max(0.0f, (kTopBarPx - 2) / lh));
-  const size_t bottom_fit = size_t(std::max(0.0f, (kBottomBarPx - 2) / lh));
+  const size_t top_fit = size_t(std::max(0.0f, (top_px - 2) / lh));
+  const size_t bottom_fit = size_t(std::max(0.0f, (bottom_px - 2) / lh));
   float y = 2;
-  for (size_t i = 0; i < top.size() && i < top_fit; ++i, y += lh)
+  for (size_t i = 0; i < top.size() && i < top_fit; ++i, y += lh) {
     text_->add(6, y, top[i].text, top[i].rgba);
+    report.hud_top.push_back(top[i].text);
+  }
+  report.hud_top_dropped = int(top.size() - std::min(top.size(), top_fit));
   const size_t nb = std::min(bottom.size(), bottom_fit);
-  y = Hh - kBottomBarPx + (kBottomBarPx - nb * lh) / 2;
+  y = Hh - bottom_px + (bottom_px - nb * lh) / 2;
   for (size_t i = 0; i < nb; ++i, y += lh) text_->add(6, y, bottom[i].text, bottom[i].rgba);
   text_->draw(fb_ndc);
   return report;

@@ -38,6 +38,8 @@ struct DrawReport {
   std::vector<LinkDrawn> links;  // model order; invalid (behind camera) links are absent
   std::vector<std::pair<std::string, Eigen::Vector2d>> keypoints;  // image pixels
   float frame_brightness = 1;
+  std::vector<std::string> hud_top;  // the top bar's lines as drawn (wrapped)
+  int hud_top_dropped = 0;           // wrapped lines that did not fit in the top bar
 };
 
 // Triangles of a simple polygon (ear clipping), as vertex index triples.

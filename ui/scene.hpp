@@ -93,6 +93,7 @@ struct ViewMapping {
   int framebuffer_width = 0, framebuffer_height = 0;
   double framebuffer_per_window = 1;  // > 1 on high-density screens
   int image_width = 0, image_height = 0;
+  int top_bar_px = 0, bottom_bar_px = 0;  // the HUD bars above and below the image
 
   // The image fitted (aspect kept, centred) into the area between the HUD bars.
   static ViewMapping fit(int framebuffer_width, int framebuffer_height,
@@ -120,8 +121,11 @@ Eigen::Vector3f chainRgb(const std::string& chain);
 Eigen::Vector3f rankRgb(const std::string& chain, int rank, int count);
 inline constexpr float kTintAlpha = 0.22f;       // segmentation tint over the frame
 inline constexpr float kTemplateAlpha = 0.55f;   // template image over the frame
+// The palm's template, less opaque: a finger curled over the palm stays visible
+// through it (the palm's window is the largest, and fingers lie over it).
+inline constexpr float kPalmTemplateAlpha = 0.25f;
 inline constexpr float kBoundaryWidthPx = 2.5f;  // framebuffer pixels
-inline constexpr int kTopBarPx = 80;             // four HUD lines
+inline constexpr int kTopBarPx = 80;             // four HUD lines (the default; ViewConfig::top_bar_px)
 inline constexpr int kBottomBarPx = 42;          // two help lines
 
 }  // namespace digiteyes::ui

@@ -1,6 +1,8 @@
 #include "ui/text.hpp"
 
 #include <algorithm>
+#include <array>
+#include <cmath>
 
 #include <opencv2/imgproc.hpp>
 
@@ -12,7 +14,71 @@ constexpr double kScale = 0.40;
 constexpr int kThickness = 1;
 constexpr int kColumns = 16;
 constexpr int kFloatsPerVertex = 8;
+// Glyph advances and the cell height of the font, as the atlas uses them.
+struct FontMetrics {
+  std::array<int, 128> advance{};
+  int ascent = 0, descent = 0, widest = 0;
+};
+const FontMetrics& metrics() {
+  static const FontMetrics m = [] {
+    FontMetrics f;
+    for (int c = 32; c < 127; ++c) {
+      int base = 0;
+      cv::Size s = cv::getTextSize(std::string(1, char(c)), kFont, kScale, kThickness, &base);
+      f.ascent = std::max(f.ascent, s.height);
+      f.descent = std::max(f.descent, base);
+      f.widest = std::max(f.widest, s.width);
+      f.advance[c] = std::max(s.width, 3);
+    }
+    return f;
+  }();
+  return m;
+}
+
 }  // namespace
+
+float hudTextWidth(const std::string& text) {
+  const FontMetrics& m = metrics();
+  float w = 0;
+  for (unsigned char c : text) w += float(m.advance[c >= 32 && c < 127 ? c : '?']);
+  return w;
+}
+
+float hudLineHeight() { return float(metrics().ascent + metrics().descent + 5); }
+
+int hudBarPx(int lines) {
+  return std::max(kTopBarPx, int(std::ceil(float(lines) * hudLineHeight())) + 4);
+}
+
+std::vector<HudLine> wrapHudLines(const std::vector<HudLine>& lines, float max_w) {
+  std::vector<HudLine> out;
+  for (const auto& l : lines) {
+    std::string rest = l.text;
+    while (!rest.empty()) {
+      if (hudTextWidth(rest) <= max_w) {
+        out.push_back({rest, l.rgba});
+        break;
+      }
+      // The last " | " that fits, else the last space that fits, else half.
+      size_t bar = std::string::npos, space = std::string::npos;
+      for (size_t i = rest.size(); i-- > 1;) {
+        if (rest[i] != ' ' || hudTextWidth(rest.substr(0, i)) > max_w) continue;
+        if (space == std::string::npos) space = i;
+        if (rest.compare(i, 3, " | ") == 0) {
+          bar = i;
+          break;
+        }
+      }
+      size_t cut = bar != std::string::npos ? bar : space;
+      if (cut == std::string::npos || cut == 0) cut = std::max<size_t>(1, rest.size() / 2);
+      out.push_back({rest.substr(0, cut), l.rgba});
+      size_t next = cut;
+      while (next < rest.size() && (rest[next] == ' ' || rest[next] == '|')) ++next;
+      rest = rest.substr(next);
+    }
+  }
+  return out;
+}
 
 TextRenderer::TextRenderer() : program_("text.vert", "text.frag") {
   int ascent = 0, descent = 0, widest = 0;
@@ -61,11 +127,7 @@ TextRenderer::TextRenderer() : program_("text.vert", "text.frag") {
   glBindVertexArray(0);
 }
 
-float TextRenderer::width(const std::string& text) const {
-  float w = 0;
-  for (unsigned char c : text) w += glyphs_[c >= 32 && c < 127 ? c : '?'].advance;
-  return w;
-}
+float TextRenderer::width(const std::string& text) const { return hudTextWidth(text); }
 
 float TextRenderer::add(float x, float y, const std::string& text, const cv::Vec4f& rgba) {
   for (unsigned char ch : text) {

@@ -10,8 +10,19 @@
 #include <opencv2/core.hpp>
 
 #include "ui/gl.hpp"
+#include "ui/scene.hpp"
 
 namespace digiteyes::ui {
+
+// The HUD font's measures without a GL context (the app sizes the bars with
+// them before the window opens): a line's width and the line height, in
+// framebuffer pixels, as TextRenderer draws them.
+float hudTextWidth(const std::string& text);
+float hudLineHeight();
+// Lines wider than `max_width` wrapped at " | " (else at a space, else cut).
+std::vector<HudLine> wrapHudLines(const std::vector<HudLine>& lines, float max_width);
+// A top bar's height that holds `lines` HUD lines.
+int hudBarPx(int lines);
 
 class TextRenderer {
  public:

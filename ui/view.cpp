@@ -50,9 +50,9 @@ View::View(const ViewConfig& config) : config_(config) {
   // The image at 1:1 when it fits, else scaled down; the HUD bars above and below.
   const int iw = std::max(config_.image_width, 1), ih = std::max(config_.image_height, 1);
   const double s = std::min({1.0, double(config_.max_width) / iw,
-                             double(config_.max_height - kTopBarPx - kBottomBarPx) / ih});
+                             double(config_.max_height - config_.top_bar_px - kBottomBarPx) / ih});
   const int ww = std::max(320, int(std::lround(iw * s)));
-  const int wh = int(std::lround(ih * s)) + kTopBarPx + kBottomBarPx;
+  const int wh = int(std::lround(ih * s)) + config_.top_bar_px + kBottomBarPx;
   window_ = glfwCreateWindow(ww, wh, config_.title.c_str(), nullptr, nullptr);
   if (!window_) {
     const std::string why = lastGlfwError();
@@ -61,7 +61,7 @@ View::View(const ViewConfig& config) : config_(config) {
   }
   glfwSetWindowUserPointer(window_, this);
   if (config_.x >= 0 && config_.y >= 0) glfwSetWindowPos(window_, config_.x, config_.y);
-  glfwSetWindowSizeLimits(window_, 160, 120 + kTopBarPx + kBottomBarPx, GLFW_DONT_CARE,
+  glfwSetWindowSizeLimits(window_, 160, 120 + config_.top_bar_px + kBottomBarPx, GLFW_DONT_CARE,
                           GLFW_DONT_CARE);
   glfwMakeContextCurrent(window_);
   glfwSwapInterval(1);
@@ -105,8 +105,8 @@ ViewMapping View::mapping() const {
   glfwGetFramebufferSize(window_, &fw, &fh);
   glfwGetWindowSize(window_, &ww, &wh);
   const double ratio = ww > 0 ? double(fw) / ww : 1.0;
-  return ViewMapping::fit(fw, fh, ratio, config_.image_width, config_.image_height, kTopBarPx,
-                          kBottomBarPx);
+  return ViewMapping::fit(fw, fh, ratio, config_.image_width, config_.image_height,
+                          config_.top_bar_px, kBottomBarPx);
 }
 
 Eigen::Vector2i View::windowPosition() const {

@@ -32,6 +32,7 @@ struct ViewConfig {
   int max_width = 1600, max_height = 1000;  // a larger image is shown scaled down
   bool test_mode = false;
   int x = -1, y = -1;  // window position (-1: the system's choice)
+  int top_bar_px = kTopBarPx;  // the HUD bar above the image (hudBarPx: room for N lines)
 };
 
 struct InputEvent {
