@@ -43,15 +43,18 @@ void addLiveCommand(CLI::App& app, Run& run) {
                 "Record the tracked frames, camera.yaml, init.json and live.jsonl into DIR "
                 "(replay: digiteyes track "
                 "--source DIR --init DIR/init.json)");
-  c->add_option("--save-dir", o->save_dir, "Where `s` writes the screenshot, templates and state")
-      ->capture_default_str();
+  auto* save_dir =
+      c->add_option("--save-dir", o->save_dir, "Where `s` writes the screenshot, templates and state")
+          ->capture_default_str();
   c->add_flag("--test-mode", o->test_mode,
               "For scripts: GL debug output, fail (exit 4) on any GL error, JSON events on stdout");
   c->add_flag("--exit-at-end", o->exit_at_end,
               "Quit when a file source ends (default: keep showing the last frame)");
   c->add_option("--window-pos", o->window_pos, "Window position X Y")->expected(2);
+  o->source_options.add(*c);  // --fps, --loop: the options and code of `track`
   all->tracking.add(*c);
-  c->callback([all, &run] {
+  c->callback([all, save_dir, &run] {
+    all->view.save_dir_given = save_dir->count() > 0;
     run = [all]() {
       all->view.detector = all->tracking.detectorOn();  // InputError unless on|off
       all->view.detector_models = all->tracking.detector_models;

@@ -1,5 +1,6 @@
 #include "app/live_session.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -239,6 +240,7 @@ void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const
   guided_->start(image, s);
   templates_ = std::make_shared<const TemplateSet>(guided_->tracker().templates());
   ++captures_;
+  if (capture_start_ns_ < 0) capture_start_ns_ = steadyNowNs();
   if (!cfg_.record_dir.empty() && captures_ == 1) {
     std::filesystem::create_directories(cfg_.record_dir);
     saveCamera(camera_, cfg_.record_dir + "/camera.yaml");
@@ -254,6 +256,7 @@ void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const
   }
   // Like `track`: the capture frame is the first frame tracked.
   TrackOutput out = trackFrame(image);
+  countTracked(out.lost);
   FrameRecord rec = guided_->tracker().record(out, index, t_s);
   rec.phase = "track";
   rec.events.insert(rec.events.begin(), "capture");
@@ -266,8 +269,15 @@ void LiveSession::recordFrame(const cv::Mat& image, const FrameRecord& rec_in) {
   char name[64];
   std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(recorded_));
   const std::string path = cfg_.record_dir + name;
-  if (!cv::imwrite(path, image, {cv::IMWRITE_PNG_COMPRESSION, 1}))
-    throw InputError(path + ": cannot write");
+  bool written = false;
+  try {
+    written = cv::imwrite(path, image, {cv::IMWRITE_PNG_COMPRESSION, 1});
+  } catch (const cv::Exception&) {
+    written = false;
+  }
+  // Ends the run (the view stops at once and says why): a recording with a
+  // hole would not replay.
+  if (!written) throw InputError("--record: " + path + ": cannot write the frame; recording stopped");
   FrameRecord rec = rec_in;
   rec.extra["source_frame"] = double(rec.frame);
   rec.frame = recorded_;
@@ -344,6 +354,8 @@ LiveResult LiveSession::resultFor(const TrackOutput* out) const {
   r.commands_applied = commands_applied_;
   r.captures = captures_;
   r.reacquisitions = guided_ ? guided_->reacquisitions() : 0;
+  r.tracked_frames = tracked_;
+  r.track_fps = track_fps_;
   r.state = pose_;
   if (phase_ == LivePhase::kInit) {
     r.shown = frozen_image_;
@@ -369,16 +381,73 @@ LiveResult LiveSession::resultFor(const TrackOutput* out) const {
   return r;
 }
 
+double LiveSession::heldMs(int64_t from_ns, int64_t to_ns) const {
+  int64_t held = 0;
+  for (const auto& [a, b] : held_ns_) held += std::max<int64_t>(0, std::min(b, to_ns) - std::max(a, from_ns));
+  return static_cast<double>(held) * 1e-6;
+}
+
+double LiveSession::trackingClockS() const {
+  if (capture_start_ns_ < 0) return 0;
+  // The holds overlapping the tracking only (the first capture is applied
+  // while the initialisation's hold is still open).
+  const int64_t now = steadyNowNs();
+  return static_cast<double>(now - capture_start_ns_) * 1e-9 - heldMs(capture_start_ns_, now) * 1e-3;
+}
+
+void LiveSession::countTracked(bool lost) {
+  ++tracked_;
+  if (lost) ++lost_;
+  last_tracked_s_ = trackingClockS();
+  // The rate over about the last second of tracking (two frames at least).
+  recent_track_s_.push_back(last_tracked_s_);
+  while (recent_track_s_.size() > 2 && recent_track_s_.front() < last_tracked_s_ - 1.0)
+    recent_track_s_.pop_front();
+  const double span = recent_track_s_.back() - recent_track_s_.front();
+  if (recent_track_s_.size() >= 2 && span > 0)
+    track_fps_ = static_cast<double>(recent_track_s_.size() - 1) / span;
+}
+
+std::string LiveSession::summary() const {
+  char buf[400];
+  std::snprintf(buf, sizeof buf,
+                "digiteyes: %lld frames tracked, %lld lost, %lld skipped; %.1f frames/s over %.1f s of "
+                "tracking (time held frozen, initialisation included, left out: %.1f s)\n",
+                static_cast<long long>(tracked_), static_cast<long long>(lost_),
+                static_cast<long long>(skipped_),
+                last_tracked_s_ > 0 && tracked_ > 1 ? static_cast<double>(tracked_ - 1) / last_tracked_s_ : 0.0,
+                last_tracked_s_, static_cast<double>(held_total_ns_) * 1e-9);
+  std::string s = buf;
+  if (latency_ms_.count() > 0) {
+    std::snprintf(buf, sizeof buf,
+                  "digiteyes: latency capture->result over the tracked frames: mean %.2f ms, median %.2f, "
+                  "p95 %.2f, max %.2f (%lld frames; time held frozen left out)\n",
+                  latency_ms_.mean(), latency_ms_.quantile(0.5), latency_ms_.quantile(0.95), latency_ms_.max(),
+                  static_cast<long long>(latency_ms_.count()));
+    s += buf;
+  }
+  return s;
+}
+
 LiveResult LiveSession::process(const Frame& frame) {
   if (!set_up_) setUp(frame);
   const bool have_frame = !frame.skipped && !frame.image.empty();
+  if (frame.skipped && !quit_)
+    std::cerr << "digiteyes: warning: frame " << frame.index << " skipped: " << frame.note << "\n";
   for (const auto& c : commands_.takeAll()) apply(c, frame);
-  // A frozen file source holds here until the ui says go (or quits): its next
-  // frames wait in the ring, so none is lost. The frame shown when it froze has
-  // been published already (hold_armed_). A live source runs on; the view holds.
-  while (!quit_ && frozen_ && hold_armed_ && !cfg_.live_source) {
-    commands_.waitFor(std::chrono::milliseconds(50));
-    for (const auto& c : commands_.takeAll()) apply(c, frame);
+  // A frozen file or synth: source holds here until the ui says go (or quits):
+  // its next frames wait in the ring, so none is lost. The frame shown when it
+  // froze has been published already (hold_armed_). A camera runs on; the view
+  // holds. The time held is left out of latencies and rates (heldMs).
+  if (!quit_ && frozen_ && hold_armed_ && !cfg_.live_source) {
+    const int64_t t0 = steadyNowNs();
+    while (!quit_ && frozen_ && hold_armed_) {
+      commands_.waitFor(std::chrono::milliseconds(50));
+      for (const auto& c : commands_.takeAll()) apply(c, frame);
+    }
+    const int64_t t1 = steadyNowNs();
+    held_ns_.emplace_back(t0, t1);
+    held_total_ns_ += t1 - t0;
   }
   LiveResult r = step(frame, have_frame);
   if (frozen_) hold_armed_ = true;
@@ -421,9 +490,11 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
     rec->links.clear();
     rec->keypoints_visible.clear();
     r.record = rec;
+    ++skipped_;
     return r;
   }
   TrackOutput out = trackFrame(frame.image);
+  countTracked(out.lost);
   LiveResult r = resultFor(&out);
   auto rec =
       std::make_shared<FrameRecord>(guided_->tracker().record(out, frame.index, frame.t_ns * 1e-9));
@@ -446,6 +517,7 @@ void LiveSession::sink(const LiveResult& result, const cv::Mat& image, double la
                        uint64_t drops) {
   if (!result.record) return;
   FrameRecord rec = *result.record;
+  if (result.tracked) latency_ms_.add(latency_ms);
   rec.extra["latency_ms"] = latency_ms;
   rec.extra["dropped"] = double(drops);
   if (out_) out_->write(rec);

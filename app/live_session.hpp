@@ -44,6 +44,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "app/pipeline.hpp"
 #include "core/camera.hpp"
 #include "core/frame.hpp"
 #include "core/init.hpp"
@@ -112,6 +113,10 @@ struct LiveResult {
   uint64_t commands_applied = 0;  // commands seen so far: the ui knows when its commands landed
   uint64_t captures = 0;          // template captures so far
   int reacquisitions = 0;         // tracking restarted from the detector so far
+  int64_t tracked_frames = 0;     // frames tracked so far (the capture frame included)
+  // Frames tracked per second over about the last second of tracking (the
+  // time the source was held frozen left out); 0 before two frames.
+  double track_fps = 0;
 };
 
 // What the auto-alignments did (kAutoAlign, and the one at the start), as of
@@ -165,6 +170,13 @@ class LiveSession {
   std::vector<std::string> notices() const;
   // The last auto-alignment's answer (nullptr before the first attempt). Any thread.
   std::shared_ptr<const AlignAnswer> alignAnswer() const;
+  // Tracker thread: how long, ms, the session held a file or synth: source
+  // frozen between two steady-clock times (ns): left out of latencies and rates.
+  double heldMs(int64_t from_ns, int64_t to_ns) const;
+  // Main thread, after flush(): the tracked frames' count, rate and latency
+  // (time held frozen left out), a few lines for the terminal.
+  std::string summary() const;
+  int64_t trackedFrames() const { return tracked_; }
 
  private:
   void setUp(const Frame& frame);
@@ -179,6 +191,8 @@ class LiveSession {
   void writeInitLine(const std::string& event);
   void recordFrame(const cv::Mat& image, const FrameRecord& rec);
   LiveResult resultFor(const TrackOutput* out) const;
+  void countTracked(bool lost);
+  double trackingClockS() const;  // seconds since the first capture, held time left out
 
   LiveSessionConfig cfg_;
   CommandQueue commands_;
@@ -206,6 +220,15 @@ class LiveSession {
   std::optional<std::chrono::steady_clock::time_point> first_frame_time_;
   std::unique_ptr<JsonLinesWriter> out_, record_out_;
   int64_t recorded_ = 0;
+  // Holds of a frozen file or synth: source (steady ns), and what was tracked.
+  std::vector<std::pair<int64_t, int64_t>> held_ns_;
+  int64_t held_total_ns_ = 0;
+  int64_t capture_start_ns_ = -1;  // the first capture
+  int64_t tracked_ = 0, lost_ = 0, skipped_ = 0;
+  double last_tracked_s_ = 0;         // trackingClockS() at the last tracked frame
+  std::deque<double> recent_track_s_;  // trackingClockS() of the frames of the last second
+  double track_fps_ = 0;
+  BoundedSample latency_ms_;  // tracked frames, capture -> result, held time left out
   mutable std::mutex notices_mutex_;
   std::vector<std::string> notices_;  // guarded by notices_mutex_
   mutable std::mutex align_mutex_;

@@ -40,14 +40,51 @@
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
 #include "ui/init_editor.hpp"
+#include "ui/text.hpp"
 #include "ui/view.hpp"
 
 namespace digiteyes::app {
 
 namespace {
 
-std::atomic<bool> g_interrupted{false};
-void onSignal(int) { g_interrupted.store(true); }
+std::atomic<int> g_signal{0};  // SIGINT or SIGTERM received (0: none)
+void onSignal(int sig) { g_signal.store(sig); }
+
+// --record DIR, checked before the window opens: an empty or new folder that
+// can be written (one line naming the folder otherwise). Returns true when it
+// was made here (removed again at the end if nothing was recorded).
+bool prepareRecordFolder(const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  // A recording mixed with an older one's frames would replay wrongly.
+  if (fs::exists(dir, ec) && (!fs::is_directory(dir, ec) || !fs::is_empty(dir, ec)))
+    throw InputError("--record " + dir + ": exists and is not an empty folder");
+  const bool made = !fs::exists(dir, ec);
+  if (made && !fs::create_directories(dir, ec))
+    throw InputError("--record " + dir + ": cannot create the folder (" + ec.message() + ")");
+  const std::string probe = (fs::path(dir) / ".digiteyes-write-test").string();
+  bool ok = false;
+  {
+    std::ofstream f(probe);
+    ok = static_cast<bool>(f << "x" << std::flush);
+  }
+  fs::remove(probe, ec);
+  if (!ok) {
+    if (made) fs::remove(dir, ec);
+    throw InputError("--record " + dir + ": the folder is not writable");
+  }
+  return made;
+}
+
+// --save-dir given: made now, so that a folder that cannot be written is an
+// error before the window opens (the default is made at the first `s`).
+void prepareSaveFolder(const std::string& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (!std::filesystem::is_directory(dir, ec))
+    throw InputError("--save-dir " + dir + ": cannot create the folder" +
+                     (ec ? " (" + ec.message() + ")" : std::string()));
+}
 
 // The first camera that can stream: V4L2 nodes in order, then libcamera.
 std::string firstCamera() {
@@ -172,7 +209,8 @@ class RateMeter {
       return;
     }
     const double dt = std::chrono::duration<double>(now - t0_).count();
-    if (dt >= 1.0) {
+    if (dt >= 1.0 || (!measured_ && dt >= 0.25)) {
+      measured_ = true;  // a first figure after a quarter of a second, not 0 for a second
       rate_ = (count_now - count0_) / dt;
       count0_ = count_now;
       t0_ = now;
@@ -184,6 +222,7 @@ class RateMeter {
   int64_t count0_ = -1;
   std::chrono::steady_clock::time_point t0_;
   double rate_ = 0;
+  bool measured_ = false;
 };
 
 // The help, two short lines so that a 640-pixel window holds it.
@@ -200,14 +239,20 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   if (!(o.fov > 1 && o.fov < 179)) throw InputError("--fov: expected degrees in (1, 179)");
   const std::string uri = o.source.empty() ? firstCamera() : o.source;
   SourceOptions so;
+  o.source_options.apply(so);  // --fps
   const std::string data_dir = dataPath("");
   // A synth: source brings its camera and model (as a folder from `synth` brings camera.yaml).
   const auto synth = synthSequenceFor(uri, so, data_dir);
   auto source = openAppSource(uri, so, data_dir);
-  const bool live = source->isLive();
+  // A camera streams on its own clock (the newest frame wins; initialisation
+  // freezes the view, not the camera). A file, a folder or a synth: source
+  // (a camera's stand-in, paced at its rate) is played frame by frame: it
+  // holds still while initialising and plays on from the frozen frame.
+  const bool live = source->isLive() && !synth;
+  source = o.source_options.wrap(std::move(source), !live, uri, so, data_dir);  // --loop
   const std::string description = source->description();
   std::cerr << "digiteyes: live view of " << description
-            << (live ? " (live)" : " (file: every frame)") << "\n";
+            << (live ? " (live)" : " (every frame; held while initialising)") << "\n";
 
   LiveSessionConfig sc;
   sc.model_path = o.model.empty() && synth ? synth->modelPath() : o.model;
@@ -223,25 +268,34 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.configure = std::move(configure);
   sc.detector = o.detector;
   sc.detector_models = o.detector_models;
-  if (!o.save_dir.empty()) std::filesystem::create_directories(o.save_dir);
-  {
-    // A recording mixed with an older one's frames would replay wrongly.
-    std::error_code ec;
-    if (!o.record.empty() && std::filesystem::exists(o.record, ec) &&
-        (!std::filesystem::is_directory(o.record, ec) || !std::filesystem::is_empty(o.record, ec)))
-      throw InputError("--record " + o.record + ": exists and is not an empty folder");
-  }
+  if (o.save_dir.empty()) throw InputError("--save-dir: empty folder name");
+  if (o.save_dir_given) prepareSaveFolder(o.save_dir);
+  const bool record_made = !o.record.empty() && prepareRecordFolder(o.record);
+  struct RemoveIfEmpty {
+    std::string dir;
+    ~RemoveIfEmpty() {
+      std::error_code ec;
+      if (!dir.empty() && std::filesystem::is_empty(dir, ec)) std::filesystem::remove(dir, ec);
+    }
+  } remove_unused_record{record_made ? o.record : std::string()};
   LiveSession session(sc);
 
   PipelineConfig pc;
   pc.handle_signals = false;  // the view handles SIGINT: it quits like q does
   pc.snapshot_image = true;   // the view draws from the snapshot's own copy
+  if (!live) {
+    // Every frame, in order (a synth: source too: it waits while held).
+    pc.policy = RingPolicy::kBlocking;
+    pc.ring_capacity = 4;
+  }
+  // The time the session held the source frozen is no latency.
+  pc.latency_excluded_ms = [&session](int64_t a, int64_t b) { return session.heldMs(a, b); };
   Pipeline<LiveResult> pipeline(
       std::move(source), pc, [&session](const Frame& f) { return session.process(f); },
       [&session](const Snapshot<LiveResult>& s) {
         session.sink(s.result, s.frame.image, s.latency_ms, s.drops);
       });
-  g_interrupted.store(false);
+  g_signal.store(0);
   auto old_int = std::signal(SIGINT, onSignal);
   auto old_term = std::signal(SIGTERM, onSignal);
   struct RestoreSignals {
@@ -266,7 +320,17 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     pipeline.stop();
     PipelineSummary summary = pipeline.wait();  // rethrows a tracker-thread failure
     session.flush();
-    if (summary_text) std::cerr << summary.text();
+    if (summary_text) {
+      // Rates and latencies of the tracked frames only (the pipeline's would
+      // count the initialisation and the time held frozen).
+      std::fprintf(stderr,
+                   "digiteyes: source %s (%s): %lld frames captured, %lld processed, %llu dropped, %lld "
+                   "undecodable\n",
+                   summary.source.c_str(), summary.policy.c_str(), static_cast<long long>(summary.captured),
+                   static_cast<long long>(summary.processed), static_cast<unsigned long long>(summary.dropped),
+                   static_cast<long long>(summary.skipped));
+      std::cerr << session.summary();
+    }
     if (!summary.error.empty()) throw InputError(summary.error);
   };
 
@@ -274,7 +338,11 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   std::shared_ptr<const Snapshot<LiveResult>> snap;
   const auto t_wait = std::chrono::steady_clock::now();
   while (!(snap = pipeline.latest())) {
-    if (pipeline.done() || g_interrupted.load()) {
+    if (const int sig = g_signal.load()) {
+      finish(false);
+      return 128 + sig;
+    }
+    if (pipeline.done()) {
       finish(false);
       throw InputError(uri + ": the source ended before its first frame");
     }
@@ -293,6 +361,16 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
 
   ui::ViewConfig vc;
   vc.title = "digiteyes live - " + description;
+  {
+    // The top bar holds the tracking HUD with the whole visibility order
+    // wrapped (status, rates, residual, the order's lines, a message, the
+    // notices): nothing of it is cut off.
+    std::string order = "order:";
+    for (const auto& l : model->links) order += " " + l.name;
+    const float text_w = float(std::min(camera.width, vc.max_width)) - 12;
+    const int order_lines = int(ui::wrapHudLines({{order, {}}}, text_w).size());
+    vc.top_bar_px = ui::hudBarPx(4 + order_lines + int(notices.size()));
+  }
   vc.image_width = camera.width;
   vc.image_height = camera.height;
   vc.test_mode = o.test_mode;
@@ -326,7 +404,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   std::string flash;
   auto flash_until = std::chrono::steady_clock::now();
   int64_t draws = 0, seq = 0;
-  RateMeter view_rate, tracker_rate;
+  RateMeter view_rate;
+  std::string last_hud;
   std::string last_signature;
   std::string reported_phase;
   auto last_draw = std::chrono::steady_clock::now() - std::chrono::seconds(1);
@@ -349,7 +428,10 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
 
   report.mapping("ready", view);
   while (!view.shouldClose()) {
-    if (g_interrupted.load()) break;
+    if (g_signal.load() != 0) break;
+    // The tracker thread failed (a --record or --out write, a bad frame): the
+    // run ends now and finish() says why, not an END OF STREAM until q.
+    if (pipeline.failed()) break;
     const auto events = view.poll(dirty ? 0.0 : 1.0 / 120);
     const ui::ViewMapping map = view.mapping();
     auto shown_snap = (phase == UiPhase::kTrack && paused && held) ? held : pipeline.latest();
@@ -551,7 +633,6 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     scene.frame.id = shown_index;
 
     // ---- the HUD ----
-    tracker_rate.tick(snap->processed);
     view_rate.tick(draws);
     ui::Hud hud;
     const cv::Vec4f white(1, 1, 1, 1), yellow(1, 0.85f, 0.3f, 1), red(1, 0.3f, 0.25f, 1),
@@ -580,7 +661,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       std::snprintf(
           buf, sizeof buf,
           "tracker %.1f ms/frame, %.1f frames/s | view %.0f fps | dropped %llu | latency %.0f ms",
-          res.tracker_ms, tracker_rate.rate(), view_rate.rate(),
+          res.tracker_ms, res.track_fps, view_rate.rate(),
           static_cast<unsigned long long>(snap->drops), snap->latency_ms);
       hud.top.push_back({buf, white});
       std::snprintf(buf, sizeof buf, "residual %.3f | confidence %.2f | order:", res.residual,
@@ -590,7 +671,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
       hud.top.push_back({order, white});
     } else {
       std::snprintf(buf, sizeof buf, "view %.0f fps | source: %s | dropped %llu", view_rate.rate(),
-                    live ? "live, newest frame wins" : "file, every frame",
+                    live ? "live, newest frame wins" : "every frame, held while frozen",
                     static_cast<unsigned long long>(snap->drops));
       hud.top.push_back({buf, white});
     }
@@ -615,6 +696,19 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
                     "\",\"frame\":" + std::to_string(shown_index) + "}");
         reported_phase = phase_name;
       }
+      std::string hud_text;
+      for (const auto& l : drawn.hud_top) hud_text += l + "\n";
+      if (hud_text != last_hud) {
+        // The top bar as drawn (wrapped), and how many lines did not fit.
+        last_hud = hud_text;
+        std::string j = "{\"event\":\"hud\",\"phase\":\"" + phase_name + "\",\"top\":[";
+        for (size_t i = 0; i < drawn.hud_top.size(); ++i)
+          j += (i ? ",\"" : "\"") + jsonEscape(drawn.hud_top[i]) + "\"";
+        j += "],\"dropped\":" + std::to_string(drawn.hud_top_dropped) +
+             ",\"track_fps\":" + num(res.track_fps) +
+             ",\"tracked_frames\":" + std::to_string(res.tracked_frames) + "}";
+        report.line(j);
+      }
       std::string sig = phase_name + std::to_string(shown_index) + stateJson(*model, scene.state);
       for (int j : scene.order) sig += std::to_string(j) + ",";
       if (sig != last_signature) {
@@ -624,27 +718,41 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     }
     if (save_next) {
       save_next = false;
+      // Into --save-dir (default out/live, made at the first save). A save
+      // that fails is told (terminal and HUD); the run goes on.
       const std::string base = (std::filesystem::path(o.save_dir) /
                                 ("digiteyes-" + timeStamp() + "-" + std::to_string(++saves)))
                                    .string();
-      std::string saved = base + "-view.png";
-      if (!cv::imwrite(base + "-view.png", shot))
-        throw InputError(base + "-view.png: cannot write");
-      std::ofstream f(base + "-state.json");
-      f << stateJson(*model, scene.state);
-      if (!f) throw InputError(base + "-state.json: cannot write");
-      saved += ", " + base + "-state.json";
-      std::string tpl;
-      if (res.templates) {
-        tpl = base + "-templates.yml.gz";
-        saveTemplates(*res.templates, tpl);
-        saved += ", " + tpl;
+      std::string saved = base + "-view.png", tpl, failure;
+      try {
+        std::error_code ec;
+        std::filesystem::create_directories(o.save_dir, ec);
+        if (!std::filesystem::is_directory(o.save_dir, ec))
+          throw InputError(o.save_dir + ": cannot create the folder");
+        if (!cv::imwrite(base + "-view.png", shot)) throw InputError(base + "-view.png: cannot write");
+        std::ofstream f(base + "-state.json");
+        f << stateJson(*model, scene.state);
+        if (!f.flush()) throw InputError(base + "-state.json: cannot write");
+        saved += ", " + base + "-state.json";
+        if (res.templates) {
+          tpl = base + "-templates.yml.gz";
+          saveTemplates(*res.templates, tpl);
+          saved += ", " + tpl;
+        }
+      } catch (const std::exception& e) {
+        failure = e.what();
       }
-      std::cerr << "digiteyes: saved " << saved << "\n";
-      setFlash("saved " + saved);
-      report.line("{\"event\":\"saved\",\"screenshot\":\"" + jsonEscape(base + "-view.png") +
-                  "\",\"state\":\"" + jsonEscape(base + "-state.json") + "\",\"templates\":\"" +
-                  jsonEscape(tpl) + "\"}");
+      if (failure.empty()) {
+        std::cerr << "digiteyes: saved " << saved << "\n";
+        setFlash("saved " + saved);
+        report.line("{\"event\":\"saved\",\"screenshot\":\"" + jsonEscape(base + "-view.png") +
+                    "\",\"state\":\"" + jsonEscape(base + "-state.json") + "\",\"templates\":\"" +
+                    jsonEscape(tpl) + "\"}");
+      } else {
+        std::cerr << "digiteyes: s: not saved: " << failure << "\n";
+        setFlash("not saved: " + failure);
+        report.line("{\"event\":\"save_failed\",\"message\":\"" + jsonEscape(failure) + "\"}");
+      }
     }
   }
 
@@ -654,6 +762,14 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   if (o.test_mode && gl_errors > 0) {
     std::cerr << "digiteyes: test mode: " << gl_errors << " OpenGL error(s) during the run\n";
     quit_code = 4;
+  } else if (const int sig = g_signal.load()) {
+    // As `track`: the run did not end by itself; 128 + the signal.
+    std::fprintf(stderr,
+                 "digiteyes: interrupted by %s after %lld frames tracked; every frame up to there is in "
+                 "the output\n",
+                 sig == SIGINT ? "SIGINT" : sig == SIGTERM ? "SIGTERM" : "a signal",
+                 static_cast<long long>(session.trackedFrames()));
+    quit_code = 128 + sig;
   }
   return quit_code;
 }

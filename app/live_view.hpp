@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "app/source_cli.hpp"
+
 namespace digiteyes {
 struct TrackerConfig;
 class HandModel;
@@ -16,13 +18,15 @@ class HandModel;
 namespace digiteyes::app {
 
 struct LiveViewOptions {
-  std::string source, camera, model, hand, init, out, record, save_dir = ".";
+  std::string source, camera, model, hand, init, out, record, save_dir = "out/live";
+  bool save_dir_given = false;  // --save-dir on the command line: checked at the start
   double fov = 60;
   bool test_mode = false;
   bool exit_at_end = false;
   bool detector = true;  // --detector on: auto-alignment (a, and at the start) and re-acquisition
   std::string detector_models;  // --detector-models ("" = the shipped networks)
   std::vector<int> window_pos;
+  SourceCliOptions source_options;  // --fps, --loop (as `track`)
 };
 
 // `configure` completes the tracker's settings for the model chosen at the

@@ -16,6 +16,8 @@ digiteyes_test(test_model test_model.cpp)
 digiteyes_test(test_kinematics test_kinematics.cpp)
 digiteyes_test(test_camera test_camera.cpp)
 digiteyes_test(test_cli test_cli.cpp)
+# `live` refusals before its window opens (no display needed).
+digiteyes_test(test_live_cli test_live_cli.cpp)
 # Ground truth: the independent renderer, scenarios and synth; the evaluator, plots and eval.
 digiteyes_test(test_render test_render.cpp)
 digiteyes_test(test_eval test_eval.cpp)
