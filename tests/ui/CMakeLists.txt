@@ -29,7 +29,10 @@ add_test(NAME ui_live_session
 set_tests_properties(ui_live_session PROPERTIES FIXTURES_SETUP ui_live TIMEOUT 600 RUN_SERIAL TRUE)
 foreach(check ui_gl_context ui_fingertip_drag ui_reset_pose ui_palm_drag ui_screenshot_init
     ui_screenshot_track ui_save_files ui_no_gl_errors ui_record_replay ui_accuracy_vs_track ui_accuracy_bars
-    ui_auto_align_start ui_auto_align_key ui_auto_align_track ui_detector_off)
+    ui_auto_align_start ui_auto_align_key ui_auto_align_track ui_detector_off ui_palm_see_through
+    ui_synth_frozen ui_synth_track_end ui_synth_eval_vs_track ui_synth_summary ui_hud_track_fps
+    ui_hud_order_wrap ui_save_default_dir ui_sigint_status ui_undecodable_named ui_record_write_failure
+    ui_live_loop_fps)
   add_test(NAME ${check} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/ui_check_result.sh ${_ui_dir}/results/${check}.result)
   set_tests_properties(${check} PROPERTIES FIXTURES_REQUIRED ui_live SKIP_RETURN_CODE 77 TIMEOUT 30)
 endforeach()

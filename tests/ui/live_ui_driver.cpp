@@ -12,6 +12,13 @@
 // (against the truth, and drawn), tracking from the detector's pose equal to
 // `digiteyes track --init detect` (re-acquisition included); a third, with
 // --detector off, that nothing is aligned and `a` says the detector is off.
+// Then issue 18's live view as a user meets it: `live --source
+// synth:seed-curl` holds still while initialising, tracks every frame from
+// there, and `eval` of its recording matches `track`; the summary and the
+// HUD's rates leave out the time frozen; synth:full-hand's 16-link order fits
+// the top bar; `s` saves under out/; SIGINT exits 130; a folder's undecodable
+// frame is named on stderr, and a recording whose folder goes away ends the
+// run (exit 2); --fps and --loop on a synth: source.
 //
 // One session runs every check (one launch, one sequence) and writes one
 // result file per check into the results folder: "PASS|FAIL|SKIP" on the
@@ -39,6 +46,7 @@
 #include <iostream>
 #include <map>
 #include <optional>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -66,7 +74,16 @@ const std::vector<std::string> kChecks = {
     "ui_gl_context",      "ui_fingertip_drag",    "ui_reset_pose",    "ui_palm_drag",
     "ui_screenshot_init", "ui_screenshot_track",  "ui_save_files",    "ui_no_gl_errors",
     "ui_record_replay",   "ui_accuracy_vs_track", "ui_accuracy_bars", "ui_auto_align_start",
-    "ui_auto_align_key",  "ui_auto_align_track",  "ui_detector_off"};
+    "ui_auto_align_key",  "ui_auto_align_track",  "ui_detector_off",  "ui_palm_see_through",
+    "ui_synth_frozen",    "ui_synth_track_end",   "ui_synth_eval_vs_track", "ui_synth_summary",
+    "ui_hud_track_fps",   "ui_hud_order_wrap",    "ui_save_default_dir", "ui_sigint_status",
+    "ui_undecodable_named", "ui_record_write_failure", "ui_live_loop_fps"};
+
+// ui_palm_see_through: the bar, and what the palm template at the fingers'
+// opacity (0.55, before it was made see-through) measured on this screenshot
+// (at 0.25 it measured 0.931; the bar lies between, 0.05 below that).
+constexpr double kPalmSeeThroughBar = 0.88;
+constexpr double kPalmSeeThroughBefore = 0.789;
 
 std::string g_results;
 std::map<std::string, bool> g_written;
@@ -105,7 +122,7 @@ struct Child {
   bool exited = false;
 
   static Child spawn(const std::vector<std::string>& argv, const std::string& stderr_path,
-                     int extra_fd = -1) {
+                     int extra_fd = -1, const std::string& cwd = "") {
     Child c;
     int fds[2];
     if (pipe(fds) != 0) return c;
@@ -116,6 +133,7 @@ struct Child {
       if (e >= 0) dup2(e, 2);
       if (extra_fd >= 0) dup2(extra_fd, 3);
       close(fds[0]);
+      if (!cwd.empty() && chdir(cwd.c_str()) != 0) _exit(126);
       std::vector<char*> args;
       for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
       args.push_back(nullptr);
@@ -469,6 +487,59 @@ PixelCheck checkScreenshot(const cv::Mat& shot, const Live& live, const json& dr
   return pc;
 }
 
+// How much of the frame shows through the palm's window in a screenshot: the
+// correlation of the screenshot's grey with the frame's over the pixels the
+// palm owns (inside its outline, in no other window, away from every line).
+// A template drawn opaque over the palm (hiding a finger curled over it)
+// replaces the frame's pattern with its own and the correlation falls.
+std::pair<double, int> palmCorrelation(const cv::Mat& shot, const Live& live, const json& drawn,
+                                       const cv::Mat& frame) {
+  std::vector<std::vector<Eigen::Vector2d>> polys;
+  int palm = -1;
+  for (auto it = drawn["links"].begin(); it != drawn["links"].end(); ++it) {
+    std::vector<Eigen::Vector2d> poly;
+    for (const auto& v : (*it)["poly"]) poly.emplace_back(v[0].get<double>(), v[1].get<double>());
+    if (it.key() == "palm") palm = int(polys.size());
+    polys.push_back(poly);
+  }
+  std::vector<Eigen::Vector2d> kps;
+  for (auto it = drawn["keypoints"].begin(); it != drawn["keypoints"].end(); ++it)
+    kps.emplace_back((*it)[0].get<double>(), (*it)[1].get<double>());
+  if (palm < 0 || frame.empty()) return {0, 0};
+  std::vector<double> a, b;
+  for (int y = 2; y < frame.rows - 2; y += 2)
+    for (int x = 2; x < frame.cols - 2; x += 2) {
+      const Eigen::Vector2d p(x, y);
+      if (!insidePoly(polys[size_t(palm)], p)) continue;
+      bool skip = false;
+      for (size_t j = 0; j < polys.size() && !skip; ++j) {
+        if (int(j) != palm && insidePoly(polys[j], p)) skip = true;
+        for (size_t q = 0; q < polys[j].size() && !skip; ++q)
+          if (distToSegment(p, polys[j][q], polys[j][(q + 1) % polys[j].size()]) < 5) skip = true;
+      }
+      for (size_t i = 0; i < kps.size() && !skip; ++i)
+        for (size_t k = i + 1; k < kps.size() && !skip; ++k)
+          if (distToSegment(p, kps[i], kps[k]) < 4) skip = true;
+      if (skip) continue;
+      const Eigen::Vector2i s = screenPx(live.toWindow(p));
+      if (s.x() < 0 || s.y() < 0 || s.x() >= shot.cols || s.y() >= shot.rows) continue;
+      const cv::Vec3b sv = shot.at<cv::Vec3b>(s.y(), s.x()), fv = frame.at<cv::Vec3b>(y, x);
+      a.push_back((sv[0] + sv[1] + sv[2]) / 3.0);
+      b.push_back((fv[0] + fv[1] + fv[2]) / 3.0);
+    }
+  if (a.size() < 20) return {0, int(a.size())};
+  double ma = 0, mb = 0;
+  for (size_t i = 0; i < a.size(); ++i) ma += a[i], mb += b[i];
+  ma /= double(a.size()), mb /= double(b.size());
+  double sab = 0, saa = 0, sbb = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    sab += (a[i] - ma) * (b[i] - mb);
+    saa += (a[i] - ma) * (a[i] - ma);
+    sbb += (b[i] - mb) * (b[i] - mb);
+  }
+  return {sab / std::sqrt(std::max(saa * sbb, 1e-12)), int(a.size())};
+}
+
 struct DofErrors {
   std::map<std::string, double> rms, max;
   int frames = 0, lost = 0;
@@ -506,6 +577,10 @@ std::vector<digiteyes::FrameRecord> trackLines(const std::string& path) {
 int seedCurlSession(const std::string& bin, const std::string& data, const std::string& work);
 void detectorSession(const std::string& bin, const std::string& work);
 void detectorOffSession(const std::string& bin, const std::string& data, const std::string& work);
+void synthSession(const std::string& bin, const std::string& data, const std::string& work);
+void fullHandSession(const std::string& bin, const std::string& work);
+void folderSession(const std::string& bin, const std::string& data, const std::string& work);
+void loopSession(const std::string& bin, const std::string& data, const std::string& work);
 
 int runSession(const std::string& bin, const std::string& data, const std::string& work) {
   for (const char* tool : {"Xvfb", "xdotool", "import"})
@@ -553,6 +628,10 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
   seedCurlSession(bin, data, work);
   detectorSession(bin, work);
   detectorOffSession(bin, data, work);
+  synthSession(bin, data, work);
+  fullHandSession(bin, work);
+  folderSession(bin, data, work);
+  loopSession(bin, data, work);
   return 0;
 }
 
@@ -741,6 +820,16 @@ int seedCurlSession(const std::string& bin, const std::string& data, const std::
       result("ui_screenshot_track", ok ? "PASS" : "FAIL",
              pc.detail + "; template images drawn for " + std::to_string(with_template) + "/" +
                  std::to_string(model.links.size()) + " links (" + path + ")");
+      // The frame (a finger curled over the palm) shows through the palm's template.
+      char name[32];
+      std::snprintf(name, sizeof name, "/%06d.png", track_drawn.value("frame", 0));
+      const cv::Mat shown = cv::imread(seq + name, cv::IMREAD_COLOR);
+      const auto [r, n] = palmCorrelation(shot, live, track_drawn, shown);
+      result("ui_palm_see_through", n >= 200 && r >= kPalmSeeThroughBar ? "PASS" : "FAIL",
+             fmt("correlation of the screenshot with the frame over %.0f palm pixels: %.3f (bar ",
+                 n, r) +
+                 fmt("%.2f; the palm template drawn at alpha 0.55 gave %.3f)", kPalmSeeThroughBar,
+                     kPalmSeeThroughBefore));
     }
   }
 
@@ -1168,6 +1257,428 @@ void detectorOffSession(const std::string& bin, const std::string& data, const s
   }
 }
 
+
+// A start pose file ({"state": ...}) from a truth line's state.
+void writeStart(const std::string& path, const std::map<std::string, double>& state) {
+  std::ofstream f(path);
+  f << "{\"state\": {";
+  bool first = true;
+  for (const auto& [k, v] : state) {
+    f << (first ? "" : ", ") << "\"" << k << "\": " << std::setprecision(17) << v;
+    first = false;
+  }
+  f << "}}\n";
+}
+
+std::string readText(const std::string& path) {
+  std::ifstream f(path);
+  return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+
+// "tracker X ms/frame, Y frames/s" in a HUD event's lines: Y (-1 when absent).
+double hudTrackFps(const json& hud) {
+  for (const auto& l : hud["top"]) {
+    const std::string s = l.get<std::string>();
+    const size_t at = s.find(" frames/s");
+    const size_t comma = s.rfind(", ", at);
+    if (s.rfind("tracker ", 0) == 0 && at != std::string::npos && comma != std::string::npos)
+      return std::atof(s.substr(comma + 2, at - comma - 2).c_str());
+  }
+  return -1;
+}
+
+// The fourth launch: `live --source synth:seed-curl` (the renderer played live,
+// the docs' example) from the truth of frame 0: it holds still while
+// initialising, then tracks every frame from there; --out and --record are
+// written; `eval` of the recording matches `track` on the same sequence.
+void synthSession(const std::string& bin, const std::string& data, const std::string& work) {
+  const std::vector<std::string> mine = {"ui_synth_frozen", "ui_synth_track_end",
+                                         "ui_synth_eval_vs_track", "ui_synth_summary",
+                                         "ui_hud_track_fps"};
+  std::map<std::string, bool> done;
+  auto report = [&](const std::string& check, bool ok, const std::string& detail) {
+    result(check, ok ? "PASS" : "FAIL", detail);
+    done[check] = true;
+  };
+  auto failRest = [&](const std::string& why) {
+    for (const auto& c : mine)
+      if (!done[c]) report(c, false, why);
+  };
+  const std::string seq = work + "/seed-curl";  // rendered by seedCurlSession: the same frames
+  if (!fs::exists(seq + "/truth.jsonl")) return failRest("no seed-curl sequence in " + seq);
+  const auto truth = digiteyes::readJsonLines(seq + "/truth.jsonl");
+  const std::string model_path = data + "/models/two-finger.yaml";
+  writeStart(work + "/synth-start.json",
+             std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()));
+  const std::string out = work + "/synth-live.jsonl", rec = work + "/synth-rec";
+  Live live;
+  live.child = Child::spawn({bin, "live", "--source", "synth:seed-curl", "--model", model_path,
+                             "--init", work + "/synth-start.json", "--out", out, "--record", rec,
+                             "--test-mode", "--window-pos", "0", "0"},
+                            work + "/synth-live.stderr");
+  struct KillLive {
+    Child* c;
+    ~KillLive() { c->kill(); }
+  } kill_live{&live.child};
+  if (!live.event("ready", 60)) return failRest("no ready event (" + work + "/synth-live.stderr)");
+  live.ready = live.events.back();
+  if (!live.event("drawn", 30)) return failRest("live drew nothing");
+  // ---- frozen means frozen: 6 s (the scenario's 80 frames last 2.7 s at 30 fps) ----
+  const double kFrozenS = 6;
+  live.until([](const json&) { return false; }, kFrozenS);
+  {
+    bool ended = false;
+    std::set<int64_t> frames;
+    for (const auto& e : live.events) {
+      ended = ended || e["event"] == "end_of_stream";
+      if (e["event"] == "drawn") frames.insert(e.value("frame", int64_t(-1)));
+    }
+    std::string seen;
+    for (auto f : frames) seen += " " + std::to_string(f);
+    report("ui_synth_frozen", !ended && frames == std::set<int64_t>{0},
+           fmt("after %.0f s of initialisation: ", kFrozenS) +
+               (ended ? "END OF STREAM" : "no end of stream") + "; frames drawn:" + seen +
+               " (must be 0 only)");
+  }
+  // ---- space: track to the end ----
+  key("space");
+  const auto t_space = Clock::now();
+  const bool tracking =
+      live.until([](const json& e) { return e["event"] == "phase" && e["phase"] == "track"; }, 30);
+  const bool ended = tracking && live.event("end_of_stream", 300);
+  const double track_s = std::chrono::duration<double>(Clock::now() - t_space).count();
+  live.settle(1.5);  // the HUD is redrawn at least every 250 ms: its rate after the end
+  key("q");
+  live.event("exit", 30);
+  live.child.wait(30);
+  const std::string err = readText(work + "/synth-live.stderr");
+  std::vector<digiteyes::FrameRecord> live_track, recorded;
+  try {
+    live_track = trackLines(out);
+    recorded = digiteyes::readJsonLines(rec + "/live.jsonl");
+  } catch (const std::exception& e) {
+    std::cerr << e.what() << "\n";
+  }
+  {
+    bool in_order = live_track.size() == truth.size();
+    for (size_t i = 0; in_order && i < live_track.size(); ++i)
+      in_order = live_track[i].frame == int64_t(i) && recorded.size() > i &&
+                 recorded[i].frame == int64_t(i);
+    int pngs = 0;
+    for (size_t i = 0; i < truth.size(); ++i) {
+      char name[32];
+      std::snprintf(name, sizeof name, "/%06zu.png", i);
+      pngs += fs::exists(rec + name) ? 1 : 0;
+    }
+    const bool ok = ended && live.child.exited && live.child.status == 0 && in_order &&
+                    recorded.size() == truth.size() && pngs == int(truth.size()) &&
+                    fs::exists(rec + "/init.json") && fs::exists(rec + "/camera.yaml");
+    report("ui_synth_track_end", ok,
+           std::string(ended ? "end of stream reached" : "no end of stream") +
+               fmt(" %.1f s after space; exit status ", track_s) +
+               std::to_string(live.child.status) + "; --out " + std::to_string(live_track.size()) +
+               " track lines" + (in_order ? " (frames 0.." : " (NOT frames 0..") +
+               std::to_string(truth.size() - 1) + " in order), --record " +
+               std::to_string(recorded.size()) + " lines and " + std::to_string(pngs) +
+               " frames of " + std::to_string(truth.size()));
+  }
+  // ---- eval of the recording against eval of `track` on the same frames ----
+  {
+    const std::string ref = work + "/synth-track.jsonl";
+    const int st_track = sh("'" + bin + "' track --source '" + seq + "' --model '" + model_path +
+                            "' --out '" + ref + "' --quiet > '" + work + "/synth-track.log' 2>&1");
+    const int st_a = sh("'" + bin + "' eval --truth '" + seq + "/truth.jsonl' --track '" + rec +
+                        "/live.jsonl' --json '" + work + "/synth-eval-live.json' > /dev/null 2>&1");
+    const int st_b = sh("'" + bin + "' eval --truth '" + seq + "/truth.jsonl' --track '" + ref +
+                        "' --json '" + work + "/synth-eval-track.json' > /dev/null 2>&1");
+    bool ok = st_track == 0 && st_a == 0 && st_b == 0;
+    std::string detail;
+    if (ok) {
+      const json a = json::parse(readText(work + "/synth-eval-live.json"));
+      const json b = json::parse(readText(work + "/synth-eval-track.json"));
+      const int lost_a = a["lost_frames"], lost_b = b["lost_frames"];
+      const double med_a = a["keypoints2d_px"]["all"]["median"],
+                   med_b = b["keypoints2d_px"]["all"]["median"];
+      // The same frames, the same start, the same tracker: the two runs are
+      // the same computation (ui_record_replay: difference 0), so the medians
+      // agree to rounding; 0.05 px leaves room for the 17-digit round trip
+      // of the start pose and nothing else.
+      const double kTolPx = 0.05;
+      ok = a["frames"] == b["frames"] && lost_a == lost_b && std::abs(med_a - med_b) <= kTolPx;
+      detail = "frames " + a["frames"].dump() + " vs " + b["frames"].dump() + ", lost " +
+               std::to_string(lost_a) + " vs " + std::to_string(lost_b) +
+               fmt("; 2D keypoint median %.4f px (live's recording) vs %.4f px (track), "
+                   "difference %.4f (bar %.2f)",
+                   med_a, med_b, std::abs(med_a - med_b), kTolPx);
+    } else {
+      detail = "track or eval failed (" + work + "/synth-track.log; status " +
+               std::to_string(st_track) + ", " + std::to_string(st_a) + ", " +
+               std::to_string(st_b) + ")";
+    }
+    report("ui_synth_eval_vs_track", ok, detail);
+  }
+  // ---- the summary: latency and rate without the time frozen ----
+  {
+    double mean = -1, median = -1, p95 = -1, mx = -1, fps = -1, over = -1;
+    const size_t at = err.find("latency capture->result over the tracked frames:");
+    if (at != std::string::npos)
+      std::sscanf(err.c_str() + at,
+                  "latency capture->result over the tracked frames: mean %lf ms, median %lf, p95 "
+                  "%lf, max %lf",
+                  &mean, &median, &p95, &mx);
+    const size_t ft = err.find("frames tracked");
+    if (ft != std::string::npos) {
+      const size_t semi = err.find("; ", ft);
+      if (semi != std::string::npos)
+        std::sscanf(err.c_str() + semi, "; %lf frames/s over %lf s", &fps, &over);
+    }
+    // Measured by the driver: frames over the time from space to the end.
+    const double measured = double(truth.size()) / std::max(track_s, 1e-3);
+    const bool ok = p95 >= 0 && mx >= 0 && mx < 0.5 * kFrozenS * 1000 && fps > 0 &&
+                    fps >= 0.7 * measured && fps <= 1.5 * measured;
+    report("ui_synth_summary", ok,
+           fmt("latency mean %.0f ms, median %.0f, p95 %.0f, max %.0f", mean, median, p95, mx) +
+               fmt(" (bar: max < %.0f ms, half the time frozen); ", 0.5 * kFrozenS * 1000) +
+               fmt("%.2f frames/s over %.1f s of tracking, the driver measured %.2f (bar 0.7-1.5 x)",
+                   fps, over, measured));
+  }
+  // ---- the HUD's rate: over the frames tracked, and kept after the end ----
+  {
+    int n = 0, zero = 0;
+    double last = -1, lo = 1e9, hi = 0;
+    for (const auto& e : live.events) {
+      if (e["event"] != "hud" || e.value("phase", "") != "track") continue;
+      if (e.value("tracked_frames", 0) < 10) continue;
+      const double v = hudTrackFps(e);
+      ++n;
+      if (!(v > 0)) ++zero;
+      last = v;
+      lo = std::min(lo, v), hi = std::max(hi, v);
+    }
+    const double measured = double(truth.size()) / std::max(track_s, 1e-3);
+    const bool ok = n >= 2 && zero == 0 && last >= 0.5 * measured && last <= 2 * measured;
+    report("ui_hud_track_fps", ok,
+           std::to_string(n) + " HUD states while tracking (10 frames on), " +
+               std::to_string(zero) + " with 0 frames/s; " +
+               fmt("range %.1f-%.1f, last (after the end) %.1f; the driver measured %.2f frames/s "
+                   "(bar: none 0, the last within 0.5-2 x)",
+                   n ? lo : 0, hi, last, measured));
+  }
+}
+
+// The fifth launch: `live --source synth:full-hand` (16 links) from its truth:
+// the HUD's visibility order wrapped whole in the top bar; `s` without
+// --save-dir saves under out/ of the working folder; SIGINT ends with 130.
+void fullHandSession(const std::string& bin, const std::string& work) {
+  const std::vector<std::string> mine = {"ui_hud_order_wrap", "ui_save_default_dir",
+                                         "ui_sigint_status"};
+  std::map<std::string, bool> done;
+  auto report = [&](const std::string& check, bool ok, const std::string& detail) {
+    result(check, ok ? "PASS" : "FAIL", detail);
+    done[check] = true;
+  };
+  auto failRest = [&](const std::string& why) {
+    for (const auto& c : mine)
+      if (!done[c]) report(c, false, why);
+  };
+  const std::string one = work + "/full-hand-1";
+  if (sh("'" + bin + "' synth --scenario full-hand --frames 1 --out '" + one + "' > '" + work +
+         "/synth-full.log' 2>&1") != 0)
+    return failRest("digiteyes synth --scenario full-hand failed (" + work + "/synth-full.log)");
+  const auto truth = digiteyes::readJsonLines(one + "/truth.jsonl");
+  writeStart(work + "/full-start.json",
+             std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()));
+  std::vector<std::string> links;
+  for (const auto& l : digiteyes::loadModel(one + "/model.yaml").links) links.push_back(l.name);
+  const std::string cwd = work + "/full-cwd";
+  fs::create_directories(cwd);
+  Live live;
+  live.child = Child::spawn({bin, "live", "--source", "synth:full-hand", "--init",
+                             work + "/full-start.json", "--test-mode", "--window-pos", "0", "0"},
+                            work + "/full-live.stderr", -1, cwd);
+  struct KillLive {
+    Child* c;
+    ~KillLive() { c->kill(); }
+  } kill_live{&live.child};
+  if (!live.event("ready", 60)) return failRest("no ready event (" + work + "/full-live.stderr)");
+  live.ready = live.events.back();
+  if (!live.event("drawn", 30)) return failRest("live drew nothing");
+  live.settle();
+  key("space");
+  json hud;
+  const bool got = live.until(
+      [&](const json& e) {
+        // A second into tracking (30 frames at the scenario's rate): steady rates.
+        if (e["event"] != "hud" || e.value("phase", "") != "track" ||
+            e.value("tracked_frames", 0) < 30)
+          return false;
+        hud = e;
+        return true;
+      },
+      120);
+  {
+    std::string text;
+    if (got)
+      for (const auto& l : hud["top"]) text += l.get<std::string>() + "\n";
+    int found = 0;
+    std::string missing;
+    for (const auto& n : links) {
+      // A whole word: "index_middle" must not be found inside a longer name.
+      bool hit = false;
+      for (size_t at = text.find(n); at != std::string::npos && !hit; at = text.find(n, at + 1)) {
+        const char before = at ? text[at - 1] : ' ', after = at + n.size() < text.size() ? text[at + n.size()] : ' ';
+        hit = (before == ' ' || before == '\n') && (after == ' ' || after == '\n');
+      }
+      found += hit;
+      if (!hit) missing += " " + n;
+    }
+    const int dropped = got ? hud.value("dropped", -1) : -1;
+    const std::string shot = work + "/shot-hud-order.png";
+    sh("import -window root '" + shot + "'");
+    const bool ok = got && !links.empty() && found == int(links.size()) && dropped == 0;
+    report("ui_hud_order_wrap", ok,
+           std::to_string(found) + " of " + std::to_string(links.size()) +
+               " links of the order in the top bar" + (missing.empty() ? "" : " (missing:" + missing + ")") +
+               ", " + std::to_string(dropped) + " lines left out; lines: " +
+               (got ? hud["top"].dump() : std::string("no HUD while tracking")) + " (" + shot + ")");
+  }
+  key("s");
+  {
+    const bool saved = live.event("saved", 20);
+    const std::string png = saved ? live.events.back().value("screenshot", "") : "";
+    const fs::path abs = fs::path(png).is_absolute() ? fs::path(png) : fs::path(cwd) / png;
+    const bool ok = saved && fs::path(png).is_relative() && png.rfind("out/", 0) == 0 &&
+                    fs::exists(abs);
+    report("ui_save_default_dir", ok,
+           saved ? "s saved " + png + " (in " + cwd + "); expected under out/ of the working folder"
+                 : "no saved event");
+  }
+  ::kill(live.child.pid, SIGINT);
+  live.child.wait(60);
+  {
+    const std::string err = readText(work + "/full-live.stderr");
+    const bool told = err.find("interrupted by SIGINT") != std::string::npos;
+    const bool ok = live.child.exited && live.child.status == 130 && told;
+    report("ui_sigint_status", ok,
+           "exit status " + std::to_string(live.child.status) + " (expected 130, as track)" +
+               (told ? "; stderr says interrupted by SIGINT" : "; no interruption line on stderr"));
+  }
+}
+
+// The sixth launch: a folder with an undecodable frame (named on the
+// terminal as `track` names it), recording into a folder removed during the
+// run (the run ends at once with a message, exit 2).
+void folderSession(const std::string& bin, const std::string& data, const std::string& work) {
+  const std::vector<std::string> mine = {"ui_undecodable_named", "ui_record_write_failure"};
+  std::map<std::string, bool> done;
+  auto report = [&](const std::string& check, bool ok, const std::string& detail) {
+    result(check, ok ? "PASS" : "FAIL", detail);
+    done[check] = true;
+  };
+  auto failRest = [&](const std::string& why) {
+    for (const auto& c : mine)
+      if (!done[c]) report(c, false, why);
+  };
+  const std::string seq = work + "/seed-curl", folder = work + "/damaged";
+  if (!fs::exists(seq + "/truth.jsonl")) return failRest("no seed-curl sequence in " + seq);
+  fs::create_directories(folder);
+  for (const auto& e : fs::directory_iterator(seq))
+    if (e.path().extension() == ".png" || e.path().filename() == "camera.yaml")
+      fs::copy_file(e.path(), folder / e.path().filename(), fs::copy_options::overwrite_existing);
+  std::ofstream(folder + "/000004.png", std::ios::trunc) << "not a png";
+  const auto truth = digiteyes::readJsonLines(seq + "/truth.jsonl");
+  writeStart(work + "/damaged-start.json",
+             std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()));
+  const std::string rec = work + "/damaged-rec";
+  Live live;
+  live.child = Child::spawn({bin, "live", "--source", folder, "--model",
+                             data + "/models/two-finger.yaml", "--init",
+                             work + "/damaged-start.json", "--record", rec, "--test-mode",
+                             "--window-pos", "0", "0"},
+                            work + "/damaged-live.stderr");
+  struct KillLive {
+    Child* c;
+    ~KillLive() { c->kill(); }
+  } kill_live{&live.child};
+  if (!live.event("ready", 60) || !live.event("drawn", 30))
+    return failRest("live drew nothing (" + work + "/damaged-live.stderr)");
+  live.settle();
+  key("space");
+  // Tracking: once frame 12 is drawn the recording's folder goes away.
+  const bool reached = live.until(
+      [](const json& e) { return e["event"] == "drawn" && e.value("frame", 0) >= 12; }, 120);
+  std::error_code ec;
+  fs::remove_all(rec, ec);
+  const auto t_removed = Clock::now();
+  const bool exited = live.child.wait(60);
+  const double took = std::chrono::duration<double>(Clock::now() - t_removed).count();
+  const std::string err = readText(work + "/damaged-live.stderr");
+  {
+    const bool named = err.find("frame 4 skipped") != std::string::npos &&
+                       err.find(folder + "/000004.png") != std::string::npos;
+    report("ui_undecodable_named", reached && named,
+           named ? "stderr names it: " +
+                       err.substr(err.find("frame 4 skipped") - std::min<size_t>(err.find("frame 4 skipped"), 20), 140)
+                 : "stderr does not name frame 4 (" + work + "/damaged-live.stderr)");
+  }
+  {
+    const bool told = err.find("--record") != std::string::npos &&
+                      err.find("cannot write") != std::string::npos;
+    const bool ok = reached && exited && live.child.status == 2 && told;
+    report("ui_record_write_failure", ok,
+           std::string(exited ? "live ended by itself " + fmt("%.1f s", took) +
+                                    " after the recording's folder was removed, status " +
+                                    std::to_string(live.child.status)
+                              : "live did not end within 60 s of the recording's folder being removed") +
+               (told ? "; stderr: " + err.substr(err.find("--record"), 160)
+                     : "; no --record message on stderr"));
+  }
+}
+
+
+// The seventh launch: --loop and --fps on a synth: source (the options and
+// code of `track`): the description says the rate and the loop, and tracking
+// runs on past the scenario's last frame into the next pass.
+void loopSession(const std::string& bin, const std::string& data, const std::string& work) {
+  if (!fs::exists(work + "/synth-start.json"))
+    return result("ui_live_loop_fps", "FAIL", "no start pose (synthSession did not run)");
+  Live live;
+  live.child = Child::spawn({bin, "live", "--source", "synth:seed-curl", "--model",
+                             data + "/models/two-finger.yaml", "--init",
+                             work + "/synth-start.json", "--fps", "40", "--loop", "--test-mode",
+                             "--window-pos", "0", "0"},
+                            work + "/loop-live.stderr");
+  struct KillLive {
+    Child* c;
+    ~KillLive() { c->kill(); }
+  } kill_live{&live.child};
+  if (!live.event("ready", 60) || !live.event("drawn", 30))
+    return result("ui_live_loop_fps", "FAIL", "live drew nothing (" + work + "/loop-live.stderr)");
+  live.settle();
+  key("space");
+  int64_t last = -1;
+  const bool past = live.until(
+      [&](const json& e) {
+        if (e["event"] == "drawn" && e.value("phase", "") == "track") last = e.value("frame", last);
+        return last >= 85;
+      },
+      120);
+  bool ended = false;
+  for (const auto& e : live.events) ended = ended || e["event"] == "end_of_stream";
+  key("q");
+  live.event("exit", 30);
+  live.child.wait(30);
+  const std::string err = readText(work + "/loop-live.stderr");
+  const bool described = err.find("at 40 fps") != std::string::npos &&
+                         err.find(", looped") != std::string::npos;
+  const bool ok = past && !ended && described && live.child.exited && live.child.status == 0;
+  result("ui_live_loop_fps", ok ? "PASS" : "FAIL",
+         "tracked up to frame " + std::to_string(last) + " of an 80-frame scenario (bar: 85)" +
+             (ended ? ", END OF STREAM" : "") + "; " +
+             (described ? "stderr says 40 fps, looped" : "stderr does not say 40 fps, looped: " + err.substr(0, 200)) +
+             "; exit status " + std::to_string(live.child.status));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -1180,7 +1691,8 @@ int main(int argc, char** argv) {
   for (const auto& c : kChecks) fs::remove(g_results + "/" + c + ".result");
   const auto t0 = Clock::now();
   try {
-    runSession(argv[1], argv[2], argv[3]);
+    // Absolute: one launch runs in a working folder of its own.
+    runSession(fs::absolute(argv[1]).string(), argv[2], argv[3]);
   } catch (const std::exception& e) {
     finishAll("FAIL", std::string("driver error: ") + e.what());
   }
