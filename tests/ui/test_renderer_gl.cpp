@@ -189,8 +189,9 @@ TEST_F(GlTest, TemplatesLandWhereTheWarpPutsThem) {
   s.show_skeleton = false;
   cv::Mat got = render(s);
   const auto warps = computeWarps(model, cam, st, Deformation::Perspective, 1.0);
-  // Pixels inside exactly one window, 2 px from its edge.
-  std::vector<double> us, greys;
+  // Pixels inside exactly one window, 2 px from its edge; the palm apart
+  // (its template is drawn less opaque, ui::kPalmTemplateAlpha).
+  std::vector<double> us[2], greys[2];
   for (int y = 0; y < kH; y += 2)
     for (int x = 0; x < kW; x += 2) {
       int owner = -1, count = 0;
@@ -203,27 +204,39 @@ TEST_F(GlTest, TemplatesLandWhereTheWarpPutsThem) {
           owner = int(j), ++count;
       }
       if (count != 1 || owner < 0) continue;
+      const int palm = model.links[size_t(owner)].parent < 0 ? 1 : 0;
       const double g = got.at<cv::Vec3b>(y, x)[1];
-      if (g < 12 || g > 128) continue;  // clamped ends of the grey ramp
-      us.push_back(warps[owner].toTemplate(Eigen::Vector2d(x, y)).x());
-      greys.push_back(g);
+      // The clamped ends of the grey ramp (at the palm's alpha its top is lower).
+      if (g < (palm ? 6 : 12) || g > (palm ? 58 : 128)) continue;
+      us[palm].push_back(warps[owner].toTemplate(Eigen::Vector2d(x, y)).x());
+      greys[palm].push_back(g);
     }
-  ASSERT_GT(us.size(), 200u);
-  // Least squares grey = a + b u.
-  double su = 0, sg = 0, suu = 0, sug = 0;
-  const double n = double(us.size());
-  for (size_t i = 0; i < us.size(); ++i)
-    su += us[i], sg += greys[i], suu += us[i] * us[i], sug += us[i] * greys[i];
-  const double b = (n * sug - su * sg) / (n * suu - su * su), a = (sg - b * su) / n;
-  double sse = 0, umin = 1e9, umax = -1e9;
-  for (size_t i = 0; i < us.size(); ++i) {
-    sse += std::pow(greys[i] - (a + b * us[i]), 2);
-    umin = std::min(umin, us[i]);
-    umax = std::max(umax, us[i]);
+  // Least squares grey = a + b u, per group: the slope and the RMS residual.
+  double slope[2] = {0, 0};
+  for (int palm = 0; palm < 2; ++palm) {
+    const auto& u = us[palm];
+    const auto& gr = greys[palm];
+    ASSERT_GT(u.size(), 100u) << (palm ? "palm" : "fingers");
+    double su = 0, sg = 0, suu = 0, sug = 0;
+    const double n = double(u.size());
+    for (size_t i = 0; i < u.size(); ++i)
+      su += u[i], sg += gr[i], suu += u[i] * u[i], sug += u[i] * gr[i];
+    const double b = (n * sug - su * sg) / (n * suu - su * su), a = (sg - b * su) / n;
+    double sse = 0, umin = 1e9, umax = -1e9;
+    for (size_t i = 0; i < u.size(); ++i) {
+      sse += std::pow(gr[i] - (a + b * u[i]), 2);
+      umin = std::min(umin, u[i]);
+      umax = std::max(umax, u[i]);
+    }
+    slope[palm] = b;
+    EXPECT_GT(b, 0);
+    // The palm's u spans about 40 mm, the fingers' about 18 (their width).
+    EXPECT_GT(b * (umax - umin), palm ? 15 : 12) << "the ramp spans too few grey levels to test";
+    EXPECT_LT(std::sqrt(sse / n), 1.2)
+        << (palm ? "palm" : "fingers") << ": grey is not the template value at the warp's inverse map";
   }
-  EXPECT_GT(b, 0);
-  EXPECT_GT(b * (umax - umin), 40) << "the ramp spans too few grey levels to test";
-  EXPECT_LT(std::sqrt(sse / n), 1.2) << "grey is not the template value at the warp's inverse map";
+  // The palm's template at its own opacity: a finger over it shows through.
+  EXPECT_NEAR(slope[1] / slope[0], ui::kPalmTemplateAlpha / ui::kTemplateAlpha, 0.05);
 }
 
 // With the tint alone on a black frame, a pixel covered by two windows takes
