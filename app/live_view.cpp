@@ -16,6 +16,7 @@
 // file source; the rest of the ring passes through untracked) -> pipeline
 // stop and wait (capture stops, the tracker drains and ends, sinks flush) ->
 // the session's files close -> the window closes.
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <csignal>
@@ -287,6 +288,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
     // Every frame, in order (a synth: source too: it waits while held).
     pc.policy = RingPolicy::kBlocking;
     pc.ring_capacity = 4;
+    // A synth: source at a slow --fps is no stalled camera.
+    if (so.fps > 0) pc.capture.stall_timeout_s = std::max(pc.capture.stall_timeout_s, 3 / so.fps);
   }
   // The time the session held the source frozen is no latency.
   pc.latency_excluded_ms = [&session](int64_t a, int64_t b) { return session.heldMs(a, b); };
