@@ -90,6 +90,10 @@ void TrackingOptions::add(CLI::App& c) {
                "Refine a re-search hypothesis whose error is at most this fraction above the solved state's "
                "(0: only one already lower)")
       ->capture_default_str();
+  c.add_option("--search-gate", search_gate_px,
+               "Finger re-search only on evidence: with the detector's keypoints (--detect-every), a hypothesis "
+               "that moves its finger's keypoints more than this many px farther from them is refused (-1 = off)")
+      ->capture_default_str();
   c.add_option("--prior", prior, "Temporal prior weight (fraction of the image curvature; 0 = off)")->capture_default_str();
   c.add_option("--coupling", coupling,
                "Weight of the model's joint couplings (e.g. DIP ~ 2/3 PIP; 0 = off)")->capture_default_str();
@@ -135,6 +139,9 @@ TrackerConfig TrackingOptions::config() const {
   cfg.finger_search = !no_finger_search;
   if (!(finger_search_slack >= 0 && finger_search_slack <= 1)) throw InputError("--finger-search-slack: expected 0..1");
   cfg.finger_search_slack = finger_search_slack;
+  if (!(search_gate_px >= -1 && search_gate_px <= 1000))
+    throw InputError("--search-gate: expected -1 (off) or 0..1000 px");
+  cfg.search_gate_px = search_gate_px;
   if (!(prior >= 0 && prior <= 10)) throw InputError("--prior: expected 0..10");
   cfg.temporal_prior = prior;
   if (!(coupling >= 0 && coupling <= 100)) throw InputError("--coupling: expected 0..100");

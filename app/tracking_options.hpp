@@ -31,6 +31,7 @@ struct TrackingOptions {
   bool no_views = false;
   bool no_finger_search = false;
   double finger_search_slack = TrackerConfig{}.finger_search_slack;
+  double search_gate_px = TrackerConfig{}.search_gate_px;  // finger re-search gated by the detector's keypoints
   double prior = 0.02;
   double coupling = 1.0;
   std::string detector = "on";  // the hand detector (core/detect): start, re-acquire; off = the pure method

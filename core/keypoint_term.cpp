@@ -1,6 +1,7 @@
 // The keypoint term (see keypoint_term.hpp).
 #include "core/keypoint_term.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/kinematics.hpp"
@@ -48,6 +49,20 @@ double addKeypointTerm(const HandModel& model, const Camera& cam, const HandStat
     e += scale * o.weight * huber(ex, delta_px);
   }
   return e;
+}
+
+double meanKeypointDistance(const HandModel& model, const Camera& cam, const HandState& s,
+                            const std::vector<KeypointObservation>& obs, const std::vector<int>& links) {
+  const Pose pose = forwardKinematics(model, s);
+  double sum = 0, w = 0;
+  for (const auto& o : obs) {
+    if (!links.empty() && std::find(links.begin(), links.end(), o.link) == links.end()) continue;
+    const Eigen::Vector3d p = pose.camera_T_link[o.link] * o.p_link;
+    if (p.z() <= 1 || !(o.weight > 0)) continue;
+    sum += o.weight * (cam.project(p) - o.px).norm();
+    w += o.weight;
+  }
+  return w > 0 ? sum / w : -1;
 }
 
 Eigen::VectorXd keypointCurvatureDiagonal(const HandModel& model, const Camera& cam, const HandState& s,

@@ -37,6 +37,12 @@ double addKeypointTerm(const HandModel& model, const Camera& cam, const HandStat
                        const std::vector<KeypointObservation>& obs, double delta_px, double scale,
                        Eigen::MatrixXd& H, Eigen::VectorXd& b);
 
+// The weighted mean distance (pixels of `cam`) between the model's keypoints
+// at `s` and the observations on the links `links` (all links when empty);
+// -1 when none of them is in front of the camera.
+double meanKeypointDistance(const HandModel& model, const Camera& cam, const HandState& s,
+                            const std::vector<KeypointObservation>& obs, const std::vector<int>& links = {});
+
 // The diagonal of the keypoint term's plain curvature J^T J (unit weights, no
 // Huber, no tolerance).
 Eigen::VectorXd keypointCurvatureDiagonal(const HandModel& model, const Camera& cam, const HandState& s,

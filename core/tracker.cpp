@@ -699,7 +699,18 @@ TrackOutput Tracker::track(const cv::Mat& image) {
   // is at most finger_search_slack above `best` it is refined at level 0 and
   // kept if it then wins. Each hypothesis under its own visibility order: a
   // finger opened from behind its neighbour is in front of it.
-  auto tryHypothesis = [&](const HandState& h0, double& best) {
+  // The gate of the finger re-search on the evidence (search_gate_px), in
+  // level-0 work pixels: the chain's keypoints at h no farther from the
+  // detector's than at s, give or take the margin.
+  int gate_rejections = 0;
+  const double gate0 = cfg_.search_gate_px * static_cast<double>(work_camera_.width) / camera_.width;
+  auto evidenceRejects = [&](const HandState& h, const std::vector<int>* links) {
+    if (!links || cfg_.search_gate_px < 0 || obs_l0.empty()) return false;
+    const double dh = meanKeypointDistance(model_, level_cams_[0], h, obs_l0, *links);
+    const double ds = meanKeypointDistance(model_, level_cams_[0], s, obs_l0, *links);
+    return dh >= 0 && ds >= 0 && dh > ds + gate0;
+  };
+  auto tryHypothesis = [&](const HandState& h0, double& best, const std::vector<int>* gate_links = nullptr) {
     auto t2 = Clock::now();
     const std::vector<int> ho = orderFor(h0, Eigen::VectorXd::Zero(n));
     auto hw = computeWarps(model_, level_cams_[0], h0, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
@@ -730,6 +741,10 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     auto rw = computeWarps(model_, level_cams_[0], h, cfg_.deformation, cfg_.pass_config.ramp_px, &plane_z_);
     const double h_total = hf.ne.E + evidenceEnergy(h);
     if (!(h.allFinite() && h_total < best)) return false;
+    if (evidenceRejects(h, gate_links)) {
+      ++gate_rejections;
+      return false;
+    }
     best = h_total;
     s = h;
     warps = std::move(rw);
@@ -741,12 +756,15 @@ TrackOutput Tracker::track(const cv::Mat& image) {
     // The finger re-search: a hypothesis whose (data + evidence) error beats
     // the solved state's is refined at level 0 and kept if it still wins.
     double best = fin.ne.E + evidenceEnergy(s);
-    for (const HandState& h0 : fingerHypotheses(s, chain)) researched = tryHypothesis(h0, best) || researched;
+    for (const HandState& h0 : fingerHypotheses(s, chain))
+      researched = tryHypothesis(h0, best, &search_chain_links_[chain]) || researched;
     if (researched) {
       std::string e = "finger re-search: " + model_.links[model_.joints[search_chains_[chain][0]].link].chain +
                       " moved to a lower error";
       out.events.push_back(e);
     }
+    if (gate_rejections > 0)
+      out.events.push_back("finger re-search: a lower-error hypothesis refused, the detector's keypoints against it");
   }
   // Hypotheses from outside (setHypotheses: the detector's fit, per finger):
   // proposed, and taken only where the templates agree (a lower error).

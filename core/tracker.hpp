@@ -126,6 +126,12 @@ struct TrackerConfig {
   // A keypoint that the visibility order hides (its pixel owned by another
   // link in the last frame) weighs this much: detectors invent hidden joints.
   double hidden_keypoint_factor = 1.0;
+  // Finger re-search only on evidence (issue 17 item 6): with the detector's
+  // keypoints for the frame, a re-search hypothesis that moves its finger's
+  // keypoints farther from them (mean distance more than this many frame
+  // pixels above the solved state's) is not taken, whatever the image says;
+  // without evidence the re-search is the image's alone. < 0 = off.
+  double search_gate_px = -1;
   OrderKind order = OrderKind::Kinematic;
   // Ambiguity policy (kinematic order): for the occlusion ambiguities whose
   // outlines overlap by at least ambiguity_min_overlap_px (level 0 pixels),

@@ -193,3 +193,67 @@ TEST(Proposal, TakenOnlyWhereTheTemplatesAgree) {
 
 }  // namespace
 }  // namespace digiteyes
+
+namespace digiteyes {
+namespace {
+
+// Finger re-search only on evidence (TrackerConfig::search_gate_px, issue 17
+// item 6): the index finger starts 0.9 rad off and the re-search brings it
+// back by the image alone; when the detector's keypoints say the finger is
+// where the wrong state has it, the gate refuses that move (and says so),
+// and the evidence weighed 0 pulls nothing itself.
+TEST(SearchGate, ReSearchRefusedWhereTheDetectorDisagrees) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  const HandModel& m = seq.model();
+  const auto frame = seq.render(0);
+  const HandState good = seq.frame(0).state;
+  const int mcp = m.jointIndex("index_mcp"), pip = m.jointIndex("index_pip");
+  HandState bad = good;
+  bad.joints_rad[mcp] += 0.9;
+  bad.joints_rad[pip] += 0.9;
+  clampToLimits(m, bad);
+  // The detector agreeing with the wrong state.
+  KeypointEvidence wrong;
+  {
+    const auto kp = keypoints3d(m, forwardKinematics(m, bad));
+    const auto names = m.keypointNames();
+    const auto& conv = keypointConvention();
+    for (size_t i = 0; i < conv.size(); ++i)
+      for (size_t k = 0; k < names.size(); ++k)
+        if (names[k] == conv[i]) {
+          wrong.px[i] = seq.camera().project(kp[k]);
+          wrong.weight[i] = 1;
+        }
+  }
+  struct Result {
+    double index_err;
+    bool refused;
+  };
+  auto run = [&](double gate_px, bool evidence) {
+    TrackerConfig cfg;
+    cfg.keypoint_weight = 0;  // no pull: only the gate
+    cfg.search_gate_px = gate_px;
+    Tracker t(m, seq.camera(), cfg);
+    t.initialise(frame.image, good);
+    t.setState(bad);
+    bool refused = false;
+    TrackOutput out;
+    for (int f = 0; f < 6; ++f) {  // every finger chain is re-searched once in 5 frames
+      if (evidence) t.setEvidence(wrong);
+      out = t.track(frame.image);
+      for (const auto& e : out.events) refused = refused || e.find("refused") != std::string::npos;
+    }
+    return Result{std::abs(out.state.joints_rad[mcp] - good.joints_rad[mcp]), refused};
+  };
+  const Result image = run(-1, true);
+  EXPECT_LT(image.index_err, 0.1) << "the re-search alone brings the index finger back";
+  EXPECT_FALSE(image.refused);
+  const Result gated = run(5, true);
+  EXPECT_TRUE(gated.refused);
+  EXPECT_GT(gated.index_err, 0.5) << "the detector's keypoints held the finger where they see it";
+  const Result no_evidence = run(5, false);
+  EXPECT_LT(no_evidence.index_err, 0.1) << "without evidence the gate does nothing";
+}
+
+}  // namespace
+}  // namespace digiteyes
