@@ -107,6 +107,9 @@ set_tests_properties(detect_models_reproducible PROPERTIES TIMEOUT 300 SKIP_RETU
 add_test(NAME bad_input_table_current COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/bad_input_table_current.sh
   $<TARGET_FILE:digiteyes> ${PROJECT_SOURCE_DIR})
 set_tests_properties(bad_input_table_current PROPERTIES TIMEOUT 300)
+# Issue 19: the tracked JSON lines of every synthetic scenario are the stored ones (no change of behaviour).
+add_test(NAME track_digests COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/track_digests.sh $<TARGET_FILE:digiteyes>)
+set_tests_properties(track_digests PROPERTIES TIMEOUT 600)
 digiteyes_test(test_detect_cli test_detect_cli.cpp)
 target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)
 # The detector's keypoints as a term of the tracker's energy: gradient and curvature against central differences.
