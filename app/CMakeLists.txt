@@ -16,7 +16,7 @@ add_executable(digiteyes
   cmd_eval.cpp
   cmd_metagraph.cpp
 )
-target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteyes_capture CLI11::CLI11)
+target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteyes_synth digiteyes_eval digiteyes_capture CLI11::CLI11)
 # synth writes sequence.json.
 target_link_libraries(digiteyes PRIVATE nlohmann_json::nlohmann_json)
 # Calibration (calibration.cpp) is the one user of calib3d; core may not link it.

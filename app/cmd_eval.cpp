@@ -1,4 +1,4 @@
-// digiteyes eval: compares a tracking output with ground truth (core/eval.hpp);
+// digiteyes eval: compares a tracking output with ground truth (core/eval/eval.hpp);
 // prints a table, optionally writes the numbers as JSON and the plots as PNG.
 #include <filesystem>
 #include <fstream>
@@ -8,7 +8,7 @@
 #include "app/common.hpp"
 #include "core/error.hpp"
 #include "core/output_file.hpp"
-#include "core/eval.hpp"
+#include "core/eval/eval.hpp"
 
 namespace digiteyes::app {
 

@@ -19,7 +19,7 @@
 #include "core/error.hpp"
 #include "core/output_file.hpp"
 #include "core/record.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 
 namespace digiteyes::app {
 

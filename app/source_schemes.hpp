@@ -1,5 +1,5 @@
 // The --source schemes that need more than capture knows: `synth:<scenario>`,
-// the ground-truth renderer (core/scenarios.hpp) played live at the scenario's
+// the ground-truth renderer (core/synth/scenarios.hpp) played live at the scenario's
 // rate (or SourceOptions::fps), frame size from SourceOptions (default 640x480),
 // seed 1 as `digiteyes synth` uses, ending after the scenario's last frame.
 // Threads: the factories run on the caller's thread; the synth source renders
@@ -10,7 +10,7 @@
 #include <string>
 
 #include "capture/source.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 
 namespace digiteyes::app {
 

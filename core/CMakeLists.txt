@@ -1,11 +1,15 @@
-# core: everything numerical. Eigen and OpenCV (core, imgproc, imgcodecs) only;
+# core: the tracker library (digiteyes_core): the model, kinematics, camera,
+# templates, warps, visibility, passes, solver and tracker, with their file
+# formats and drawing. Eigen and OpenCV (core, imgproc, imgcodecs) only;
 # nlohmann-json is header-only and used inside .cpp files for the JSON formats.
+# Below it, each its own library that links digiteyes_core, never the other way:
+#   core/detect  the hand detector (networks on OpenCV's dnn), digiteyes_detect
+#   core/synth   ground truth: renderer, scenarios, calibration boards, digiteyes_synth
+#   core/eval    evaluation against the truth and plots, digiteyes_eval
 add_library(digiteyes_core STATIC
-  board_render.cpp
   camera.cpp
   capture_templates.cpp
   draw.cpp
-  eval.cpp
   ik.cpp
   keypoint_term.cpp
   init.cpp
@@ -14,11 +18,8 @@ add_library(digiteyes_core STATIC
   model.cpp
   output_file.cpp
   onepass.cpp
-  plot.cpp
   record.cpp
   reference_pass.cpp
-  render.cpp
-  scenarios.cpp
   state.cpp
   templates.cpp
   tracker.cpp
@@ -32,3 +33,5 @@ target_link_libraries(digiteyes_core PUBLIC Eigen3::Eigen opencv_core opencv_img
 target_compile_options(digiteyes_core PUBLIC -Wno-deprecated-enum-enum-conversion)
 digiteyes_warnings(digiteyes_core)
 add_subdirectory(detect)
+add_subdirectory(synth)
+add_subdirectory(eval)

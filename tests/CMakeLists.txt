@@ -2,9 +2,10 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # One GoogleTest executable per subject; tests of core never link the ui.
+# Every test may use the ground truth (core/synth) and the evaluation (core/eval).
 function(digiteyes_test name)
   add_executable(${name} ${ARGN})
-  target_link_libraries(${name} PRIVATE digiteyes_core GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE digiteyes_core digiteyes_synth digiteyes_eval GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}"
     DIGITEYES_BIN="$<TARGET_FILE:digiteyes>")
   digiteyes_warnings(${name})
@@ -61,7 +62,7 @@ if(DIGITEYES_BUILD_BENCH)
   # One Google Benchmark executable per subject, on core (run them from a release build).
   function(digiteyes_bench name)
     add_executable(${name} ${ARGN})
-    target_link_libraries(${name} PRIVATE digiteyes_core benchmark::benchmark)
+    target_link_libraries(${name} PRIVATE digiteyes_core digiteyes_synth benchmark::benchmark)
     target_compile_definitions(${name} PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
     digiteyes_warnings(${name})
   endfunction()
@@ -69,7 +70,7 @@ if(DIGITEYES_BUILD_BENCH)
   digiteyes_bench(bench_pass bench_pass.cpp)
   # The hand detector's inferences (scripts/bench runs it; its own main takes --threads N).
   add_executable(bench_detect bench_detect.cpp)
-  target_link_libraries(bench_detect PRIVATE digiteyes_detect benchmark::benchmark opencv_videoio)
+  target_link_libraries(bench_detect PRIVATE digiteyes_detect digiteyes_synth benchmark::benchmark opencv_videoio)
   target_compile_definitions(bench_detect PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}"
     DIGITEYES_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
   digiteyes_warnings(bench_detect)
@@ -110,6 +111,8 @@ set_tests_properties(bad_input_table_current PROPERTIES TIMEOUT 300)
 # Issue 19: the tracked JSON lines of every synthetic scenario are the stored ones (no change of behaviour).
 add_test(NAME track_digests COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/track_digests.sh $<TARGET_FILE:digiteyes>)
 set_tests_properties(track_digests PROPERTIES TIMEOUT 600)
+# Issue 19: the tracker library links no renderer, scenario, evaluation or plotting code.
+add_test(NAME core_link_check COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/core_link_check.sh $<TARGET_FILE:digiteyes_core>)
 digiteyes_test(test_detect_cli test_detect_cli.cpp)
 target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)
 # The detector's keypoints as a term of the tracker's energy: gradient and curvature against central differences.

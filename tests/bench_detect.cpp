@@ -16,7 +16,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "core/detect/hand_detector.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 
 namespace {
 

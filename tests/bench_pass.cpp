@@ -20,7 +20,7 @@
 
 #include "core/log_filter.hpp"
 #include "core/onepass.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 #include "core/tracker.hpp"
 #include "core/visibility.hpp"
 

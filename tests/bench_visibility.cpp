@@ -7,7 +7,7 @@
 
 #include <benchmark/benchmark.h>
 
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 #include "core/visibility.hpp"
 
 using namespace digiteyes;

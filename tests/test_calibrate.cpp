@@ -15,7 +15,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "app/calibration.hpp"
-#include "core/board_render.hpp"
+#include "core/synth/board_render.hpp"
 #include "core/camera.hpp"
 #include "core/error.hpp"
 #include "tests/test_util.hpp"

@@ -26,7 +26,7 @@
 #include "core/error.hpp"
 #include "core/ik.hpp"
 #include "core/kinematics.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 #include "test_util.hpp"
 
 namespace digiteyes {

@@ -9,8 +9,8 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/error.hpp"
-#include "core/eval.hpp"
-#include "core/plot.hpp"
+#include "core/eval/eval.hpp"
+#include "core/eval/plot.hpp"
 #include "tests/test_util.hpp"
 
 using namespace digiteyes;

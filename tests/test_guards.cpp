@@ -15,7 +15,7 @@
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
 #include "core/record.hpp"
-#include "core/render.hpp"
+#include "core/synth/render.hpp"
 #include "core/tracker.hpp"
 #include "core/yaml_util.hpp"
 #include "tests/test_util.hpp"

@@ -10,7 +10,7 @@
 #include "core/kinematics.hpp"
 #include "core/keypoint_term.hpp"
 #include "core/model.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 #include "core/tracker.hpp"
 #include "tests/test_util.hpp"
 

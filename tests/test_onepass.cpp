@@ -11,7 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/onepass.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 #include "core/tracker.hpp"
 #include "tests/test_util.hpp"
 

@@ -13,8 +13,8 @@
 #include "core/camera.hpp"
 #include "core/kinematics.hpp"
 #include "core/record.hpp"
-#include "core/render.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/render.hpp"
+#include "core/synth/scenarios.hpp"
 #include "tests/test_util.hpp"
 
 using namespace digiteyes;

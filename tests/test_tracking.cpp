@@ -7,7 +7,7 @@
 #include <gtest/gtest.h>
 
 #include "core/kinematics.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 #include "core/tracker.hpp"
 #include "core/visibility.hpp"
 #include "tests/test_util.hpp"

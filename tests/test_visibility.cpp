@@ -13,7 +13,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 #include "core/visibility.hpp"
 #include "tests/template_raster.hpp"
 #include "tests/test_util.hpp"

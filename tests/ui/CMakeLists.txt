@@ -40,7 +40,7 @@ endforeach()
 # `digiteyes calibrate --window` on a rendered chessboard video: corner markers
 # and coverage tint in the framebuffer, the count, the keys, the camera file.
 add_executable(test_calibrate_window test_calibrate_window.cpp)
-target_link_libraries(test_calibrate_window PRIVATE digiteyes_core GTest::gtest_main
+target_link_libraries(test_calibrate_window PRIVATE digiteyes_core digiteyes_synth GTest::gtest_main
   nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc opencv_videoio)
 target_compile_definitions(test_calibrate_window PRIVATE DIGITEYES_BIN="$<TARGET_FILE:digiteyes>")
 add_dependencies(test_calibrate_window digiteyes)

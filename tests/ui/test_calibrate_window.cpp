@@ -1,5 +1,5 @@
 // `digiteyes calibrate --window` under Xvfb: a video of a chessboard rendered
-// with the ground-truth board renderer (core/board_render.hpp, a known camera
+// with the ground-truth board renderer (core/synth/board_render.hpp, a known camera
 // with distortion) held still at 12 poses and moved in between is calibrated
 // with the window on. From the framebuffer the window saved (--test-shots) and
 // its JSON events, the test checks that the corner markers sit where the true
@@ -27,7 +27,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "core/board_render.hpp"
+#include "core/synth/board_render.hpp"
 #include "core/camera.hpp"
 #include "tests/ui/xvfb.hpp"
 

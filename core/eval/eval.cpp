@@ -1,4 +1,4 @@
-#include "core/eval.hpp"
+#include "core/eval/eval.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -14,7 +14,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
-#include "core/plot.hpp"
+#include "core/eval/plot.hpp"
 
 namespace digiteyes {
 

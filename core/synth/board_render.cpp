@@ -1,4 +1,4 @@
-#include "core/board_render.hpp"
+#include "core/synth/board_render.hpp"
 
 #include <cmath>
 

@@ -18,7 +18,7 @@
 #include "core/camera.hpp"
 #include "core/model.hpp"
 #include "core/record.hpp"
-#include "core/render.hpp"
+#include "core/synth/render.hpp"
 #include "core/state.hpp"
 
 namespace digiteyes {

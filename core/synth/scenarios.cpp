@@ -1,4 +1,4 @@
-#include "core/scenarios.hpp"
+#include "core/synth/scenarios.hpp"
 
 #include <cmath>
 #include <filesystem>

@@ -1,4 +1,4 @@
-#include "core/render.hpp"
+#include "core/synth/render.hpp"
 
 #include <algorithm>
 #include <chrono>

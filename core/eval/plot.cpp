@@ -1,4 +1,4 @@
-#include "core/plot.hpp"
+#include "core/eval/plot.hpp"
 
 #include <algorithm>
 #include <cmath>
