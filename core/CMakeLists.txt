@@ -10,6 +10,7 @@ add_library(digiteyes_core STATIC
   camera.cpp
   capture_templates.cpp
   draw.cpp
+  geometry.cpp
   ik.cpp
   keypoint_term.cpp
   init.cpp

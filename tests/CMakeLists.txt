@@ -39,6 +39,8 @@ digiteyes_test(test_faults test_faults.cpp ../app/pipeline.cpp)
 target_link_libraries(test_faults PRIVATE digiteyes_capture opencv_videoio)
 # Visibility ordering (Eq. 5, 6, Fig. 7, App. A) against a template depth render and the scenarios.
 digiteyes_test(test_visibility test_visibility.cpp)
+# General 2D geometry (core/geometry) against brute force.
+digiteyes_test(test_geometry test_geometry.cpp)
 # Capture: the SPSC ring (also under the tsan preset), file and folder sources, the pipeline.
 # test_ring needs only the ring header and core's Frame (opencv_core), not the
 # libraries, so the tsan build of it compiles one file.
