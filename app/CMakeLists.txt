@@ -10,17 +10,16 @@ add_executable(digiteyes
   cmd_track.cpp
   cmd_detect.cpp
   tracking_options.cpp
-  calibration.cpp
   cmd_calibrate.cpp
   cmd_synth.cpp
   cmd_eval.cpp
   cmd_metagraph.cpp
 )
-target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteyes_synth digiteyes_eval digiteyes_capture CLI11::CLI11)
+target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteyes_synth digiteyes_eval digiteyes_calib digiteyes_capture CLI11::CLI11)
 # synth writes sequence.json.
 target_link_libraries(digiteyes PRIVATE nlohmann_json::nlohmann_json)
-# Calibration (calibration.cpp) is the one user of calib3d; core may not link it.
-target_link_libraries(digiteyes PRIVATE opencv_calib3d opencv_videoio)
+# Video files and cameras through OpenCV (core/calib links calib3d).
+target_link_libraries(digiteyes PRIVATE opencv_videoio)
 target_compile_definitions(digiteyes PRIVATE DIGITEYES_VERSION="${PROJECT_VERSION}"
   DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
 digiteyes_warnings(digiteyes)

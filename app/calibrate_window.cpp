@@ -24,6 +24,8 @@
 
 namespace digiteyes::app {
 
+using namespace calib;
+
 namespace {
 
 using Clock = std::chrono::steady_clock;

@@ -18,7 +18,7 @@
 
 #include <opencv2/core.hpp>
 
-#include "app/calibration.hpp"
+#include "core/calib/calibration.hpp"
 
 namespace digiteyes::app {
 
@@ -41,9 +41,9 @@ struct CalibrationStep {
   std::string label;
   bool unreadable = false;
   cv::Mat image;  // the step's own copy
-  FrameVerdict verdict;
+  calib::FrameVerdict verdict;
   int views = 0;
-  Coverage coverage;
+  calib::Coverage coverage;
   std::vector<std::vector<cv::Point2f>> view_corners;  // of the views taken so far
   std::string log;                                     // lines for stdout
 };

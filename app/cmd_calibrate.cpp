@@ -17,7 +17,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "app/calibration.hpp"
+#include "core/calib/calibration.hpp"
 #ifdef DIGITEYES_HAVE_UI
 #include "app/calibrate_window.hpp"
 #endif
@@ -26,6 +26,8 @@
 #include "core/error.hpp"
 
 namespace digiteyes::app {
+
+using namespace calib;  // the calibration itself: core/calib
 
 namespace {
 

@@ -6,6 +6,7 @@
 #   core/detect  the hand detector (networks on OpenCV's dnn), digiteyes_detect
 #   core/synth   ground truth: renderer, scenarios, calibration boards, digiteyes_synth
 #   core/eval    evaluation against the truth and plots, digiteyes_eval
+#   core/calib   chessboard camera calibration (OpenCV calib3d), digiteyes_calib
 add_library(digiteyes_core STATIC
   camera.cpp
   capture_templates.cpp
@@ -36,3 +37,4 @@ digiteyes_warnings(digiteyes_core)
 add_subdirectory(detect)
 add_subdirectory(synth)
 add_subdirectory(eval)
+add_subdirectory(calib)

@@ -14,14 +14,14 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "app/calibration.hpp"
+#include "core/calib/calibration.hpp"
 #include "core/synth/board_render.hpp"
 #include "core/camera.hpp"
 #include "core/error.hpp"
 #include "tests/test_util.hpp"
 
 using namespace digiteyes;
-using namespace digiteyes::app;
+using namespace digiteyes::calib;
 namespace fs = std::filesystem;
 using digiteyes::test::bin;
 using digiteyes::test::run;

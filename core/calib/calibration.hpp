@@ -1,8 +1,10 @@
 // Chessboard camera calibration: corner detection, the choice of which frames
 // become calibration views (board found, sharp, steady, different enough from the
 // views so far), image coverage, OpenCV's calibrateCamera with outlier views
-// removed, and the calibration YAML written atomically. Lives in app because it
-// links opencv_calib3d, which core may not.
+// removed, and the calibration YAML written atomically. Its own library
+// (digiteyes_calib) because it links opencv_calib3d, which the tracker library
+// does not; `digiteyes calibrate` (app/cmd_calibrate.cpp) and its window
+// (app/calibrate_window.cpp) only wire it to a source and a view.
 //
 // Threads: no shared state. A ViewSelector belongs to the one thread that feeds it
 // frames: the calibrate command's loop headless, the window's worker thread with a
@@ -20,7 +22,7 @@
 
 #include "core/camera.hpp"
 
-namespace digiteyes::app {
+namespace digiteyes::calib {
 
 // Inner corners per row (cols) and per column (rows): OpenCV's patternSize. A board
 // printed with 10 x 7 squares has 9 x 6 inner corners.
@@ -167,4 +169,4 @@ void writeCalibrationYaml(const std::string& path, const CalibrationResult& r,
 // Throws InputError unless `path` ends in .yaml or .yml and its folder exists.
 void checkCalibrationOutPath(const std::string& path, const std::string& option);
 
-}  // namespace digiteyes::app
+}  // namespace digiteyes::calib

@@ -1,4 +1,4 @@
-#include "app/calibration.hpp"
+#include "core/calib/calibration.hpp"
 
 #include <algorithm>
 #include <cctype>
@@ -17,7 +17,7 @@
 #include "core/error.hpp"
 #include "core/output_file.hpp"
 
-namespace digiteyes::app {
+namespace digiteyes::calib {
 
 namespace fs = std::filesystem;
 
@@ -506,4 +506,4 @@ void writeCalibrationYaml(const std::string& path, const CalibrationResult& r,
   }
 }
 
-}  // namespace digiteyes::app
+}  // namespace digiteyes::calib
