@@ -511,7 +511,7 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
   for (const char* tool : {"Xvfb", "xdotool", "import"})
     if (!have(tool)) {
       finishAll("SKIP", std::string(tool) +
-                            " is not installed (scripts/packages.txt: xvfb, xdotool, imagemagick)");
+                            " is not installed (scripts/packages-test.txt: xvfb, xdotool, imagemagick)");
       return 0;
     }
   fs::remove_all(work);

@@ -18,7 +18,7 @@ class Xvfb {
  public:
   Xvfb() {
     if (std::system("command -v Xvfb > /dev/null 2>&1") != 0) {
-      reason_ = "Xvfb is not installed (scripts/packages.txt: xvfb)";
+      reason_ = "Xvfb is not installed (scripts/packages-test.txt: xvfb)";
       return;
     }
     int fds[2];
