@@ -1,5 +1,7 @@
 #include "core/draw.hpp"
 
+#include <algorithm>
+
 #include <opencv2/imgproc.hpp>
 
 #include "core/kinematics.hpp"
@@ -102,9 +104,51 @@ void drawTrackOverlay(cv::Mat& image, const HandModel& model, const Camera& came
     opt.link_colors[order[r]] = cv::Scalar(c[0] * f, c[1] * f, c[2] * f);
   }
   drawModel(image, model, camera, state, opt);
+  drawLinkLegend(image, model, cv::Point(6, image.rows - 6));
   const cv::Scalar sc = lost ? cv::Scalar(0, 0, 255) : cv::Scalar(255, 255, 255);
   cv::putText(image, status, cv::Point(8, 20), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
   cv::putText(image, status, cv::Point(8, 20), cv::FONT_HERSHEY_SIMPLEX, 0.5, sc, 1, cv::LINE_AA);
+}
+
+cv::Rect drawLinkLegend(cv::Mat& image, const HandModel& model, cv::Point corner) {
+  // Chains in the model's order, each with its links' names less the chain's prefix.
+  std::vector<std::pair<std::string, std::string>> rows;
+  for (const Link& l : model.links) {
+    std::string name = l.name;
+    if (name.size() > l.chain.size() + 1 && name.compare(0, l.chain.size() + 1, l.chain + "_") == 0)
+      name = name.substr(l.chain.size() + 1);
+    auto it = std::find_if(rows.begin(), rows.end(), [&](const auto& r) { return r.first == l.chain; });
+    if (it == rows.end())
+      rows.push_back({l.chain, name == l.chain ? std::string() : name});
+    else
+      it->second += (it->second.empty() ? "" : ", ") + name;
+  }
+  std::vector<std::pair<std::string, cv::Scalar>> lines;
+  for (const auto& [chain, links] : rows) lines.push_back({links.empty() ? chain : chain + ": " + links, chainColor(chain)});
+  lines.push_back({"brighter outline: nearer the front", cv::Scalar(230, 230, 230)});
+  const int font = cv::FONT_HERSHEY_SIMPLEX;
+  const double scale = 0.4;
+  const int lh = 15, sw = 12, pad = 5;
+  int w = 0;
+  for (const auto& line : lines) {
+    int base = 0;
+    w = std::max(w, cv::getTextSize(line.first, font, scale, 1, &base).width);
+  }
+  const cv::Rect box(corner.x, corner.y - (int(lines.size()) * lh + 2 * pad), w + sw + 3 * pad,
+                     int(lines.size()) * lh + 2 * pad);
+  if ((box & cv::Rect(0, 0, image.cols, image.rows)) != box || box.width > image.cols / 2 ||
+      box.height > image.rows / 2)
+    return {};
+  cv::Mat roi = image(box);
+  roi *= 0.35;  // darken what is under the box so the text reads on any frame
+  for (size_t i = 0; i < lines.size(); ++i) {
+    const int y = pad + int(i) * lh;
+    const bool note = i + 1 == lines.size();
+    if (!note) cv::rectangle(roi, cv::Rect(pad, y + 2, sw, lh - 5), lines[i].second, cv::FILLED);
+    cv::putText(roi, lines[i].first, cv::Point(note ? pad : 2 * pad + sw, y + lh - 4), font, scale,
+                note ? lines[i].second : cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+  }
+  return box;
 }
 
 }  // namespace digiteyes

@@ -31,9 +31,16 @@ namespace digiteyes {
 // The headless overlay of a tracked frame (like the report's Fig. 15): a tint
 // per link over the pixels it owns in the segmentation, the template
 // boundaries coloured by visibility rank (most visible brightest), the
-// skeleton, and a status line.
+// skeleton, a status line, and the legend (drawLinkLegend) bottom left.
 void drawTrackOverlay(cv::Mat& image, const HandModel& model, const Camera& camera,
                       const HandState& state, const std::vector<int>& order, bool lost,
                       const std::string& status);
+
+// A legend of the links' colours (chainColor): one row per chain, its colour
+// and its links' names ("index: proximal, middle, distal"), and a note that
+// brighter outlines are nearer the front, on a dark box with its lower left
+// corner at `corner`. Drawn only where it fits in the image; returns the box
+// (empty when it did not fit).
+cv::Rect drawLinkLegend(cv::Mat& image, const HandModel& model, cv::Point corner);
 
 }  // namespace digiteyes

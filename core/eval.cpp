@@ -358,8 +358,11 @@ std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& 
   const cv::Scalar kTruth(60, 60, 60), kEst(40, 90, 220), kVis(180, 110, 30), kOcc(40, 60, 220);
   const EvalSeries& s = r.series;
   std::vector<std::string> written;
+  // The least y span of a panel, so that a still value is a flat line and
+  // not its noise magnified: 0.1 rad for a joint, 5 mm for the palm.
   auto panel = [&](size_t d, const std::string& unit) {
     PlotSpec p;
+    p.min_y_span = unit == "mm" ? 5.0 : 0.1;
     p.title = s.dof_names[d];
     p.xlabel = "frame";
     p.ylabel = unit;
@@ -397,8 +400,15 @@ std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& 
     save(titled(plotGrid(joints, 3), "Joint angles: estimate vs truth"), "joints.png");
   if (!trans.empty())
     save(titled(plotGrid(trans, 3), "Palm translation: estimate vs truth"), "palm_translation.png");
-  if (rot >= 0) {
+  // A palm rotation error that is zero in every frame (a model whose palm
+  // rotation is fixed, tracking a truth that never turns) is no plot.
+  bool rot_moves = false;
+  if (rot >= 0)
+    for (double e : s.estimate[rot]) rot_moves = rot_moves || (std::isfinite(e) && e > 1e-6);
+  if (rot >= 0 && rot_moves) {
     PlotSpec p;
+    p.min_y_span = 0.1;
+    p.y_nonnegative = true;
     p.title = "palm rotation error (angle between estimate and truth)";
     p.xlabel = "frame";
     p.ylabel = "rad";
@@ -412,6 +422,8 @@ std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& 
     a.xlabel = "frame";
     a.ylabel = "px";
     a.size = {640, 260};
+    a.min_y_span = 2;
+    a.y_nonnegative = true;
     a.series.push_back({"visible keypoints", s.frame, s.kp2d_visible, kVis, 2, false});
     a.series.push_back({"occluded keypoints", s.frame, s.kp2d_occluded, kOcc, 2, false});
     PlotSpec b;
@@ -419,6 +431,8 @@ std::vector<std::string> writeEvalPlots(const EvalResult& r, const std::string& 
     b.xlabel = "frame";
     b.ylabel = "mm";
     b.size = {640, 260};
+    b.min_y_span = 2;
+    b.y_nonnegative = true;
     b.series.push_back({"all keypoints", s.frame, s.kp3d_all, kEst, 2, false});
     save(titled(plotGrid({renderPlot(a), renderPlot(b)}, 1), "Errors per frame"), "errors.png");
   }

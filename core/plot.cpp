@@ -66,41 +66,63 @@ std::string tickLabel(double v, double step) {
   return buf;
 }
 
+std::pair<double, double> plotYRange(const PlotSpec& spec) {
+  if (spec.y_range) {
+    double y0 = spec.y_range->first, y1 = spec.y_range->second;
+    if (y1 <= y0) {
+      const double c = y0, h = std::max(1e-3, 0.5 * std::abs(c));
+      y0 = c - h;
+      y1 = c + h;
+    }
+    return {y0, y1};
+  }
+  double y0 = std::numeric_limits<double>::infinity(), y1 = -y0;
+  for (const auto& s : spec.series)
+    for (size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
+      if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
+      y0 = std::min(y0, s.y[i]);
+      y1 = std::max(y1, s.y[i]);
+    }
+  if (!std::isfinite(y0)) return {0, std::max(1.0, spec.min_y_span)};
+  const bool nonnegative = spec.y_nonnegative && y0 >= 0;
+  if (y1 - y0 < spec.min_y_span) {
+    const double c = 0.5 * (y0 + y1);
+    y0 = c - 0.5 * spec.min_y_span;
+    y1 = c + 0.5 * spec.min_y_span;
+    if (nonnegative && y0 < 0) {
+      y1 -= y0;
+      y0 = 0;
+    }
+    return {y0, y1};
+  }
+  if (y1 <= y0) {
+    const double c = y0, h = std::max(1e-3, 0.5 * std::abs(c));
+    return {c - h, c + h};
+  }
+  const double m = 0.06 * (y1 - y0);
+  return {nonnegative ? std::max(0.0, y0 - m) : y0 - m, y1 + m};
+}
+
 cv::Mat renderPlot(const PlotSpec& spec) {
   cv::Mat img(spec.size, CV_8UC3, cv::Scalar(255, 255, 255));
   const int left = 62, right = 12, top = spec.title.empty() ? 12 : 30, bottom = 44;
   const cv::Rect area(left, top, std::max(10, spec.size.width - left - right),
                       std::max(10, spec.size.height - top - bottom));
   // Data ranges.
-  double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
+  double x0 = std::numeric_limits<double>::infinity(), x1 = -x0;
   for (const auto& s : spec.series)
     for (size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
       if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
       x0 = std::min(x0, s.x[i]);
       x1 = std::max(x1, s.x[i]);
-      y0 = std::min(y0, s.y[i]);
-      y1 = std::max(y1, s.y[i]);
     }
   if (!std::isfinite(x0)) {
     x0 = 0;
     x1 = 1;
-    y0 = 0;
-    y1 = 1;
-  }
-  if (spec.y_range) {
-    y0 = spec.y_range->first;
-    y1 = spec.y_range->second;
   }
   if (x1 <= x0) x1 = x0 + 1;
-  if (y1 <= y0) {
-    const double c = y0, h = std::max(1e-3, 0.5 * std::abs(c));
-    y0 = c - h;
-    y1 = c + h;
-  } else if (!spec.y_range) {
-    const double m = 0.06 * (y1 - y0);
-    y0 -= m;
-    y1 += m;
-  }
+  const std::pair<double, double> yr = plotYRange(spec);
+  const double y0 = yr.first, y1 = yr.second;
   auto px = [&](double x, double y) {
     return cv::Point2d(area.x + (x - x0) / (x1 - x0) * area.width,
                        area.y + area.height - (y - y0) / (y1 - y0) * area.height);

@@ -26,7 +26,17 @@ struct PlotSpec {
   cv::Size size{640, 360};
   bool legend = true;
   std::optional<std::pair<double, double>> y_range;  // default: from the data
+  // The least height of the y axis when it comes from the data: a still value
+  // (a joint that does not move) then shows as a flat line, not its noise
+  // magnified to fill the panel. Widened about the data's middle. 0: no minimum.
+  double min_y_span = 0;
+  // Values that cannot be negative (errors): the axis from the data does not go below 0.
+  bool y_nonnegative = false;
 };
+
+// The y axis' [lo, hi] of a plot: y_range, or the data's range with a margin,
+// at least min_y_span high.
+std::pair<double, double> plotYRange(const PlotSpec& spec);
 
 // About `target` round tick values (1, 2 or 5 times a power of ten) covering [lo, hi].
 std::vector<double> niceTicks(double lo, double hi, int target = 5);

@@ -3,6 +3,7 @@
 // and `digiteyes eval` end to end on a synthesised sequence.
 #include <filesystem>
 #include <fstream>
+#include <tuple>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -279,6 +280,56 @@ TEST(Plot, NiceTicksAndLabels) {
   p.series.push_back({"a", {0, 1, 2}, {0, std::nan(""), 2}, {0, 0, 255}, 2, false});
   const cv::Mat img = renderPlot(p);
   EXPECT_EQ(img.size(), p.size);
+}
+
+TEST(Plot, StillSeriesGetsTheMinimumSpan) {
+  // A joint that does not move: 0.3 rad with 0.002 rad of noise.
+  PlotSpec p;
+  p.series.push_back({"a", {0, 1, 2, 3}, {0.301, 0.299, 0.302, 0.300}, {0, 0, 255}, 2, false});
+  auto [lo, hi] = plotYRange(p);  // no minimum: the noise fills the panel
+  EXPECT_LT(hi - lo, 0.01);
+  p.min_y_span = 0.1;
+  std::tie(lo, hi) = plotYRange(p);
+  EXPECT_NEAR(hi - lo, 0.1, 1e-12);
+  EXPECT_NEAR(0.5 * (lo + hi), 0.3005, 1e-12);  // about the data's middle
+  // Errors (all >= 0) do not reach below 0.
+  PlotSpec e;
+  e.min_y_span = 2;
+  e.y_nonnegative = true;
+  e.series.push_back({"e", {0, 1, 2}, {0.1, 0.3, 0.2}, {0, 0, 255}, 2, false});
+  std::tie(lo, hi) = plotYRange(e);
+  EXPECT_EQ(lo, 0);
+  EXPECT_NEAR(hi, 2, 1e-12);
+  // A joint angle near 0 is centred, not pushed to the bottom axis.
+  e.y_nonnegative = false;
+  std::tie(lo, hi) = plotYRange(e);
+  EXPECT_NEAR(lo, -0.8, 1e-12);
+  EXPECT_NEAR(hi, 1.2, 1e-12);
+  // A moving series wider than the minimum keeps its own range and margin.
+  PlotSpec m;
+  m.min_y_span = 0.1;
+  m.series.push_back({"m", {0, 1}, {-1, 1}, {0, 0, 255}, 2, false});
+  std::tie(lo, hi) = plotYRange(m);
+  EXPECT_NEAR(lo, -1.12, 1e-12);
+  EXPECT_NEAR(hi, 1.12, 1e-12);
+  // A range given is kept.
+  m.y_range = std::make_pair(-5.0, 5.0);
+  std::tie(lo, hi) = plotYRange(m);
+  EXPECT_EQ(lo, -5);
+  EXPECT_EQ(hi, 5);
+}
+
+TEST(Eval, PalmRotationThatNeverDiffersHasNoPlot) {
+  // The truth against itself: the palm rotation error is zero in every frame
+  // (as for a model whose palm rotation is fixed): no palm_rotation.png.
+  const std::string tp = writeFile("truth_same.jsonl", truthText());
+  const EvalResult r = evaluateFiles(tp, tp);
+  const std::string dir = (fs::path(testing::TempDir()) / "eval_plots_still").string();
+  fs::remove_all(dir);
+  const auto files = writeEvalPlots(r, dir);
+  ASSERT_EQ(files.size(), 3u);
+  EXPECT_FALSE(fs::exists(dir + "/palm_rotation.png"));
+  for (const char* f : {"joints.png", "palm_translation.png", "errors.png"}) EXPECT_TRUE(fs::exists(dir + "/" + f)) << f;
 }
 
 // --- the eval command -------------------------------------------------------

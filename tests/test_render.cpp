@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/camera.hpp"
+#include "core/draw.hpp"
 #include "core/kinematics.hpp"
 #include "core/record.hpp"
 #include "core/render.hpp"
@@ -251,7 +252,7 @@ TEST(Render, SeedCurlIndexPassesInFrontOfTheMiddleFinger) {
   EXPECT_EQ(last.visibility_order.front(), "index_distal");
 }
 
-// "About 3 px per frame" (method.md 7), with everything but the index still.
+// "About 3 px per frame" (the report's experiment, Sec. 6), with everything but the index still.
 TEST(Render, SeedCurlFingertipMovesAboutThreePixelsPerFrame) {
   SyntheticSequence seq("seed-curl", cv::Size(640, 480), 1, test::data(""));
   ASSERT_EQ(seq.numFrames(), 80);
@@ -520,4 +521,30 @@ TEST(SynthCli, AKilledRunLeavesNoTruthThatLooksComplete) {
   EXPECT_TRUE(fs::exists(fs::path(dir) / "000002.png")) << out;
   EXPECT_FALSE(fs::exists(fs::path(dir) / "truth.jsonl")) << out;
   EXPECT_TRUE(fs::exists(fs::path(dir) / "truth.jsonl.part")) << out;
+}
+
+// The overlays' legend (core/draw.hpp): a row per chain in its colour, links named.
+TEST(Draw, LinkLegendNamesEachChainInItsColour) {
+  const HandModel m = loadModel(test::data("models/two-finger.yaml"));
+  cv::Mat img(480, 640, CV_8UC3, cv::Scalar(0, 0, 0));
+  const cv::Rect box = drawLinkLegend(img, m, cv::Point(6, img.rows - 6));
+  ASSERT_FALSE(box.empty());
+  EXPECT_EQ(box.x, 6);
+  EXPECT_EQ(box.y + box.height, img.rows - 6);
+  // Three rows (palm, index, middle) and the note: each swatch in its chain's colour.
+  EXPECT_GE(box.height, 4 * 15);
+  for (const char* chain : {"palm", "index", "middle"}) {
+    const cv::Scalar c = chainColor(chain);
+    cv::Mat hit;
+    cv::inRange(img(box), c - cv::Scalar(2, 2, 2), c + cv::Scalar(2, 2, 2), hit);
+    EXPECT_GT(cv::countNonZero(hit), 50) << chain;
+  }
+  // Nothing outside the box.
+  cv::Mat outside = img.clone();
+  outside(box).setTo(cv::Scalar(0, 0, 0));
+  EXPECT_EQ(cv::countNonZero(outside.reshape(1)), 0);
+  // Too small an image: no legend, nothing drawn.
+  cv::Mat small(80, 100, CV_8UC3, cv::Scalar(9, 9, 9));
+  EXPECT_TRUE(drawLinkLegend(small, m, cv::Point(6, small.rows - 6)).empty());
+  EXPECT_EQ(cv::countNonZero(small.reshape(1) != 9), 0);
 }
