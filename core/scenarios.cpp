@@ -183,7 +183,7 @@ const std::vector<Def>& defs() {
     {
       Def s;
       s.info = {"seed-curl",
-                "the report's experiment (method.md 7): 9-DOF model, index curls into the palm in "
+                "the report's experiment (its Sec. 6): 9-DOF model, index curls into the palm in "
                 "front of the "
                 "still middle finger; 45-degree table view; fingertip ~3 px/frame",
                 "models/two-finger.yaml", kCurlFrames, 15.0};
