@@ -888,10 +888,14 @@ Scene Ctx::buildScene(const HandState& state) const {
     pc.m0 = toF(Eigen::Vector3d(-(Sinv * Rt * camera_T_link.translation())));
     pc.normal_to_camera = toF(Eigen::Matrix3d(camera_T_link.linear() * Sinv));
   };
+  // Rt starts as zeros: at -O1 with the sanitizers (preset asan) GCC 12 took
+  // Eigen's aliasing check of the transpose, which only compares addresses,
+  // for a read of the uninitialised destination (-Wmaybe-uninitialized).
   auto setTexFrame = [&](Piece& pc, const Eigen::Isometry3d& camera_T_tex) {
-    pc.link_R_camera = toF(Eigen::Matrix3d(camera_T_tex.linear().transpose()));
-    pc.link_t =
-        toF(Eigen::Vector3d(-(camera_T_tex.linear().transpose() * camera_T_tex.translation())));
+    Eigen::Matrix3d Rt = Eigen::Matrix3d::Zero();
+    Rt = camera_T_tex.linear().transpose();
+    pc.link_R_camera = toF(Rt);
+    pc.link_t = toF(Eigen::Vector3d(-(Rt * camera_T_tex.translation())));
   };
 
   for (int i = 0; i < n; ++i) {
