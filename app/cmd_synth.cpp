@@ -9,7 +9,6 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
-#include <regex>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -17,6 +16,7 @@
 #include "app/commands.hpp"
 #include "app/common.hpp"
 #include "core/error.hpp"
+#include "core/std_regex.hpp"
 #include "core/output_file.hpp"
 #include "core/record.hpp"
 #include "core/synth/scenarios.hpp"

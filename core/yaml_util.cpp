@@ -3,19 +3,13 @@
 #include <cctype>
 #include <cstdlib>
 #include <fstream>
-// GCC 12's <regex> (its std::function-holding NFA states) gives false
-// -Wmaybe-uninitialized warnings at -O1 with the sanitizers (preset asan);
-// silenced for this header only (docs/reliability.md).
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#include <regex>
-#pragma GCC diagnostic pop
 #include <sstream>
 #include <string_view>
 #include <utility>
 #include <vector>
 
 #include "core/error.hpp"
+#include "core/std_regex.hpp"
 
 namespace digiteyes {
 

@@ -7,13 +7,6 @@
 #include <cmath>
 #include <ctime>
 #include <filesystem>
-// GCC 12's <regex> (its std::function-holding NFA states) gives false
-// -Wmaybe-uninitialized warnings at -O1 with the sanitizers (preset asan);
-// silenced for this header only (docs/reliability.md).
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#include <regex>
-#pragma GCC diagnostic pop
 
 #include <unistd.h>
 
@@ -21,6 +14,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
+#include "core/std_regex.hpp"
 #include "core/output_file.hpp"
 
 namespace digiteyes::calib {
