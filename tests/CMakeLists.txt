@@ -115,6 +115,8 @@ add_test(NAME track_digests COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/track_digests.sh
 set_tests_properties(track_digests PROPERTIES TIMEOUT 600)
 # Issue 19: the tracker library links no renderer, scenario, evaluation or plotting code.
 add_test(NAME core_link_check COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/core_link_check.sh $<TARGET_FILE:digiteyes_core>)
+# Issue 21: scripts/test runs every step after a failure and its summary says which failed (stub steps, real ctest).
+add_test(NAME scripts_test_runs_every_step COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts_test_runs_every_step.sh ${PROJECT_SOURCE_DIR})
 digiteyes_test(test_detect_cli test_detect_cli.cpp)
 target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)
 # The detector's keypoints as a term of the tracker's energy: gradient and curvature against central differences.
