@@ -1,4 +1,7 @@
-# app: the digiteyes executable; command-line parsing and wiring only.
+# app: the digiteyes executable; command-line parsing and wiring (one
+# cmd_*.cpp per command), the pipeline's threads (pipeline.*) and the live
+# session and window (live_session.*, live_view.*). May include everything
+# below it: core and its libraries, capture, ui. docs/architecture.md.
 add_executable(digiteyes
   main.cpp
   common.cpp

@@ -1,6 +1,6 @@
 # capture: frame sources, the capture thread and the lock-free ring. Depends on
 # core's frame type only (plus V4L2 headers, libcamera, OpenCV videoio/imgcodecs,
-# libdeflate for the PNG fast path of image folders).
+# libdeflate for the PNG fast path of image folders). Never includes ui or app.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBCAMERA REQUIRED IMPORTED_TARGET libcamera)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
