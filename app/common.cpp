@@ -43,15 +43,23 @@ void refuseOverwritingInputs(const std::string& option, const std::string& outpu
   }
 }
 
+namespace {
+// The option's text as one whole number (no trailing characters, no overflow).
+bool parseNumber(const std::string& text, double& v) {
+  const char* b = text.c_str();
+  char* end = nullptr;
+  errno = 0;
+  v = std::strtod(b, &end);
+  return end != b && *end == '\0' && errno != ERANGE;
+}
+}  // namespace
+
 CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whole) {
   return CLI::Validator(
       [lo, hi, what, whole](std::string& text) -> std::string {
-        const char* b = text.c_str();
-        char* end = nullptr;
-        errno = 0;
-        const double v = std::strtod(b, &end);
-        const bool parsed = end != b && *end == '\0' && errno != ERANGE;
-        if (parsed && std::isfinite(v) && v >= lo && v <= hi && (!whole || v == std::floor(v))) return "";
+        double v = 0;
+        if (parseNumber(text, v) && std::isfinite(v) && v >= lo && v <= hi && (!whole || v == std::floor(v)))
+          return "";
         return "expected " + what + ", got '" + text + "'";
       },
       what);
@@ -60,10 +68,8 @@ CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whol
 CLI::Validator fovDegrees() {
   return CLI::Validator(
       [](std::string& text) -> std::string {
-        const char* b = text.c_str();
-        char* end = nullptr;
-        const double v = std::strtod(b, &end);
-        if (end != b && *end == '\0' && v > 1 && v < 179) return "";
+        double v = 0;
+        if (parseNumber(text, v) && v > 1 && v < 179) return "";  // open interval; NaN fails both
         return "expected degrees in (1, 179), got '" + text + "'";
       },
       "DEG in (1, 179)");
