@@ -108,11 +108,6 @@ class TrackSession {
     if (use_detector_) {
       // Loaded here, on main, so that a missing model file is an error before the source streams.
       detector_ = std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models));
-      // Evidence on every N-th frame comes from a detector thread of its own
-      // (a second detector: the first starts and re-acquires on the tracker thread).
-      if (o_.tracking.detectEvery() > 0)
-        worker_ = std::make_unique<detect::DetectorWorker>(
-            std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models)));
     }
     if (o_.init == "detect") {
       init_from_detector_ = true;
@@ -138,6 +133,12 @@ class TrackSession {
         init_origin_ = truth + ":1";
       }
     }
+    // Evidence on every N-th frame comes from a detector thread of its own (a
+    // second detector: the first starts and re-acquires on the tracker
+    // thread); not when its keypoints would not be used (--evidence auto after a given pose).
+    if (use_detector_ && o_.tracking.detectEvery() > 0 && (init_from_detector_ || o_.tracking.poseStartTrust() != 0))
+      worker_ = std::make_unique<detect::DetectorWorker>(
+          std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models)));
     if (init_from_detector_ && !o_.templates_in.empty())
       throw InputError("--templates-in needs the pose they were captured at: pass --init FILE");
     if (std::filesystem::is_directory(o_.source)) folder_files_ = listImageFolder(o_.source);
@@ -190,9 +191,16 @@ class TrackSession {
         // frame if it is there (or arrives within --detector-wait), else the
         // newest of the last few frames through the motion model.
         const int every = o_.tracking.detectEvery();
-        if (tracked_ % every == 0) worker_->submit(frame.index, frame.image, guided_->nextRegion());
-        auto r = worker_->resultFor(frame.index, std::chrono::milliseconds(o_.tracking.detector_wait_ms));
-        if (!r) r = worker_->newest();
+        // Not trusted as evidence (after a given pose, --evidence auto): the
+        // detector thread idles; the tracker thread's own detector re-acquires.
+        const bool wanted = guided_->trust() != 0;
+        if (wanted && tracked_ % every == 0) worker_->submit(frame.index, frame.image, guided_->nextRegion());
+        // While the detector's trust is undecided, the detection of this very
+        // frame is what it is judged on: waited for (a few frames after a start).
+        const bool judge = guided_->wantsFreshDetection() && tracked_ % every == 0;
+        const int wait_ms = judge ? std::max(o_.tracking.detector_wait_ms, 1000) : o_.tracking.detectorWaitMs(live_);
+        auto r = wanted ? worker_->resultFor(frame.index, std::chrono::milliseconds(wait_ms)) : std::nullopt;
+        if (!r && wanted) r = worker_->newest();
         if (r && frame.index - r->frame > 4) r.reset();  // too old to move
         out = guided_->trackFrame(frame.image, frame.index, r ? std::optional(r->detection) : std::nullopt,
                                   r ? r->frame : -1);
@@ -263,6 +271,13 @@ class TrackSession {
                     guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
                     static_cast<long long>(detector_ms_.count()), detector_ms_.mean());
       s += buf;
+      if (guided_ && guided_->started() && worker_) {
+        const double t = guided_->trust();
+        std::snprintf(buf, sizeof buf,
+                      "digiteyes: evidence: detector trust %.2f%s; palm keypoints moved up to %.1f mm to this hand\n",
+                      std::max(t, 0.0), t < 0 ? " (undecided)" : "", guided_->shapeOffsetMaxMm());
+        s += buf;
+      }
     }
     if (latency_ms_.count() > 0) {
       std::snprintf(buf, sizeof buf,
@@ -308,6 +323,10 @@ class TrackSession {
     guide.detect_every = 0;  // per-frame evidence comes from worker_ (trackFrame)
     guide.tolerance = o_.tracking.evidence_tolerance;
     guide.bias_rate = o_.tracking.evidence_bias_rate;
+    guide.trust_frames = o_.tracking.trust_frames;
+    guide.pose_start_trust = o_.tracking.poseStartTrust();
+    guide.shape_rate = o_.tracking.shape_rate;
+    guide.shape_fingers = o_.tracking.shape_fingers;
     guide.fit_palm_at_start = o_.tracking.fit_palm;
     guide.propose = o_.tracking.propose;
     if (init_from_detector_) {

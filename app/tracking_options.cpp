@@ -10,7 +10,7 @@
 namespace digiteyes::app {
 
 int TrackingOptions::detectEvery() const {
-  if (detector_wait_ms < 0 || detector_wait_ms > 10000) throw InputError("--detector-wait: expected 0..10000 ms");
+  if (detector_wait_ms < -1 || detector_wait_ms > 10000) throw InputError("--detector-wait: expected 0..10000 ms");
   if (!(evidence_tolerance >= 0 && evidence_tolerance <= 1)) throw InputError("--evidence-tolerance: expected 0..1");
   if (!(evidence_bias_rate >= 0 && evidence_bias_rate <= 1)) throw InputError("--evidence-bias-rate: expected 0..1");
   if (detect_every < 0 || detect_every > 1000)
@@ -22,6 +22,13 @@ bool TrackingOptions::detectorOn() const {
   if (detector == "on") return true;
   if (detector == "off") return false;
   throw InputError("--detector: expected on or off, got '" + detector + "'");
+}
+
+double TrackingOptions::poseStartTrust() const {
+  if (evidence == "auto") return 0;
+  if (evidence == "on") return 1;
+  if (evidence == "judge") return -1;
+  throw InputError("--evidence: expected auto, on or judge, got '" + evidence + "'");
 }
 
 void TrackingOptions::add(CLI::App& c) {
@@ -41,8 +48,8 @@ void TrackingOptions::add(CLI::App& c) {
       ->capture_default_str();
   c.add_option("--detector-wait", detector_wait_ms,
                "With --detect-every: how long (ms) the tracker waits for the detection of the frame it tracks "
-               "before it uses an older one (0: never waits, the tracker keeps its own rate)")
-      ->capture_default_str();
+               "before it uses an older one (0: never waits, the tracker keeps its own rate; default: 0 for "
+               "cameras, 1000 for files, so that a file gives the same output on every run)");
   c.add_flag("--propose", propose,
              "With --detect-every: the model fitted to each detection is proposed to the tracker (whole and per "
              "finger) and taken only where the templates give it a lower error");
@@ -56,6 +63,20 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--evidence-bias-rate", evidence_bias_rate,
                "Rate of the running mean of the detector's offsets from the trusted model (0 = no correction)")
       ->capture_default_str();
+  c.add_option("--evidence", evidence,
+               "With --detect-every: auto: the detector's keypoints are evidence when it started the track, "
+               "none after a given pose (--init, a folder's truth); on: always; judge: after a given pose, as far "
+               "as they agree with the first --trust-frames frames' track")
+      ->capture_default_str();
+  c.add_option("--trust-frames", trust_frames, "--evidence judge: frames the detector is judged on")
+      ->capture_default_str()
+      ->check(numberIn(0, 1000, "0..1000 frames", true));
+  c.add_option("--shape-rate", shape_rate,
+               "With a trusted detector: rate at which the palm's keypoints (wrist, thumb CMC, MCPs) move to where "
+               "it puts them on this hand (0: the model's points)")
+      ->capture_default_str()
+      ->check(numberIn(0, 1, "a rate in 0..1", false));
+  c.add_flag("--shape-fingers", shape_fingers, "With --shape-rate: the fingers' keypoints too (experiment)");
   c.add_option("--detector-models", detector_models,
                "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
                "data/models/mediapipe-hands)");

@@ -6,6 +6,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "core/detect/guided_tracker.hpp"
 #include "core/tracker.hpp"
 
 namespace digiteyes::app {
@@ -37,20 +38,32 @@ struct TrackingOptions {
   std::string detector = "on";  // the hand detector (core/detect): start, re-acquire; off = the pure method
 
   std::string detector_models;  // folder of palm_detection.onnx and hand_landmark.onnx ("" = shipped)
-  // Keypoint evidence on every N-th frame; 0 (the default) = the detector only
-  // starts and re-acquires: on the renderer's hands its biased keypoints make
-  // the synthetic suite worse (docs/detection.md, "Keypoint evidence").
-  int detect_every = 0;
+  // Keypoint evidence on every N-th frame (from the detector thread); 0 = the
+  // detector only starts and re-acquires. Whether it is used after a given
+  // pose is --evidence's (docs/detection.md, "Keypoint evidence").
+  int detect_every = 2;
   double keypoint_weight = TrackerConfig{}.keypoint_weight;
   double hidden_keypoint_factor = TrackerConfig{}.hidden_keypoint_factor;
-  int detector_wait_ms = 0;       // how long the tracker waits for the detection of its frame
+  int detector_wait_ms = -1;      // how long the tracker waits for the detection of its frame; -1: detectorWaitMs's choice
   bool fit_palm = false;          // detect::GuideConfig::fit_palm_at_start
   bool propose = false;           // detect::GuideConfig::propose
   double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
   double evidence_bias_rate = 0;  // detect::GuideConfig::bias_rate
+  // auto: evidence when the detector started the track, none after a given
+  // pose; on: always; judge: after a given pose, as far as the detector agrees
+  // with the first frames' track (detect::GuideConfig::pose_start_trust).
+  std::string evidence = "auto";
+  int trust_frames = detect::GuideConfig{}.trust_frames;  // detect::GuideConfig::trust_frames
+  double shape_rate = detect::GuideConfig{}.shape_rate;
+  bool shape_fingers = false;   // detect::GuideConfig::shape_rate
   int detectEvery() const;      // throws InputError outside 0..1000
+  // --detector-wait, or when not given: 0 for live sources (the tracker keeps
+  // the camera's rate), 1000 ms for files (each frame's own detection: the same
+  // output on every run, at the detector's rate or the tracker's, the slower).
+  int detectorWaitMs(bool live) const { return detector_wait_ms >= 0 ? detector_wait_ms : live ? 0 : 1000; }
 
   bool detectorOn() const;  // throws InputError unless on|off
+  double poseStartTrust() const;  // --evidence as detect::GuideConfig::pose_start_trust; InputError otherwise
 
   void add(CLI::App& c);
   TrackerConfig config() const;  // throws InputError on bad values

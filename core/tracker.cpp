@@ -368,6 +368,21 @@ double Tracker::passEnergy(const PassInput& in) const {
 
 void Tracker::prepare(const cv::Mat& image, const HandState& around) { filterFrame(image, around); }
 
+void Tracker::setKeypointPoint(const std::string& name, int link, const Eigen::Vector3d& p) {
+  if (link < 0 || link >= static_cast<int>(model_.links.size()))
+    throw InputError("tracker: keypoint " + name + ": no link " + std::to_string(link));
+  if (!p.allFinite()) throw InputError("tracker: keypoint " + name + ": non-finite point");
+  bool found = false;
+  for (auto& l : model_.links) {
+    const auto it = std::find_if(l.keypoints.begin(), l.keypoints.end(), [&](const Keypoint& k) { return k.name == name; });
+    if (it == l.keypoints.end()) continue;
+    l.keypoints.erase(it);
+    found = true;
+  }
+  if (!found) throw InputError("tracker: the model has no keypoint " + name);
+  model_.links[static_cast<size_t>(link)].keypoints.push_back({name, p});
+}
+
 void Tracker::setHypotheses(std::vector<HandState> h) { hypotheses_ = std::move(h); }
 void Tracker::setProposal(const HandState& p) {
   if (p.allFinite() && p.joints_rad.size() == static_cast<Eigen::Index>(model_.joints.size())) proposal_ = p;

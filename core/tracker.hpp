@@ -199,6 +199,11 @@ class Tracker {
   const TemplateSet& templates() const { return templates_; }
   const HandState& state() const { return state_; }
   const HandModel& model() const { return model_; }
+  // Moves keypoint `name` (a keypointConvention name the model has) to point
+  // `p` of link `link`: where this person's landmark sits (the guided
+  // tracker's palm shape, core/detect/guided_tracker). Keypoints only: the
+  // links, templates and state are unchanged. InputError on an unknown name or link.
+  void setKeypointPoint(const std::string& name, int link, const Eigen::Vector3d& p);
   const Camera& camera() const { return camera_; }
   // The camera of the working resolution (TrackerConfig::max_width): the size
   // of the tracker's images and of its template sets.

@@ -425,6 +425,115 @@ TEST(GuidedTracking, IgnoresUnusableDetectionsWithACount) {
   EXPECT_EQ(gt.ignoredDetections(), 3);
 }
 
+// A detection of a rendered frame made from its truth (a perfect detector),
+// each keypoint moved by `shift` pixels.
+detect::HandDetection truthDetection(const SyntheticSequence& seq, int frame, const Eigen::Vector2d& shift = {0, 0}) {
+  detect::HandDetection d;
+  d.found = true;
+  d.presence = 1;
+  d.handedness = 1;
+  const auto truth = seq.render(frame).truth;
+  const auto& conv = keypointConvention();
+  for (size_t i = 0; i < conv.size(); ++i) d.keypoints2d[i] = *truth.keypoint2d(conv[i]) + shift;
+  return d;
+}
+
+// The detector's trust as evidence after a given pose (GuideConfig::pose_start_trust):
+// fixed (0: never evidence, the pure method's track; 1: evidence from the
+// first frame), or judged over the first frames by the detector's agreement
+// with the track: a detector that agrees is trusted, one that is off by
+// 0.15 hand sizes is not used, and the track is then the pure method's.
+TEST(GuidedTracking, DetectorTrustAfterAGivenPose) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 8, DIGITEYES_DATA_DIR);
+  const int n = 7;
+  auto run = [&](double pose_start_trust, const Eigen::Vector2d& shift, std::vector<TrackOutput>* outs) {
+    detect::GuideConfig guide;
+    guide.pose_start_trust = pose_start_trust;
+    guide.trust_frames = 4;
+    guide.shape_rate = 0;
+    detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{}, nullptr, guide);
+    gt.start(seq.render(0).image, seq.frame(0).state);
+    std::vector<double> trust;
+    for (int f = 1; f <= n; ++f) {
+      const TrackOutput out = gt.trackWith(seq.render(f).image, truthDetection(seq, f, shift));
+      if (outs) outs->push_back(out);
+      trust.push_back(gt.trust());
+    }
+    return std::make_pair(trust, gt.trustAgreement());
+  };
+  std::vector<TrackOutput> never, off;
+  const auto [t0, a0] = run(0, {0, 0}, &never);
+  for (size_t i = 0; i < never.size(); ++i) EXPECT_EQ(never[i].evidence_keypoints, 0) << i;
+  EXPECT_EQ(t0.back(), 0);
+  const auto [t1, a1] = run(1, {0, 0}, nullptr);
+  EXPECT_EQ(t1.front(), 1);
+  // Judged: undecided for 3 frames, decided at the 4th.
+  const auto [tj, aj] = run(-1, {0, 0}, nullptr);
+  EXPECT_EQ(tj[0], -1);
+  EXPECT_EQ(tj[2], -1);
+  EXPECT_EQ(tj[3], 1) << "agreement " << aj;
+  EXPECT_LT(aj, 0.03);  // the truth itself: the track's own error
+  // A detector off by 0.15 hand sizes (the wrist to the middle MCP is about 110 px here).
+  const auto [tf, af] = run(-1, {0, 16.5}, &off);
+  EXPECT_EQ(tf.back(), 0) << "agreement " << af;
+  EXPECT_GT(af, 0.1);
+  for (size_t i = 0; i < off.size(); ++i) {
+    EXPECT_EQ(off[i].evidence_keypoints, 0) << i;
+    // The same track as without a detector at all.
+    EXPECT_TRUE(off[i].state.joints_rad.isApprox(never[i].state.joints_rad, 1e-12)) << i;
+  }
+}
+
+// The person's palm (GuideConfig::shape_rate): a trusted detector that puts
+// the wrist 8 mm away from the model's point (in the palm frame, every frame)
+// moves the tracker's wrist keypoint there; the fingers' keypoints and the
+// track's state stay put.
+TEST(GuidedTracking, PalmKeypointsMoveToWhereATrustedDetectorPutsThem) {
+  const int n = 30;
+  const SyntheticSequence seq("full-hand", {640, 480}, n + 1, DIGITEYES_DATA_DIR);
+  const HandModel& m = seq.model();
+  const auto [wl, wp] = m.keypoint("wrist");
+  ASSERT_GE(wl, 0);
+  const Eigen::Vector3d moved = wp + Eigen::Vector3d(0, -8, 0);  // 8 mm toward the forearm
+  detect::GuideConfig guide;
+  guide.pose_start_trust = 1;
+  guide.shape_rate = 0.1;
+  TrackerConfig cfg;
+  cfg.keypoint_weight = 0;  // the shape alone: no pull on the state
+  detect::GuidedTracker gt(m, seq.camera(), cfg, nullptr, guide);
+  gt.start(seq.render(0).image, seq.frame(0).state);
+  const size_t wrist = 0;  // keypointConvention order
+  TrackOutput out;
+  for (int f = 1; f <= n; ++f) {
+    detect::HandDetection d = truthDetection(seq, f);
+    const Pose pose = forwardKinematics(m, seq.frame(f).state);
+    d.keypoints2d[wrist] = seq.camera().project(pose.camera_T_link[static_cast<size_t>(wl)] * moved);
+    out = gt.trackWith(seq.render(f).image, d);
+  }
+  const auto [l2, p2] = gt.tracker().model().keypoint("wrist");
+  EXPECT_EQ(l2, wl);
+  EXPECT_LT((p2 - moved).norm(), 2.0) << p2.transpose();
+  EXPECT_GT(gt.shapeOffsetMaxMm(), 6.0);
+  // The MCPs (also palm points) barely move: the detector agrees with the model there.
+  const auto [ml, mp] = m.keypoint("middle_finger_mcp");
+  const auto [ml2, mp2] = gt.tracker().model().keypoint("middle_finger_mcp");
+  const Pose rest = forwardKinematics(m, seq.frame(n).state);
+  const Pose now = forwardKinematics(gt.tracker().model(), seq.frame(n).state);
+  EXPECT_LT((rest.camera_T_link[static_cast<size_t>(ml)] * mp - now.camera_T_link[static_cast<size_t>(ml2)] * mp2).norm(), 1.5);
+  EXPECT_FALSE(out.lost);
+}
+
+TEST(GuidedTracking, SetKeypointPointRefusesUnknownNamesAndLinks) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  Tracker t(seq.model(), seq.camera(), TrackerConfig{});
+  EXPECT_THROW(t.setKeypointPoint("elbow", 0, {0, 0, 0}), InputError);
+  EXPECT_THROW(t.setKeypointPoint("wrist", 99, {0, 0, 0}), InputError);
+  EXPECT_THROW(t.setKeypointPoint("wrist", 0, {std::nan(""), 0, 0}), InputError);
+  t.setKeypointPoint("index_finger_mcp", 0, {1, 2, 3});
+  EXPECT_EQ(t.model().keypoint("index_finger_mcp").first, 0);
+  EXPECT_EQ(t.model().keypointNames().size(), 21u);
+}
+
 // The person's palm (IkOptions::fit_palm): fitted to MediaPipe's metric 3D
 // keypoints of the real hand (asl-hand's world landmarks, hand-centred, put
 // 400 mm in front of the camera), the wrist point and finger anchors move and

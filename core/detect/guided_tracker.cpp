@@ -14,6 +14,7 @@ GuidedTracker::GuidedTracker(HandModel model, Camera camera, TrackerConfig cfg, 
     : model_(std::move(model)), camera_(camera), cfg_(std::move(cfg)), detector_(std::move(detector)), guide_(guide) {
   for (auto& b : bias_) b.setZero();
   bias_n_.fill(0);
+  resetShape();
 }
 
 namespace {
@@ -54,10 +55,123 @@ KeypointEvidence GuidedTracker::correctedEvidence(const HandDetection& d) const 
 
 GuidedTracker::~GuidedTracker() = default;
 
+void GuidedTracker::resetTrust() {
+  trust_ = guide_.pose_start_trust >= 0 ? std::min(1.0, guide_.pose_start_trust) : guide_.trust_frames <= 0 ? 1.0 : -1.0;
+  trust_agreement_ = -1;
+  trust_samples_.clear();
+}
+
+double GuidedTracker::agreement(const HandDetection& d, const HandState& s) const {
+  const HandModel& m = tracker_->model();
+  const auto names = m.keypointNames();
+  const auto kp = keypoints3d(m, forwardKinematics(m, s));
+  const auto& conv = keypointConvention();
+  auto at = [&](const std::string& n) -> const Eigen::Vector3d* {
+    const auto it = std::find(names.begin(), names.end(), n);
+    return it == names.end() ? nullptr : &kp[static_cast<size_t>(it - names.begin())];
+  };
+  const Eigen::Vector3d* w = at("wrist");
+  const Eigen::Vector3d* mcp = at("middle_finger_mcp");
+  double size_px = 0;
+  if (w && mcp && w->z() > 1 && mcp->z() > 1)
+    size_px = (*w - *mcp).norm() * camera_.fx * 2 / (w->z() + mcp->z());
+  else if (d.rect.valid())
+    size_px = 0.5 * d.rect.width;  // about the palm's extent
+  if (!(size_px > 1)) return -1;
+  std::vector<double> e;
+  for (size_t i = 0; i < conv.size(); ++i) {
+    const Eigen::Vector3d* p = at(conv[i]);
+    if (!p || p->z() <= 1 || !d.keypoints2d[i].allFinite()) continue;
+    e.push_back((camera_.project(*p) - d.keypoints2d[i]).norm() / size_px);
+  }
+  if (e.empty()) return -1;
+  std::nth_element(e.begin(), e.begin() + static_cast<long>(e.size() / 2), e.end());
+  return e[e.size() / 2];
+}
+
+std::string GuidedTracker::sampleTrust(const HandDetection& d, const HandState& s) {
+  const double a = agreement(d, s);
+  if (!(a >= 0)) return "";
+  trust_samples_.push_back(a);
+  if (static_cast<int>(trust_samples_.size()) < guide_.trust_frames) return "";
+  std::vector<double> v = trust_samples_;
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  trust_agreement_ = v[v.size() / 2];
+  const double span = std::max(1e-9, guide_.trust_none - guide_.trust_full);
+  trust_ = std::clamp((guide_.trust_none - trust_agreement_) / span, 0.0, 1.0);
+  char buf[240];
+  std::snprintf(buf, sizeof buf,
+                "detector trust %.2f: its keypoints are %.3f hand sizes from the track (median of %d frames)%s",
+                trust_, trust_agreement_, guide_.trust_frames,
+                trust_ > 0 ? "" : "; not used as evidence (it still starts and re-acquires)");
+  return buf;
+}
+
+void GuidedTracker::resetShape() {
+  palm_points_.clear();
+  palm_link_ = -1;
+  for (size_t l = 0; l < model_.links.size(); ++l)
+    if (model_.links[l].parent < 0) {
+      palm_link_ = static_cast<int>(l);
+      break;
+    }
+  if (palm_link_ < 0) return;
+  const Pose rest = forwardKinematics(model_, HandState::rest(model_));
+  const Eigen::Isometry3d palm_T_camera = rest.camera_T_link[static_cast<size_t>(palm_link_)].inverse();
+  const auto& conv = keypointConvention();
+  for (size_t i = 0; i < conv.size(); ++i) {
+    const auto [link, p] = model_.keypoint(conv[i]);
+    if (link < 0) continue;
+    // On the palm, or at the centre of a joint on the palm (where the link's
+    // rotation does not move it): a point of the palm's rigid frame.
+    const bool on_palm = link == palm_link_;
+    const bool at_palm_joint = model_.links[static_cast<size_t>(link)].parent == palm_link_ && p.norm() < 1e-9;
+    PalmPoint pp;
+    pp.conv = static_cast<int>(i);
+    pp.name = conv[i];
+    if (on_palm || at_palm_joint) {
+      pp.link = palm_link_;
+      pp.base = on_palm ? p : Eigen::Vector3d(palm_T_camera * (rest.camera_T_link[static_cast<size_t>(link)] * p));
+    } else {
+      if (!guide_.shape_fingers) continue;
+      pp.link = link;
+      pp.base = p;
+    }
+    palm_points_.push_back(pp);
+  }
+}
+
+double GuidedTracker::shapeOffsetMaxMm() const {
+  double m = 0;
+  for (const auto& p : palm_points_) m = std::max(m, p.offset.norm());
+  return m;
+}
+
+void GuidedTracker::learnShape(const HandDetection& d, const HandState& s) {
+  if (guide_.shape_rate <= 0 || palm_link_ < 0 || !(trust_ > 0)) return;
+  const Pose pose = forwardKinematics(tracker_->model(), s);
+  for (auto& pp : palm_points_) {
+    const Eigen::Isometry3d& T = pose.camera_T_link[static_cast<size_t>(pp.link)];
+    const Eigen::Vector2d& px = d.keypoints2d[static_cast<size_t>(pp.conv)];
+    const Eigen::Vector3d P = T * (pp.base + pp.offset);
+    if (P.z() <= 1 || !px.allFinite()) continue;
+    const Eigen::Vector2d r = px - camera_.project(P);
+    // The pixel offset as a move parallel to the image at the point's depth, in the palm frame.
+    const Eigen::Vector3d move = T.linear().transpose() * Eigen::Vector3d(r.x() * P.z() / camera_.fx, r.y() * P.z() / camera_.fy, 0);
+    if (!move.allFinite()) continue;
+    const double rate = std::max(guide_.shape_rate, 1.0 / (pp.n + 1));
+    pp.offset += rate * move;
+    if (pp.offset.norm() > guide_.shape_max_mm) pp.offset *= guide_.shape_max_mm / pp.offset.norm();
+    ++pp.n;
+    tracker_->setKeypointPoint(pp.name, pp.link, pp.base + pp.offset);
+  }
+}
+
 void GuidedTracker::makeTracker(const HandModel& m, bool always) {
   if (!tracker_ || always || m.side != model_.side) {
     model_ = m;
     tracker_ = std::make_unique<Tracker>(model_, camera_, cfg_);
+    resetShape();  // a new model (mirrored, or the person's): its own palm points
   }
 }
 
@@ -68,6 +182,7 @@ void GuidedTracker::resetBias() {
 
 void GuidedTracker::start(const cv::Mat& image, const HandState& state) {
   resetBias();
+  resetTrust();
   makeTracker(model_);
   tracker_->initialise(image, state);
   side_fixed_ = true;
@@ -75,6 +190,7 @@ void GuidedTracker::start(const cv::Mat& image, const HandState& state) {
 
 void GuidedTracker::startWithTemplates(TemplateSet templates, const HandState& state) {
   resetBias();
+  resetTrust();
   makeTracker(model_);
   tracker_->setState(state);
   tracker_->setTemplates(std::move(templates));
@@ -114,6 +230,8 @@ std::string GuidedTracker::startFromDetector(const cv::Mat& image, HandDetection
   if (detection) *detection = f.detection;
   if (!f.ik) return f.why;
   resetBias();
+  resetTrust();
+  trust_ = 1;  // the track is the detector's reading of the hand
   makeTracker(f.ik->model, true);
   tracker_->initialise(image, f.ik->state);
   side_fixed_ = true;
@@ -178,9 +296,11 @@ TrackOutput GuidedTracker::trackFrame(const cv::Mat& image, int64_t index, std::
       aged = true;
     }
   }
+  fresh_ = !aged;
   TrackOutput out = trackWith(image, std::move(detection));
+  fresh_ = true;
   pending_evidence_.reset();
-  if (aged) out.events.push_back("evidence from frame " + std::to_string(detected_frame) + " through the motion model");
+  if (aged && trust_ > 0) out.events.push_back("evidence from frame " + std::to_string(detected_frame) + " through the motion model");
   std::array<Eigen::Vector2d, 21> kp;
   if (projectedKeypoints(model_, camera_, out.state, kp)) {
     history_.emplace_back(index, kp);
@@ -200,7 +320,11 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
       // The first evidence after a start: the offsets at the start pose (the
       // truth, a fit, or the pose the user aligned) before any is used.
       if (bias_n_[0] == 0 && bias_n_[9] == 0) learnBias(*last_det_, tracker_->state());
-      if (guide_.evidence) tracker_->setEvidence(pending_evidence_ ? *pending_evidence_ : correctedEvidence(*last_det_));
+      if (guide_.evidence && trust_ > 0) {
+        KeypointEvidence e = pending_evidence_ ? *pending_evidence_ : correctedEvidence(*last_det_);
+        for (auto& w : e.weight) w *= trust_;
+        tracker_->setEvidence(e);
+      }
       if (guide_.propose) {
         // The model fitted to the detection, from the tracker's last state.
         const HandState near = tracker_->state();
@@ -217,6 +341,16 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   TrackOutput out = tracker_->track(image);
   if (!ignored_why.empty()) out.events.push_back("detection ignored: " + ignored_why);
+  // What a detection of this very frame says about the detector (an older
+  // frame's has moved since): its trust while undecided, then the hand's shape.
+  if (last_det_ && ignored_why.empty() && last_det_->found && !out.lost && fresh_) {
+    if (trust_ < 0) {
+      const std::string decided = sampleTrust(*last_det_, out.state);
+      if (!decided.empty()) out.events.push_back(decided);
+    } else if (out.confidence >= guide_.bias_min_confidence) {
+      learnShape(*last_det_, out.state);
+    }
+  }
   if (last_det_ && ignored_why.empty() && last_det_->found && !out.lost &&
       out.confidence >= guide_.bias_min_confidence)
     learnBias(*last_det_, out.state);

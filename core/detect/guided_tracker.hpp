@@ -46,6 +46,30 @@ struct GuideConfig {
   // (about twice the palm's extent), within which a keypoint does not pull.
   double tolerance = 0;
   double bias_min_confidence = 0.5;
+  // How far the detector's keypoints are trusted as evidence (their weights
+  // are scaled by it), decided at each start. A start from the detector
+  // itself trusts it (1): the model and the templates are its reading of the
+  // hand. After a start from a given pose (an init file, the truth, the
+  // user's alignment) it is `pose_start_trust`; -1 judges it: the first
+  // `trust_frames` detections of the very frames tracked are only compared
+  // with the track (their keypoints' median distance from the model's, in
+  // units of the hand's size: the model's wrist to middle-finger MCP at its
+  // depth), and the median over them sets the trust, 1 at or below
+  // trust_full, 0 at or above trust_none, linear between. Measured
+  // (docs/detection.md): asl-hand 0.062, the renderer's hands 0.065-0.15,
+  // too close for a default.
+  double pose_start_trust = 1;
+  int trust_frames = 10;
+  double trust_full = 0.05;
+  double trust_none = 0.07;
+  // With a trusted detector: the palm's keypoints (the wrist and the
+  // keypoints at the palm's joints: thumb CMC, the four MCPs) move in the palm
+  // frame toward where the detector puts them, a running mean with this rate
+  // (the first updates average evenly), at most shape_max_mm from the model's
+  // points: where this person's landmarks sit (item 5 of issue 17). 0 = never.
+  double shape_rate = 0.05;
+  double shape_max_mm = 12;
+  bool shape_fingers = false;  // the fingers' keypoints too, each in its own link's frame
   bool keep_side = false;  // the user chose the hand (--hand): never mirror the model
   IkOptions ik;            // the fit to the detector's keypoints
   // Starting from the detector: also fit the person's palm (the wrist point
@@ -110,6 +134,16 @@ class GuidedTracker {
   const Camera& camera() const { return camera_; }
   HandDetector* detector() { return detector_.get(); }
   int reacquisitions() const { return reacquisitions_; }
+  // The detector's trust as evidence (GuideConfig::pose_start_trust): -1
+  // while undecided, else 0..1; and the median agreement it was judged on
+  // (hand sizes; -1 when it was not judged).
+  double trust() const { return trust_; }
+  // True while the trust is undecided: the caller should hand over the
+  // detection of the frame it tracks (wait for it) rather than an older one.
+  bool wantsFreshDetection() const { return started() && trust_ < 0; }
+  double trustAgreement() const { return trust_agreement_; }
+  // The palm keypoints' learnt offsets (palm frame, mm): the largest one.
+  double shapeOffsetMaxMm() const;
 
  private:
   void makeTracker(const HandModel& m, bool always = false);
@@ -130,6 +164,25 @@ class GuidedTracker {
   void learnBias(const HandDetection& d, const HandState& s);
   void resetBias();
   KeypointEvidence correctedEvidence(const HandDetection& d) const;
+  // Trust and palm shape.
+  double trust_ = -1, trust_agreement_ = -1;
+  bool fresh_ = true;  // the detection handed to trackWith is of the frame tracked
+  std::vector<double> trust_samples_;
+  void resetTrust();
+  double agreement(const HandDetection& d, const HandState& s) const;  // median distance / hand size, -1 if none
+  std::string sampleTrust(const HandDetection& d, const HandState& s);  // returns an event when decided
+  struct PalmPoint {
+    int conv = -1;            // keypointConvention index
+    int link = -1;            // the link whose frame holds it
+    std::string name;
+    Eigen::Vector3d base{0, 0, 0};  // the model's point in the palm frame, mm
+    Eigen::Vector3d offset{0, 0, 0};
+    int n = 0;
+  };
+  std::vector<PalmPoint> palm_points_;
+  int palm_link_ = -1;
+  void resetShape();           // the model's palm points again (after makeTracker or a start)
+  void learnShape(const HandDetection& d, const HandState& s);
   std::optional<HandDetection> last_det_;
   // The model's projected keypoints of the last frames (frame index, pixels): the motion model of old detections.
   std::deque<std::pair<int64_t, std::array<Eigen::Vector2d, 21>>> history_;
