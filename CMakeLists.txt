@@ -30,6 +30,23 @@ find_package(Threads REQUIRED)
 
 set(DIGITEYES_DATA_DIR "${CMAKE_SOURCE_DIR}/data")
 
+# cmake --install (core/package): libraries in LIBDIR, headers in
+# include/digiteyes, data in share/digiteyes, the Python module below.
+include(GNUInstallDirs)
+set(DIGITEYES_PYTHON_INSTALL_DIR "lib/python3/dist-packages" CACHE STRING
+  "Where cmake --install puts the Python module, relative to the prefix")
+
+# An installable library of core: position-independent (the Python module and
+# other programs' shared libraries link it; -fno-semantic-interposition keeps
+# the inlining of the executable's code), headers from the source tree when
+# building and from include/digiteyes when installed, exported as digiteyes::NAME.
+function(digiteyes_library target export_name)
+  set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME ${export_name})
+  target_compile_options(${target} PRIVATE -fno-semantic-interposition)
+  target_include_directories(${target} PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/digiteyes> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+endfunction()
+
 add_subdirectory(core)
 add_subdirectory(capture)
 if(DIGITEYES_BUILD_UI)
@@ -39,6 +56,22 @@ endif()
 add_subdirectory(app)
 
 include(CTest)
+# The Python module (app/python): with pybind11 (scripts/packages-test.txt);
+# the tests need it, the demo does not.
+if(NOT DIGITEYES_FUZZ)
+  # Debian's interpreter, whose numpy and pytest the tests use, before any other python3 on PATH.
+  if(NOT DEFINED PYTHON_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(PYTHON_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "The Python the module is built for")
+  endif()
+  if(BUILD_TESTING)
+    find_package(pybind11 2.10 CONFIG REQUIRED)
+  else()
+    find_package(pybind11 2.10 CONFIG QUIET)
+  endif()
+  if(pybind11_FOUND)
+    add_subdirectory(app/python)
+  endif()
+endif()
 if(BUILD_TESTING)
   add_subdirectory(tests)
 endif()

@@ -23,8 +23,8 @@ target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteye
 target_link_libraries(digiteyes PRIVATE nlohmann_json::nlohmann_json)
 # Video files and cameras through OpenCV (core/calib links calib3d).
 target_link_libraries(digiteyes PRIVATE opencv_videoio)
-target_compile_definitions(digiteyes PRIVATE DIGITEYES_VERSION="${PROJECT_VERSION}"
-  DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
+# The data folder: core/data_dir (the source tree's data/ here, share/digiteyes when installed).
+target_compile_definitions(digiteyes PRIVATE DIGITEYES_VERSION="${PROJECT_VERSION}")
 digiteyes_warnings(digiteyes)
 # The live view (ui/ and its GLFW window) when the ui is built.
 if(DIGITEYES_BUILD_UI)
@@ -32,3 +32,4 @@ if(DIGITEYES_BUILD_UI)
   target_link_libraries(digiteyes PRIVATE digiteyes_ui glfw)
   target_compile_definitions(digiteyes PRIVATE DIGITEYES_HAVE_UI)
 endif()
+install(TARGETS digiteyes RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

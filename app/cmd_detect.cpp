@@ -79,13 +79,12 @@ class DetectSession {
     DetectStep step;
     if (stopping_) return step;
     step.have = true;
-    FrameRecord& r = step.rec;
-    r.frame = frame.index;
-    r.t = static_cast<double>(frame.t_ns) * 1e-9;
     if (frame.skipped || frame.image.empty()) {
       std::cerr << "digiteyes: warning: frame " << frame.index << " skipped: " << frame.note << "\n";
-      r.skipped = true;
-      r.lost = true;
+      step.rec.frame = frame.index;
+      step.rec.t = static_cast<double>(frame.t_ns) * 1e-9;
+      step.rec.skipped = true;
+      step.rec.lost = true;
       ++skipped_;
       return step;
     }
@@ -97,23 +96,14 @@ class DetectSession {
                          "x" + std::to_string(cam_->height));
     }
     const detect::HandDetection d = detector_->detect(frame.image);
-    const std::string why = detect::unusableReason(d, frame.image.cols, frame.image.rows);
-    const bool ok = why.empty();
-    r.lost = !ok;
-    r.ms = d.ms;
-    r.extra["presence"] = d.presence;
-    r.extra["handedness"] = d.handedness;
-    r.extra["palm_ms"] = d.palm_ms;
-    r.extra["landmark_ms"] = d.landmark_ms;
-    if (d.from_palm) r.events.push_back("palm detection (" + std::to_string(d.palms) + " palms)");
-    if (!ok && d.found) {
-      r.events.push_back("ignored: " + why);
-      ++ignored_;
-    }
+    step.rec = detect::detectionRecord(d, frame.image.cols, frame.image.rows);
+    FrameRecord& r = step.rec;
+    r.frame = frame.index;
+    r.t = static_cast<double>(frame.t_ns) * 1e-9;
+    const bool ok = !r.lost;
+    if (!ok && d.found) ++ignored_;
     if (ok) {
       ++found_;
-      const auto& names = keypointConvention();
-      for (size_t i = 0; i < names.size(); ++i) r.keypoints2d.emplace_back(names[i], d.keypoints2d[i]);
       if (fit_) {
         const HandModel m = detect::modelForDetection(model_, d, !o_.hand.empty());
         const bool same_side = last_fit_ && last_side_ == m.side;

@@ -154,11 +154,9 @@ class TrackSession {
     if (!guided_->started() && !frame.skipped && !frame.image.empty()) startFromDetector(frame);
     if (!guided_->started()) {
       // No hand yet (auto-initialisation): a lost line, no state.
-      step.rec.frame = frame.index;
-      step.rec.t = static_cast<double>(frame.t_ns) * 1e-9;
-      step.rec.lost = true;
+      step.rec = detect::GuidedTracker::waitingRecord(frame.index, static_cast<double>(frame.t_ns) * 1e-9,
+                                                      waiting_why_);
       step.rec.skipped = frame.skipped || frame.image.empty();
-      step.rec.events.push_back("waiting for a hand: " + waiting_why_);
       ++lost_;
       ++waiting_;
       return step;
@@ -200,12 +198,8 @@ class TrackSession {
         out = guided_->track(frame.image);
       }
       ++tracked_;
-      step.rec = guided_->tracker().record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
-      if (const auto& d = guided_->lastDetection()) {
-        step.rec.extra["presence"] = d->presence;
-        step.rec.extra["detector_ms"] = d->ms;
-        detector_ms_.add(d->ms);
-      }
+      step.rec = guided_->record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+      if (const auto& d = guided_->lastDetection()) detector_ms_.add(d->ms);
       tracker_ms_.add(out.timings.total_ms);
       if (out.lost) ++lost_;
       if (!o_.overlay_dir.empty()) writeOverlay(frame, out);

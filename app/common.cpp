@@ -9,13 +9,6 @@
 
 namespace digiteyes::app {
 
-std::string dataPath(const std::string& relative) {
-  // Installed or build-tree data: DIGITEYES_DATA overrides the compiled-in path.
-  const char* env = std::getenv("DIGITEYES_DATA");
-  std::filesystem::path base = env ? env : DIGITEYES_DATA_DIR;
-  return (base / relative).string();
-}
-
 void refuseOverwritingInputs(const std::string& option, const std::string& output,
                              const std::vector<std::string>& inputs) {
   if (output.empty()) return;
@@ -85,8 +78,6 @@ std::string folderFile(const std::string& source, const std::string& name) {
   if (std::filesystem::is_directory(p, ec) && std::filesystem::exists(p / name, ec)) return (p / name).string();
   return "";
 }
-
-std::string defaultModelPath() { return dataPath("models/full-hand.yaml"); }
 
 HandModel loadModelForHand(const std::string& path, const std::string& hand) {
   HandModel m = loadModel(path);

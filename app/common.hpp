@@ -9,13 +9,13 @@
 #include <CLI/CLI.hpp>
 
 #include "core/camera.hpp"
+#include "core/data_dir.hpp"
 #include "core/detect/hand_detector.hpp"
 #include "core/model.hpp"
 
 namespace digiteyes::app {
 
-std::string dataPath(const std::string& relative);  // the shipped data folder
-std::string defaultModelPath();
+// dataPath(relative) and defaultModelPath(): core/data_dir.hpp (the shipped data folder).
 // Loads the model and mirrors it when `hand` names the other side ("" = as in file).
 HandModel loadModelForHand(const std::string& path, const std::string& hand);
 // The hand detector's settings with the model files in `folder`

@@ -10,6 +10,7 @@
 add_library(digiteyes_core STATIC
   camera.cpp
   capture_templates.cpp
+  data_dir.cpp
   draw.cpp
   geometry.cpp
   ik.cpp
@@ -29,12 +30,24 @@ add_library(digiteyes_core STATIC
   warp.cpp
   yaml_util.cpp
 )
-target_include_directories(digiteyes_core PUBLIC ${PROJECT_SOURCE_DIR})
+digiteyes_library(digiteyes_core core)
 target_link_libraries(digiteyes_core PUBLIC Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs
-  PRIVATE nlohmann_json::nlohmann_json)
+  PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json>)
 target_compile_options(digiteyes_core PUBLIC -Wno-deprecated-enum-enum-conversion)
+# Where core/data_dir.cpp looks for the shipped data (its header says in which order):
+# the source tree's data/ for code in this build tree, share/digiteyes relative
+# to an installed module or program, and the configured install prefix's.
+file(RELATIVE_PATH _python_to_data "/${DIGITEYES_PYTHON_INSTALL_DIR}" "/${CMAKE_INSTALL_DATADIR}/digiteyes")
+file(RELATIVE_PATH _bin_to_data "/${CMAKE_INSTALL_BINDIR}" "/${CMAKE_INSTALL_DATADIR}/digiteyes")
+set_property(SOURCE data_dir.cpp APPEND PROPERTY COMPILE_DEFINITIONS
+  DIGITEYES_SOURCE_DATA_DIR="${DIGITEYES_DATA_DIR}" DIGITEYES_BUILD_DIR="${PROJECT_BINARY_DIR}"
+  DIGITEYES_INSTALL_DATA_DIR="${CMAKE_INSTALL_FULL_DATADIR}/digiteyes"
+  DIGITEYES_MODULE_TO_DATA="${_python_to_data}" DIGITEYES_PROGRAM_TO_DATA="${_bin_to_data}")
 digiteyes_warnings(digiteyes_core)
 add_subdirectory(detect)
 add_subdirectory(synth)
 add_subdirectory(eval)
 add_subdirectory(calib)
+# cmake --install: the libraries above that other programs link, their headers,
+# the data, the CMake package and the pkg-config files.
+add_subdirectory(package)

@@ -121,3 +121,15 @@ digiteyes_test(test_detect_cli test_detect_cli.cpp)
 target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)
 # The detector's keypoints as a term of the tracker's energy: gradient and curvature against central differences.
 digiteyes_test(test_keypoint_term test_keypoint_term.cpp)
+# Issue 20: other programs. consumer_install: `cmake --install` into a temporary prefix,
+# tests/consumer built against it (find_package and pkg-config) and run, the installed
+# executable and module finding their data there. python_module: tests/python with
+# Debian's pytest on the built module.
+add_test(NAME consumer_install COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.sh ${PROJECT_BINARY_DIR}
+  ${PROJECT_SOURCE_DIR} "$<$<TARGET_EXISTS:digiteyes_python>:${PYTHON_EXECUTABLE}>" ${DIGITEYES_PYTHON_INSTALL_DIR})
+set_tests_properties(consumer_install PROPERTIES TIMEOUT 600)
+if(TARGET digiteyes_python)
+  add_test(NAME python_module COMMAND ${PYTHON_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(python_module PROPERTIES TIMEOUT 600 ENVIRONMENT
+    "PYTHONPATH=$<TARGET_FILE_DIR:digiteyes_python>;PYTHONDONTWRITEBYTECODE=1;DIGITEYES_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+endif()

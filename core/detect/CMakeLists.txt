@@ -11,6 +11,6 @@ add_library(digiteyes_detect STATIC
   hand_detector.cpp
   palm_decode.cpp
 )
-target_include_directories(digiteyes_detect PUBLIC ${PROJECT_SOURCE_DIR})
+digiteyes_library(digiteyes_detect detect)
 target_link_libraries(digiteyes_detect PUBLIC digiteyes_core Eigen3::Eigen opencv_core opencv_imgproc opencv_dnn Threads::Threads)
 digiteyes_warnings(digiteyes_detect)

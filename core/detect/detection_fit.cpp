@@ -22,6 +22,25 @@ std::string unusableReason(const HandDetection& d, int width, int height, double
   return "";
 }
 
+FrameRecord detectionRecord(const HandDetection& d, int width, int height) {
+  FrameRecord r;
+  const std::string why = unusableReason(d, width, height);
+  const bool ok = why.empty();
+  r.lost = !ok;
+  r.ms = d.ms;
+  r.extra["presence"] = d.presence;
+  r.extra["handedness"] = d.handedness;
+  r.extra["palm_ms"] = d.palm_ms;
+  r.extra["landmark_ms"] = d.landmark_ms;
+  if (d.from_palm) r.events.push_back("palm detection (" + std::to_string(d.palms) + " palms)");
+  if (!ok && d.found) r.events.push_back("ignored: " + why);
+  if (ok) {
+    const auto& names = keypointConvention();
+    for (size_t i = 0; i < names.size(); ++i) r.keypoints2d.emplace_back(names[i], d.keypoints2d[i]);
+  }
+  return r;
+}
+
 HandModel modelForDetection(const HandModel& model, const HandDetection& d, bool keep_side) {
   if (keep_side) return model;
   const Side want = d.right() ? Side::Right : Side::Left;

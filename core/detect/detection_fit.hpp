@@ -14,6 +14,7 @@
 #include "core/detect/hand_detector.hpp"
 #include "core/ik.hpp"
 #include "core/model.hpp"
+#include "core/record.hpp"
 
 namespace digiteyes::detect {
 
@@ -24,6 +25,12 @@ std::map<std::string, Eigen::Vector2d> keypointMap(const HandDetection& d);
 // keypoint, or keypoints far outside the frame (more than `margin` of the
 // frame's size beyond its border: the crop then covers no hand).
 std::string unusableReason(const HandDetection& d, int width, int height, double margin = 0.25);
+
+// A detection on a width x height frame as a line of `digiteyes detect`'s
+// output (no fit): lost unless usable, ms, presence, handedness, palm_ms,
+// landmark_ms, the palm detector's event, "ignored: WHY" for a hand that is
+// not usable, and the 21 keypoints2d when usable. frame and t stay 0.
+FrameRecord detectionRecord(const HandDetection& d, int width, int height);
 
 // The model for the detected hand: `model` as it is when `keep_side` (the
 // user said --hand), else mirrored when its side differs from the

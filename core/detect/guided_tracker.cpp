@@ -152,6 +152,24 @@ TrackOutput GuidedTracker::track(const cv::Mat& image) {
   return trackWith(image, std::move(d));
 }
 
+FrameRecord GuidedTracker::record(const TrackOutput& out, int64_t frame, double t_s) const {
+  FrameRecord rec = tracker_->record(out, frame, t_s);
+  if (last_det_) {
+    rec.extra["presence"] = last_det_->presence;
+    rec.extra["detector_ms"] = last_det_->ms;
+  }
+  return rec;
+}
+
+FrameRecord GuidedTracker::waitingRecord(int64_t frame, double t_s, const std::string& why) {
+  FrameRecord rec;
+  rec.frame = frame;
+  rec.t = t_s;
+  rec.lost = true;
+  rec.events.push_back("waiting for a hand: " + why);
+  return rec;
+}
+
 std::optional<HandRect> GuidedTracker::nextRegion() const {
   std::array<Eigen::Vector2d, 21> kp;
   if (!started() || !projectedKeypoints(model_, camera_, tracker_->state(), kp)) return std::nullopt;

@@ -88,6 +88,13 @@ class GuidedTracker {
   // The crop the detector should try for the next frame (the tracker's projected keypoints).
   std::optional<HandRect> nextRegion() const;
 
+  // The frame's JSON line (Tracker::record) with the detector's presence and
+  // detector_ms when it ran on the frame.
+  FrameRecord record(const TrackOutput& out, int64_t frame, double t_s) const;
+  // The line of a frame before the start from the detector: lost, no state,
+  // the event "waiting for a hand: WHY" (`why`: startFromDetector's answer).
+  static FrameRecord waitingRecord(int64_t frame, double t_s, const std::string& why);
+
   // A detection and what it gives to (re)start from: the
   // detection, and the state fitted to it when usable (nullopt otherwise).
   struct Fit {

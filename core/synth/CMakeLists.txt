@@ -8,6 +8,6 @@ add_library(digiteyes_synth STATIC
   render.cpp
   scenarios.cpp
 )
-target_include_directories(digiteyes_synth PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(digiteyes_synth PUBLIC digiteyes_core PRIVATE nlohmann_json::nlohmann_json)
+digiteyes_library(digiteyes_synth synth)
+target_link_libraries(digiteyes_synth PUBLIC digiteyes_core PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json>)
 digiteyes_warnings(digiteyes_synth)

@@ -1,0 +1,10 @@
+# app/python: the Python module `digiteyes` (pybind11, numpy frames): the
+# tracker (core/detect's GuidedTracker over core's Tracker) and the hand
+# detector for Python programs, with core/synth's sequences for their tests.
+# Wiring only, like the rest of app/: the per-frame record is core/record's
+# JSON line. Installed into PREFIX/${DIGITEYES_PYTHON_INSTALL_DIR}.
+pybind11_add_module(digiteyes_python module.cpp)
+set_target_properties(digiteyes_python PROPERTIES OUTPUT_NAME digiteyes)
+target_link_libraries(digiteyes_python PRIVATE digiteyes_core digiteyes_detect digiteyes_synth)
+digiteyes_warnings(digiteyes_python)
+install(TARGETS digiteyes_python LIBRARY DESTINATION ${DIGITEYES_PYTHON_INSTALL_DIR})
