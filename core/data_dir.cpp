@@ -19,9 +19,11 @@ bool holdsData(const fs::path& dir) {
   return fs::exists(dir / "models" / "full-hand.yaml", ec);
 }
 
-// True when `p` lies inside `dir` (both made absolute and normal).
+// True when `p` lies inside `dir` (both with symlinks resolved).
 bool inside(const fs::path& p, const fs::path& dir) {
-  const fs::path a = p.lexically_normal(), d = dir.lexically_normal();
+  std::error_code ec1, ec2;
+  const fs::path a = fs::weakly_canonical(p, ec1), d = fs::weakly_canonical(dir, ec2);
+  if (ec1 || ec2) return false;
   auto ai = a.begin();
   for (auto di = d.begin(); di != d.end(); ++di, ++ai) {
     if (di->empty()) continue;  // a trailing separator

@@ -3,7 +3,8 @@
 # detector for Python programs, with core/synth's sequences for their tests.
 # Wiring only, like the rest of app/: the per-frame record is core/record's
 # JSON line. Installed into PREFIX/${DIGITEYES_PYTHON_INSTALL_DIR}.
-pybind11_add_module(digiteyes_python module.cpp)
+# NO_EXTRAS: no link-time optimisation (the libraries it links are not LTO objects) and no strip.
+pybind11_add_module(digiteyes_python NO_EXTRAS module.cpp)
 set_target_properties(digiteyes_python PROPERTIES OUTPUT_NAME digiteyes)
 target_link_libraries(digiteyes_python PRIVATE digiteyes_core digiteyes_detect digiteyes_synth)
 digiteyes_warnings(digiteyes_python)

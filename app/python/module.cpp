@@ -94,6 +94,17 @@ void checkFrameSize(const cv::Mat& m, const Camera& cam) {
                      ": every frame must have the camera's size");
 }
 
+// A keyword argument as T, or an InputError naming it and what it should be.
+template <class T>
+T castArg(const py::object& o, const char* name, const char* expected) {
+  try {
+    return o.cast<T>();
+  } catch (const py::cast_error&) {
+    throw InputError(std::string(name) + ": expected " + expected + ", got " +
+                     py::str(py::repr(o)).cast<std::string>().substr(0, 80));
+  }
+}
+
 Camera cameraFromFov(double fov_deg, int width, int height) {
   if (!(fov_deg > 1 && fov_deg < 179)) throw InputError("fov: expected degrees in (1, 179), got " + std::to_string(fov_deg));
   if (width < 1 || height < 1 || width > 65536 || height > 65536)
@@ -104,7 +115,7 @@ Camera cameraFromFov(double fov_deg, int width, int height) {
 
 detect::DetectorConfig detectorConfig(const py::object& models) {
   return models.is_none() ? detect::defaultDetectorConfig(dataDir())
-                          : detect::detectorConfigIn(models.cast<std::string>());
+                          : detect::detectorConfigIn(castArg<std::string>(models, "models", "a folder path"));
 }
 
 double secondsSince(std::optional<std::chrono::steady_clock::time_point>& t0) {
@@ -128,15 +139,15 @@ class PyTracker {
       throw InputError("camera: expected a path (OpenCV calibration YAML) or a digiteyes.Camera");
     else if (!fov.is_none()) {
       if (size.is_none()) throw InputError("fov: needs size=(WIDTH, HEIGHT), the frames' size in pixels");
-      const auto wh = size.cast<std::pair<int, int>>();
-      cam_ = cameraFromFov(fov.cast<double>(), wh.first, wh.second);
+      const auto wh = castArg<std::pair<int, int>>(size, "size", "(WIDTH, HEIGHT) in pixels");
+      cam_ = cameraFromFov(castArg<double>(fov, "fov", "degrees"), wh.first, wh.second);
     } else {
       throw InputError(
           "no camera: pass camera=PATH (OpenCV calibration YAML; `digiteyes calibrate` makes one), a "
           "digiteyes.Camera, or fov=DEG with size=(WIDTH, HEIGHT)");
     }
     if (threads < 1 || threads > 64) throw InputError("threads: expected 1..64, got " + std::to_string(threads));
-    HandModel m = loadModel(model.is_none() ? defaultModelPath() : model.cast<std::string>());
+    HandModel m = loadModel(model.is_none() ? defaultModelPath() : castArg<std::string>(model, "model", "a path"));
     if (py::isinstance<py::str>(init) && init.cast<std::string>() != "detect") {
       // An init file: a state, or keypoints the model is fitted to (either hand, as `track --init`).
       const std::string path = init.cast<std::string>();
@@ -145,7 +156,7 @@ class PyTracker {
       m = r.model;
       state_ = r.state;
     } else if (py::isinstance<py::dict>(init)) {
-      const auto named = init.cast<std::map<std::string, double>>();
+      const auto named = castArg<std::map<std::string, double>>(init, "init", "a dict of state name: number");
       state_ = stateFromNamed(m, named, HandState::rest(m), "init");
     } else if (!init.is_none() && !py::isinstance<py::str>(init)) {
       throw InputError("init: expected a path to an init JSON, a dict of state values (name: value), or None / "
@@ -163,7 +174,7 @@ class PyTracker {
   py::object track(const py::handle& frame, const py::object& t) {
     const cv::Mat image = frameFrom(frame);
     checkFrameSize(image, cam_);
-    const double t_s = t.is_none() ? secondsSince(t0_) : t.cast<double>();
+    const double t_s = t.is_none() ? secondsSince(t0_) : castArg<double>(t, "t", "seconds");
     FrameRecord rec;
     {
       py::gil_scoped_release nogil;
@@ -199,7 +210,7 @@ class PyDetector {
   explicit PyDetector(const py::object& models) : det_(detectorConfig(models)) {}
   py::object detect(const py::handle& frame, const py::object& t) {
     const cv::Mat image = frameFrom(frame);
-    const double t_s = t.is_none() ? secondsSince(t0_) : t.cast<double>();
+    const double t_s = t.is_none() ? secondsSince(t0_) : castArg<double>(t, "t", "seconds");
     FrameRecord rec;
     {
       py::gil_scoped_release nogil;

@@ -166,6 +166,14 @@ def test_bad_arguments_carry_the_project_messages(tmp_path):
         digiteyes.Tracker(fov=200, size=(640, 480))
     with pytest.raises(digiteyes.Error, match="size="):
         digiteyes.Tracker(fov=60)
+    with pytest.raises(digiteyes.Error, match=r"size: expected \(WIDTH, HEIGHT\) in pixels, got '640x480'"):
+        digiteyes.Tracker(fov=60, size="640x480")
+    with pytest.raises(digiteyes.Error, match="init: expected a dict of state name: number"):
+        digiteyes.Tracker(fov=60, size=(640, 480), init={"palm_tz": "near"})
+    with pytest.raises(digiteyes.Error, match="camera: expected a path"):
+        digiteyes.Tracker(camera=3)
+    with pytest.raises(digiteyes.Error, match="camera and fov"):
+        digiteyes.Tracker("camera.yaml", fov=60)
     with pytest.raises(digiteyes.Error, match="no_such_dof"):
         digiteyes.Tracker(fov=60, size=(640, 480), init={"no_such_dof": 1.0})
     with pytest.raises(digiteyes.Error, match="missing.yaml"):
