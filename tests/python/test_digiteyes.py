@@ -66,6 +66,16 @@ def test_record_fields_and_types(full_hand):
     assert tracker.track(frames[1][0])["frame"] == 1
 
 
+def test_tracks_gray_frames(full_hand):
+    seq, frames = full_hand
+    # BGR to gray with OpenCV's weights (what the tracker does itself with a colour frame).
+    gray = [np.ascontiguousarray(np.clip(im @ [0.114, 0.587, 0.299] + 0.5, 0, 255).astype(np.uint8)) for im, _ in frames[:5]]
+    tracker = digiteyes.Tracker(seq.camera, init=frames[0][1]["state"], detector=False)
+    records = [tracker.track(g) for g in gray]
+    assert not any(r["lost"] for r in records)
+    assert np.median(keypoint_errors(records[-1], frames[4][1])) < 3.0
+
+
 def test_init_from_file_and_yaml_camera(full_hand, tmp_path):
     seq, frames = full_hand
     seq.camera.save(str(tmp_path / "camera.yaml"))
