@@ -154,8 +154,8 @@ class TrackSession {
     if (!guided_->started() && !frame.skipped && !frame.image.empty()) startFromDetector(frame);
     if (!guided_->started()) {
       // No hand yet (auto-initialisation): a lost line, no state.
-      step.rec = detect::GuidedTracker::waitingRecord(frame.index, static_cast<double>(frame.t_ns) * 1e-9,
-                                                      waiting_why_);
+      step.rec = detect::GuidedTracker::waitingRecord(
+          frame.index, static_cast<double>(frame.t_ns) * 1e-9, waiting_why_);
       step.rec.skipped = frame.skipped || frame.image.empty();
       ++lost_;
       ++waiting_;

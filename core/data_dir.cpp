@@ -36,7 +36,9 @@ bool inside(const fs::path& p, const fs::path& dir) {
 // Python module), else "".
 fs::path selfModule() {
   Dl_info info{};
-  if (dladdr(reinterpret_cast<void*>(&holdsData), &info) == 0 || !info.dli_fname || info.dli_fname[0] != '/') return {};
+  if (dladdr(reinterpret_cast<void*>(&holdsData), &info) == 0 || !info.dli_fname ||
+      info.dli_fname[0] != '/')
+    return {};
   const fs::path f(info.dli_fname);
   return f.extension() == ".so" ? f : fs::path();
 }
@@ -60,12 +62,16 @@ std::string dataDir() {
     if (holdsData(d)) return d.string();
   }
   if (holdsData(DIGITEYES_INSTALL_DATA_DIR)) return DIGITEYES_INSTALL_DATA_DIR;
-  throw InputError(std::string("the digiteyes data folder (models/full-hand.yaml, the detector's networks) was not "
-                               "found: not in share/digiteyes beside the program, nor in ") +
-                   DIGITEYES_INSTALL_DATA_DIR + "; set DIGITEYES_DATA to the folder that holds models/");
+  throw InputError(
+      std::string(
+          "the digiteyes data folder (models/full-hand.yaml, the detector's networks) was not "
+          "found: not in share/digiteyes beside the program, nor in ") +
+      DIGITEYES_INSTALL_DATA_DIR + "; set DIGITEYES_DATA to the folder that holds models/");
 }
 
-std::string dataPath(const std::string& relative) { return (fs::path(dataDir()) / relative).string(); }
+std::string dataPath(const std::string& relative) {
+  return (fs::path(dataDir()) / relative).string();
+}
 
 std::string defaultModelPath() { return dataPath("models/full-hand.yaml"); }
 

@@ -4,10 +4,10 @@
 // as OpenCV gives them, or H x W uint8 gray); track() returns the frame's
 // record as core/record's JSON line parsed into Python objects, so the field
 // names are the file format's (README "Use from Python"). The HandDetector
-// returns `digiteyes detect`'s line (detect::detectionRecord). Sequence renders
-// core/synth's scenarios with their truth; imread reads an image file. The project's InputError arrives as
-// digiteyes.Error (a ValueError) with the same message; frames are checked at
-// the door (dtype, shape, contiguity, size) and never read out of bounds.
+// returns `digiteyes detect`'s line (detect::detectionRecord); Sequence renders
+// core/synth's scenarios with their truth; imread reads an image file. The
+// project's InputError arrives as digiteyes.Error (a ValueError) with the same
+// message; frames are checked at the door (dtype, shape, contiguity, size).
 //
 // Thread: each Tracker or HandDetector is used by one Python thread at a time
 // (the GIL is released while it tracks or detects).
@@ -46,7 +46,9 @@ namespace digiteyes::python {
 namespace {
 
 // The record as Python objects: the JSON line itself, parsed (no second list of field names).
-py::object toPython(const FrameRecord& r) { return py::module_::import("json").attr("loads")(toJsonLine(r)); }
+py::object toPython(const FrameRecord& r) {
+  return py::module_::import("json").attr("loads")(toJsonLine(r));
+}
 
 std::string shapeText(const py::array& a) {
   std::string s = "(";
@@ -61,17 +63,20 @@ std::string shapeText(const py::array& a) {
 // silently for BGR.
 cv::Mat frameFrom(const py::handle& obj) {
   if (!py::isinstance<py::array>(obj))
-    throw InputError("frame: expected a numpy array (H x W x 3 uint8 BGR, or H x W uint8 gray), got " +
-                     py::str(py::type::of(obj).attr("__name__")).cast<std::string>());
+    throw InputError(
+        "frame: expected a numpy array (H x W x 3 uint8 BGR, or H x W uint8 gray), got " +
+        py::str(py::type::of(obj).attr("__name__")).cast<std::string>());
   const auto a = py::reinterpret_borrow<py::array>(obj);
   if (a.dtype().kind() != 'u' || a.itemsize() != 1)
-    throw InputError("frame: expected dtype uint8 (8-bit BGR or gray), got " + py::str(a.dtype()).cast<std::string>());
+    throw InputError("frame: expected dtype uint8 (8-bit BGR or gray), got " +
+                     py::str(a.dtype()).cast<std::string>());
   if (!(a.ndim() == 2 || (a.ndim() == 3 && a.shape(2) == 3)))
     throw InputError("frame: expected shape (H, W, 3) (BGR) or (H, W) (gray), got " + shapeText(a));
   if (a.shape(0) < 1 || a.shape(1) < 1) throw InputError("frame: empty, shape " + shapeText(a));
   if (!(a.flags() & py::array::c_style))
-    throw InputError("frame: the array is not C-contiguous (a slice, transpose or flipped view, shape " +
-                     shapeText(a) + "); pass numpy.ascontiguousarray(frame)");
+    throw InputError(
+        "frame: the array is not C-contiguous (a slice, transpose or flipped view, shape " +
+        shapeText(a) + "); pass numpy.ascontiguousarray(frame)");
   const int rows = static_cast<int>(a.shape(0)), cols = static_cast<int>(a.shape(1));
   const cv::Mat view(rows, cols, a.ndim() == 3 ? CV_8UC3 : CV_8UC1, const_cast<void*>(a.data()),
                      static_cast<size_t>(a.strides(0)));
@@ -80,18 +85,19 @@ cv::Mat frameFrom(const py::handle& obj) {
 
 py::array_t<uint8_t> toNumpy(const cv::Mat& m) {
   cv::Mat c = m.isContinuous() ? m : m.clone();
-  py::array_t<uint8_t> a(m.channels() == 1 ? std::vector<py::ssize_t>{m.rows, m.cols}
-                                          : std::vector<py::ssize_t>{m.rows, m.cols, m.channels()});
+  py::array_t<uint8_t> a(m.channels() == 1
+                             ? std::vector<py::ssize_t>{m.rows, m.cols}
+                             : std::vector<py::ssize_t>{m.rows, m.cols, m.channels()});
   std::memcpy(a.mutable_data(), c.data, c.total() * c.elemSize());
   return a;
 }
 
 void checkFrameSize(const cv::Mat& m, const Camera& cam) {
   if (m.cols != cam.width || m.rows != cam.height)
-    throw InputError("frame: " + std::to_string(m.cols) + "x" + std::to_string(m.rows) + " (shape (" +
-                     std::to_string(m.rows) + ", " + std::to_string(m.cols) + ", ...)), but the camera is " +
-                     std::to_string(cam.width) + "x" + std::to_string(cam.height) +
-                     ": every frame must have the camera's size");
+    throw InputError("frame: " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
+                     " (shape (" + std::to_string(m.rows) + ", " + std::to_string(m.cols) +
+                     ", ...)), but the camera is " + std::to_string(cam.width) + "x" +
+                     std::to_string(cam.height) + ": every frame must have the camera's size");
 }
 
 // A keyword argument as T, or an InputError naming it and what it should be.
@@ -106,16 +112,18 @@ T castArg(const py::object& o, const char* name, const char* expected) {
 }
 
 Camera cameraFromFov(double fov_deg, int width, int height) {
-  if (!(fov_deg > 1 && fov_deg < 179)) throw InputError("fov: expected degrees in (1, 179), got " + std::to_string(fov_deg));
+  if (!(fov_deg > 1 && fov_deg < 179))
+    throw InputError("fov: expected degrees in (1, 179), got " + std::to_string(fov_deg));
   if (width < 1 || height < 1 || width > 65536 || height > 65536)
-    throw InputError("size: expected (WIDTH, HEIGHT) in pixels, got (" + std::to_string(width) + ", " +
-                     std::to_string(height) + ")");
+    throw InputError("size: expected (WIDTH, HEIGHT) in pixels, got (" + std::to_string(width) +
+                     ", " + std::to_string(height) + ")");
   return Camera::fromFov(fov_deg, width, height);
 }
 
 detect::DetectorConfig detectorConfig(const py::object& models) {
-  return models.is_none() ? detect::defaultDetectorConfig(dataDir())
-                          : detect::detectorConfigIn(castArg<std::string>(models, "models", "a folder path"));
+  return models.is_none()
+             ? detect::defaultDetectorConfig(dataDir())
+             : detect::detectorConfigIn(castArg<std::string>(models, "models", "a folder path"));
 }
 
 double secondsSince(std::optional<std::chrono::steady_clock::time_point>& t0) {
@@ -128,8 +136,9 @@ double secondsSince(std::optional<std::chrono::steady_clock::time_point>& t0) {
 // initial pose or (init None) from the hand detector, which also re-acquires.
 class PyTracker {
  public:
-  PyTracker(const py::object& camera, const py::object& fov, const py::object& size, const py::object& model,
-            const py::object& init, bool detector, const py::object& detector_models, int threads) {
+  PyTracker(const py::object& camera, const py::object& fov, const py::object& size,
+            const py::object& model, const py::object& init, bool detector,
+            const py::object& detector_models, int threads) {
     if (!camera.is_none() && !fov.is_none()) throw InputError("camera and fov: give one of them");
     if (py::isinstance<py::str>(camera))
       cam_ = loadCamera(camera.cast<std::string>());
@@ -138,37 +147,48 @@ class PyTracker {
     else if (!camera.is_none())
       throw InputError("camera: expected a path (OpenCV calibration YAML) or a digiteyes.Camera");
     else if (!fov.is_none()) {
-      if (size.is_none()) throw InputError("fov: needs size=(WIDTH, HEIGHT), the frames' size in pixels");
+      if (size.is_none())
+        throw InputError("fov: needs size=(WIDTH, HEIGHT), the frames' size in pixels");
       const auto wh = castArg<std::pair<int, int>>(size, "size", "(WIDTH, HEIGHT) in pixels");
       cam_ = cameraFromFov(castArg<double>(fov, "fov", "degrees"), wh.first, wh.second);
     } else {
       throw InputError(
-          "no camera: pass camera=PATH (OpenCV calibration YAML; `digiteyes calibrate` makes one), a "
+          "no camera: pass camera=PATH (OpenCV calibration YAML; `digiteyes calibrate` makes one), "
+          "a "
           "digiteyes.Camera, or fov=DEG with size=(WIDTH, HEIGHT)");
     }
-    if (threads < 1 || threads > 64) throw InputError("threads: expected 1..64, got " + std::to_string(threads));
-    HandModel m = loadModel(model.is_none() ? defaultModelPath() : castArg<std::string>(model, "model", "a path"));
+    if (threads < 1 || threads > 64)
+      throw InputError("threads: expected 1..64, got " + std::to_string(threads));
+    HandModel m = loadModel(model.is_none() ? defaultModelPath()
+                                            : castArg<std::string>(model, "model", "a path"));
     if (py::isinstance<py::str>(init) && init.cast<std::string>() != "detect") {
-      // An init file: a state, or keypoints the model is fitted to (either hand, as `track --init`).
+      // An init file: a state, or keypoints the model is fitted to (either hand, as `track
+      // --init`).
       const std::string path = init.cast<std::string>();
       const IkResult r = initialState(m, cam_, loadInit(path), true);
       if (!r.ok) throw InputError(path + ": the model could not be fitted to the keypoints");
       m = r.model;
       state_ = r.state;
     } else if (py::isinstance<py::dict>(init)) {
-      const auto named = castArg<std::map<std::string, double>>(init, "init", "a dict of state name: number");
+      const auto named =
+          castArg<std::map<std::string, double>>(init, "init", "a dict of state name: number");
       state_ = stateFromNamed(m, named, HandState::rest(m), "init");
     } else if (!init.is_none() && !py::isinstance<py::str>(init)) {
-      throw InputError("init: expected a path to an init JSON, a dict of state values (name: value), or None / "
-                       "\"detect\" (the hand detector)");
+      throw InputError(
+          "init: expected a path to an init JSON, a dict of state values (name: value), or None / "
+          "\"detect\" (the hand detector)");
     }
     if (!state_ && !detector)
-      throw InputError("init: without a pose the tracker starts from the hand detector, but detector=False; pass "
-                       "init=PATH or a dict of state values");
+      throw InputError(
+          "init: without a pose the tracker starts from the hand detector, but detector=False; "
+          "pass "
+          "init=PATH or a dict of state values");
     TrackerConfig cfg;
     cfg.threads = threads;
     guided_ = std::make_unique<detect::GuidedTracker>(
-        std::move(m), cam_, cfg, detector ? std::make_unique<detect::HandDetector>(detectorConfig(detector_models)) : nullptr);
+        std::move(m), cam_, cfg,
+        detector ? std::make_unique<detect::HandDetector>(detectorConfig(detector_models))
+                 : nullptr);
   }
 
   py::object track(const py::handle& frame, const py::object& t) {
@@ -235,85 +255,119 @@ class PyDetector {
 PYBIND11_MODULE(digiteyes, m) {
   using namespace digiteyes;
   using namespace digiteyes::python;
-  m.doc() = "digiteyes: the layered-template hand tracker (Rehg & Kanade's DigitEyes) and MediaPipe Hands' "
-            "detector; frames are numpy uint8 arrays, H x W x 3 BGR or H x W gray.";
+  m.doc() =
+      "digiteyes: the layered-template hand tracker (Rehg & Kanade's DigitEyes) and MediaPipe "
+      "Hands' "
+      "detector; frames are numpy uint8 arrays, H x W x 3 BGR or H x W gray.";
   py::register_exception<InputError>(m, "Error", PyExc_ValueError);
   m.attr("KEYPOINT_NAMES") = keypointConvention();
-  m.def("data_dir", &dataDir, "The shipped data folder (models/, the detector's networks, the default camera).");
-  m.def("imread", [](const std::string& path) {
-    const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
-    if (image.empty()) throw InputError(path + ": cannot read the image (missing, or not an image OpenCV decodes)");
-    return toNumpy(image);
-  }, py::arg("path"), "An image file as H x W x 3 uint8 BGR (OpenCV's imread), for programs without cv2.");
-  m.def("scenarios", [] {
-    std::vector<std::string> names;
-    for (const auto& s : scenarios()) names.push_back(s.name);
-    return names;
-  }, "The names of the synthetic scenarios (digiteyes.Sequence).");
+  m.def("data_dir", &dataDir,
+        "The shipped data folder (models/, the detector's networks, the default camera).");
+  m.def(
+      "imread",
+      [](const std::string& path) {
+        const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
+        if (image.empty())
+          throw InputError(path +
+                           ": cannot read the image (missing, or not an image OpenCV decodes)");
+        return toNumpy(image);
+      },
+      py::arg("path"),
+      "An image file as H x W x 3 uint8 BGR (OpenCV's imread), for programs without cv2.");
+  m.def(
+      "scenarios",
+      [] {
+        std::vector<std::string> names;
+        for (const auto& s : scenarios()) names.push_back(s.name);
+        return names;
+      },
+      "The names of the synthetic scenarios (digiteyes.Sequence).");
 
   py::class_<Camera>(m, "Camera", "A pinhole camera with OpenCV's distortion (k1, k2, p1, p2, k3).")
       .def_static("load", &loadCamera, py::arg("path"), "From OpenCV's calibration YAML.")
       .def_static("from_fov", &cameraFromFov, py::arg("fov"), py::arg("width"), py::arg("height"),
                   "From a horizontal field of view (degrees) and the image size; no distortion.")
-      .def("save", [](const Camera& c, const std::string& path) { saveCamera(c, path); }, py::arg("path"))
-      .def_readwrite("fx", &Camera::fx).def_readwrite("fy", &Camera::fy)
-      .def_readwrite("cx", &Camera::cx).def_readwrite("cy", &Camera::cy)
-      .def_readwrite("k1", &Camera::k1).def_readwrite("k2", &Camera::k2)
-      .def_readwrite("p1", &Camera::p1).def_readwrite("p2", &Camera::p2).def_readwrite("k3", &Camera::k3)
-      .def_readwrite("width", &Camera::width).def_readwrite("height", &Camera::height)
+      .def(
+          "save", [](const Camera& c, const std::string& path) { saveCamera(c, path); },
+          py::arg("path"))
+      .def_readwrite("fx", &Camera::fx)
+      .def_readwrite("fy", &Camera::fy)
+      .def_readwrite("cx", &Camera::cx)
+      .def_readwrite("cy", &Camera::cy)
+      .def_readwrite("k1", &Camera::k1)
+      .def_readwrite("k2", &Camera::k2)
+      .def_readwrite("p1", &Camera::p1)
+      .def_readwrite("p2", &Camera::p2)
+      .def_readwrite("k3", &Camera::k3)
+      .def_readwrite("width", &Camera::width)
+      .def_readwrite("height", &Camera::height)
       .def("__repr__", [](const Camera& c) {
         return "digiteyes.Camera(" + std::to_string(c.width) + "x" + std::to_string(c.height) +
                ", fx=" + std::to_string(c.fx) + ", fy=" + std::to_string(c.fy) + ")";
       });
 
-  py::class_<PyTracker>(m, "Tracker",
-                        "The tracker. camera: a path to OpenCV's calibration YAML or a digiteyes.Camera (or fov "
-                        "in degrees with size=(W, H)); model: a hand model YAML (default: the full hand); init: "
-                        "a path to an init JSON (state or keypoints), a dict of state values, or None / "
-                        "\"detect\" to start from the hand detector (which also re-acquires a lost track unless "
-                        "detector=False).")
-      .def(py::init<py::object, py::object, py::object, py::object, py::object, bool, py::object, int>(),
-           py::arg("camera") = py::none(), py::kw_only(), py::arg("fov") = py::none(), py::arg("size") = py::none(),
-           py::arg("model") = py::none(), py::arg("init") = py::none(), py::arg("detector") = true,
+  py::class_<PyTracker>(
+      m, "Tracker",
+      "The tracker. camera: a path to OpenCV's calibration YAML or a digiteyes.Camera (or fov "
+      "in degrees with size=(W, H)); model: a hand model YAML (default: the full hand); init: "
+      "a path to an init JSON (state or keypoints), a dict of state values, or None / "
+      "\"detect\" to start from the hand detector (which also re-acquires a lost track unless "
+      "detector=False).")
+      .def(py::init<py::object, py::object, py::object, py::object, py::object, bool, py::object,
+                    int>(),
+           py::arg("camera") = py::none(), py::kw_only(), py::arg("fov") = py::none(),
+           py::arg("size") = py::none(), py::arg("model") = py::none(),
+           py::arg("init") = py::none(), py::arg("detector") = true,
            py::arg("detector_models") = py::none(), py::arg("threads") = 1)
       .def("track", &PyTracker::track, py::arg("frame"), py::arg("t") = py::none(),
-           "Tracks one frame; returns its record (the JSON line's fields: frame, t, state, keypoints2d, "
-           "keypoints3d, keypoints_visible, links, visibility_order, residual, confidence, iterations, ms, lost, "
+           "Tracks one frame; returns its record (the JSON line's fields: frame, t, state, "
+           "keypoints2d, "
+           "keypoints3d, keypoints_visible, links, visibility_order, residual, confidence, "
+           "iterations, ms, lost, "
            "events, ...). t: seconds (default: since the first frame).")
       .def_property_readonly("started", &PyTracker::started)
       .def_property_readonly("reacquisitions", &PyTracker::reacquisitions)
       .def_property_readonly("camera", &PyTracker::camera)
       .def_property_readonly("state_names", &PyTracker::stateNames)
       .def_property_readonly("keypoint_names", &PyTracker::keypointNames)
-      .def_property_readonly("side", &PyTracker::side, "The model's hand, as started (the detector may mirror it).");
+      .def_property_readonly("side", &PyTracker::side,
+                             "The model's hand, as started (the detector may mirror it).");
 
-  py::class_<PyDetector>(m, "HandDetector",
-                         "MediaPipe Hands' palm and landmark networks; models: a folder of palm_detection.onnx "
-                         "and hand_landmark.onnx (default: the shipped ones).")
+  py::class_<PyDetector>(
+      m, "HandDetector",
+      "MediaPipe Hands' palm and landmark networks; models: a folder of palm_detection.onnx "
+      "and hand_landmark.onnx (default: the shipped ones).")
       .def(py::init<py::object>(), py::arg("models") = py::none())
       .def("detect", &PyDetector::detect, py::arg("frame"), py::arg("t") = py::none(),
-           "One frame (any size); returns `digiteyes detect`'s line: lost, presence, handedness (P(right)), "
+           "One frame (any size); returns `digiteyes detect`'s line: lost, presence, handedness "
+           "(P(right)), "
            "keypoints2d (when usable), ms, events.")
-      .def("reset", &PyDetector::reset, "Forget the hand: the next frame starts with the palm detector.");
+      .def("reset", &PyDetector::reset,
+           "Forget the hand: the next frame starts with the palm detector.");
 
-  py::class_<SyntheticSequence>(m, "Sequence",
-                                "A synthetic scenario rendered with its truth by the independent renderer.")
+  py::class_<SyntheticSequence>(
+      m, "Sequence", "A synthetic scenario rendered with its truth by the independent renderer.")
       .def(py::init([](const std::string& scenario, std::pair<int, int> size, uint64_t seed) {
              return SyntheticSequence(scenario, cv::Size(size.first, size.second), seed, dataDir());
            }),
-           py::arg("scenario"), py::arg("size") = std::pair<int, int>(640, 480), py::arg("seed") = 1)
+           py::arg("scenario"), py::arg("size") = std::pair<int, int>(640, 480),
+           py::arg("seed") = 1)
       .def("__len__", &SyntheticSequence::numFrames)
       .def_property_readonly("fps", &SyntheticSequence::fps)
       .def_property_readonly("camera", &SyntheticSequence::camera)
       .def_property_readonly("model_path", &SyntheticSequence::modelPath)
-      .def("render", [](const SyntheticSequence& s, int i) {
-             if (i < 0 || i >= s.numFrames())
-               throw py::index_error("frame " + std::to_string(i) + " outside 0.." + std::to_string(s.numFrames() - 1));
-             RenderedFrame f;
-             {
-               py::gil_scoped_release nogil;
-               f = s.render(i);
-             }
-             return py::make_tuple(toNumpy(f.image), toPython(f.truth));
-           }, py::arg("i"), "Frame i: (image H x W x 3 uint8 BGR, truth record).");
+      .def(
+          "render",
+          [](const SyntheticSequence& s, int i) {
+            if (i < 0 || i >= s.numFrames())
+              throw py::index_error("frame " + std::to_string(i) + " outside 0.." +
+                                    std::to_string(s.numFrames() - 1));
+            RenderedFrame f;
+            {
+              py::gil_scoped_release nogil;
+              f = s.render(i);
+            }
+            return py::make_tuple(toNumpy(f.image), toPython(f.truth));
+          },
+          py::arg("i"), "Frame i: (image H x W x 3 uint8 BGR, truth record).");
 }

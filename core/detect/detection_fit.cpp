@@ -36,7 +36,8 @@ FrameRecord detectionRecord(const HandDetection& d, int width, int height) {
   if (!ok && d.found) r.events.push_back("ignored: " + why);
   if (ok) {
     const auto& names = keypointConvention();
-    for (size_t i = 0; i < names.size(); ++i) r.keypoints2d.emplace_back(names[i], d.keypoints2d[i]);
+    for (size_t i = 0; i < names.size(); ++i)
+      r.keypoints2d.emplace_back(names[i], d.keypoints2d[i]);
   }
   return r;
 }

@@ -17,17 +17,20 @@ int main(int argc, char** argv) {
   try {
     const SyntheticSequence seq("full-hand", {640, 480}, 1, data);  // frames with their truth
     const RenderedFrame first = seq.render(0);
-    const HandState start = stateFromNamed(seq.model(), {first.truth.state.begin(), first.truth.state.end()},
-                                           HandState::rest(seq.model()), "truth");
+    const HandState start =
+        stateFromNamed(seq.model(), {first.truth.state.begin(), first.truth.state.end()},
+                       HandState::rest(seq.model()), "truth");
     // The tracker, with the hand detector to re-acquire a lost track.
-    detect::GuidedTracker tracker(seq.model(), seq.camera(), TrackerConfig{},
-                                  std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(data)));
+    detect::GuidedTracker tracker(
+        seq.model(), seq.camera(), TrackerConfig{},
+        std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(data)));
     tracker.start(first.image, start);
     std::vector<double> err;
     int lost = 0;
     for (int i = 0; i < std::min(frames, seq.numFrames()); ++i) {
       const RenderedFrame f = i == 0 ? first : seq.render(i);
-      const FrameRecord r = tracker.record(tracker.track(f.image), i, f.truth.t);  // the JSON line's fields
+      const FrameRecord r =
+          tracker.record(tracker.track(f.image), i, f.truth.t);  // the JSON line's fields
       lost += r.lost;
       for (const auto& [name, truth] : f.truth.keypoints2d)
         if (const Eigen::Vector2d* p = r.keypoint2d(name)) err.push_back((*p - truth).norm());
@@ -35,7 +38,8 @@ int main(int argc, char** argv) {
     if (err.empty()) throw InputError("no keypoints compared");
     std::sort(err.begin(), err.end());
     const double median = err[err.size() / 2], p95 = err[err.size() * 95 / 100];
-    std::printf("consumer: %d frames, %d lost, 2D keypoints median %.2f px, p95 %.2f px\n", frames, lost, median, p95);
+    std::printf("consumer: %d frames, %d lost, 2D keypoints median %.2f px, p95 %.2f px\n", frames,
+                lost, median, p95);
     return lost == 0 && median < 3.0 ? 0 : 1;
   } catch (const InputError& e) {
     std::fprintf(stderr, "consumer: %s\n", e.what());

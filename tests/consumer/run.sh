@@ -14,7 +14,7 @@ unset DIGITEYES_DATA  # the installed code must find its data itself
 
 # README's "Use from C++" code: every line of it is in the consumer's files (they cannot drift).
 awk '/^## Use from C\+\+/{s=1;next} /^## /{s=0} s&&/^```(cmake|cpp)/{c=1;next} s&&/^```/{c=0} s&&c' "$src/README.md" |
-  sed 's/^ *//; s/ *$//' | grep -v '^$' >"$tmp/readme-lines"
+  sed 's/^ *//; s/ *$//' | grep -vx -e '' -e '// \.\.\.' >"$tmp/readme-lines"
 [[ -s $tmp/readme-lines ]] || { echo "consumer_install: README.md has no C++ example under '## Use from C++'" >&2; exit 1; }
 while IFS= read -r line; do
   sed 's/^ *//' "$src/tests/consumer/main.cpp" "$src/tests/consumer/CMakeLists.txt" | grep -qxF -- "$line" ||
