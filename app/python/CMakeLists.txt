@@ -7,5 +7,6 @@
 pybind11_add_module(digiteyes_python NO_EXTRAS module.cpp)
 set_target_properties(digiteyes_python PROPERTIES OUTPUT_NAME digiteyes)
 target_link_libraries(digiteyes_python PRIVATE digiteyes_core digiteyes_detect digiteyes_synth)
+target_compile_definitions(digiteyes_python PRIVATE DIGITEYES_VERSION="${PROJECT_VERSION}")
 digiteyes_warnings(digiteyes_python)
 install(TARGETS digiteyes_python LIBRARY DESTINATION ${DIGITEYES_PYTHON_INSTALL_DIR})

@@ -73,6 +73,8 @@ cv::Mat frameFrom(const py::handle& obj) {
   if (!(a.ndim() == 2 || (a.ndim() == 3 && a.shape(2) == 3)))
     throw InputError("frame: expected shape (H, W, 3) (BGR) or (H, W) (gray), got " + shapeText(a));
   if (a.shape(0) < 1 || a.shape(1) < 1) throw InputError("frame: empty, shape " + shapeText(a));
+  if (a.shape(0) > 65536 || a.shape(1) > 65536)
+    throw InputError("frame: shape " + shapeText(a) + " is larger than 65536 pixels a side");
   if (!(a.flags() & py::array::c_style))
     throw InputError(
         "frame: the array is not C-contiguous (a slice, transpose or flipped view, shape " +
@@ -260,6 +262,7 @@ PYBIND11_MODULE(digiteyes, m) {
       "Hands' "
       "detector; frames are numpy uint8 arrays, H x W x 3 BGR or H x W gray.";
   py::register_exception<InputError>(m, "Error", PyExc_ValueError);
+  m.attr("__version__") = DIGITEYES_VERSION;
   m.attr("KEYPOINT_NAMES") = keypointConvention();
   m.def("data_dir", &dataDir,
         "The shipped data folder (models/, the detector's networks, the default camera).");

@@ -161,6 +161,10 @@ def test_a_contiguous_copy_of_a_refused_view_tracks(full_hand):
     assert r["state"] == same["state"]
 
 
+def test_version():
+    assert re.fullmatch(r"\d+\.\d+\.\d+", digiteyes.__version__)
+
+
 def test_bad_detector_frame():
     with pytest.raises(digiteyes.Error, match="dtype uint8"):
         digiteyes.HandDetector().detect(np.zeros((64, 64, 3), np.int16))
