@@ -155,17 +155,16 @@ class PyTracker {
       cam_ = cameraFromFov(castArg<double>(fov, "fov", "degrees"), wh.first, wh.second);
     } else {
       throw InputError(
-          "no camera: pass camera=PATH (OpenCV calibration YAML; `digiteyes calibrate` makes one), "
-          "a "
-          "digiteyes.Camera, or fov=DEG with size=(WIDTH, HEIGHT)");
+          "no camera: pass camera=PATH (OpenCV calibration YAML; `digiteyes calibrate` makes "
+          "one), a digiteyes.Camera, or fov=DEG with size=(WIDTH, HEIGHT)");
     }
     if (threads < 1 || threads > 64)
       throw InputError("threads: expected 1..64, got " + std::to_string(threads));
     HandModel m = loadModel(model.is_none() ? defaultModelPath()
                                             : castArg<std::string>(model, "model", "a path"));
     if (py::isinstance<py::str>(init) && init.cast<std::string>() != "detect") {
-      // An init file: a state, or keypoints the model is fitted to (either hand, as `track
-      // --init`).
+      // An init file: a state, or keypoints the model is fitted to (either hand, as
+      // `track --init`).
       const std::string path = init.cast<std::string>();
       const IkResult r = initialState(m, cam_, loadInit(path), true);
       if (!r.ok) throw InputError(path + ": the model could not be fitted to the keypoints");
@@ -183,8 +182,7 @@ class PyTracker {
     if (!state_ && !detector)
       throw InputError(
           "init: without a pose the tracker starts from the hand detector, but detector=False; "
-          "pass "
-          "init=PATH or a dict of state values");
+          "pass init=PATH or a dict of state values");
     TrackerConfig cfg;
     cfg.threads = threads;
     guided_ = std::make_unique<detect::GuidedTracker>(
@@ -259,8 +257,7 @@ PYBIND11_MODULE(digiteyes, m) {
   using namespace digiteyes::python;
   m.doc() =
       "digiteyes: the layered-template hand tracker (Rehg & Kanade's DigitEyes) and MediaPipe "
-      "Hands' "
-      "detector; frames are numpy uint8 arrays, H x W x 3 BGR or H x W gray.";
+      "Hands' detector; frames are numpy uint8 arrays, H x W x 3 BGR or H x W gray.";
   py::register_exception<InputError>(m, "Error", PyExc_ValueError);
   m.attr("__version__") = DIGITEYES_VERSION;
   m.attr("KEYPOINT_NAMES") = keypointConvention();
@@ -324,10 +321,9 @@ PYBIND11_MODULE(digiteyes, m) {
            py::arg("detector_models") = py::none(), py::arg("threads") = 1)
       .def("track", &PyTracker::track, py::arg("frame"), py::arg("t") = py::none(),
            "Tracks one frame; returns its record (the JSON line's fields: frame, t, state, "
-           "keypoints2d, "
-           "keypoints3d, keypoints_visible, links, visibility_order, residual, confidence, "
-           "iterations, ms, lost, "
-           "events, ...). t: seconds (default: since the first frame).")
+           "keypoints2d, keypoints3d, keypoints_visible, links, visibility_order, residual, "
+           "confidence, iterations, ms, lost, events, ...). t: seconds (default: since the "
+           "first frame).")
       .def_property_readonly("started", &PyTracker::started)
       .def_property_readonly("reacquisitions", &PyTracker::reacquisitions)
       .def_property_readonly("camera", &PyTracker::camera)
@@ -343,8 +339,7 @@ PYBIND11_MODULE(digiteyes, m) {
       .def(py::init<py::object>(), py::arg("models") = py::none())
       .def("detect", &PyDetector::detect, py::arg("frame"), py::arg("t") = py::none(),
            "One frame (any size); returns `digiteyes detect`'s line: lost, presence, handedness "
-           "(P(right)), "
-           "keypoints2d (when usable), ms, events.")
+           "(P(right)), keypoints2d (when usable), ms, events.")
       .def("reset", &PyDetector::reset,
            "Forget the hand: the next frame starts with the palm detector.");
 
