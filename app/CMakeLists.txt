@@ -1,13 +1,13 @@
 # app: the digiteyes executable; command-line parsing and wiring (one
-# cmd_*.cpp per command), the pipeline's threads (pipeline.*) and the live
-# session and window (live_session.*, live_view.*). May include everything
-# below it: core and its libraries, capture, ui. docs/architecture.md.
+# cmd_*.cpp per command) and the live window's loop (live_view.*): sources,
+# sessions (core/session), the pipeline (capture/pipeline) and the view (ui)
+# put together. May include everything below it: core and its libraries,
+# capture, ui. docs/architecture.md.
 add_executable(digiteyes
   main.cpp
   common.cpp
   cmd_pose.cpp
   cmd_devices.cpp
-  pipeline.cpp
   source_schemes.cpp
   source_cli.cpp
   cmd_track.cpp
@@ -18,7 +18,7 @@ add_executable(digiteyes
   cmd_eval.cpp
   cmd_metagraph.cpp
 )
-target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteyes_synth digiteyes_eval digiteyes_calib digiteyes_capture CLI11::CLI11)
+target_link_libraries(digiteyes PRIVATE digiteyes_core digiteyes_detect digiteyes_synth digiteyes_eval digiteyes_calib digiteyes_session digiteyes_capture CLI11::CLI11)
 # synth writes sequence.json.
 target_link_libraries(digiteyes PRIVATE nlohmann_json::nlohmann_json)
 # Video files and cameras through OpenCV (core/calib links calib3d).
@@ -28,7 +28,7 @@ target_compile_definitions(digiteyes PRIVATE DIGITEYES_VERSION="${PROJECT_VERSIO
 digiteyes_warnings(digiteyes)
 # The live view (ui/ and its GLFW window) when the ui is built.
 if(DIGITEYES_BUILD_UI)
-  target_sources(digiteyes PRIVATE cmd_live.cpp live_session.cpp live_view.cpp calibrate_window.cpp)
+  target_sources(digiteyes PRIVATE cmd_live.cpp live_view.cpp calibrate_window.cpp)
   target_link_libraries(digiteyes PRIVATE digiteyes_ui glfw)
   target_compile_definitions(digiteyes PRIVATE DIGITEYES_HAVE_UI)
 endif()

@@ -19,7 +19,7 @@
 
 #include "app/commands.hpp"
 #include "app/common.hpp"
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "app/source_schemes.hpp"
 #include "capture/source.hpp"
 #include "core/detect/detection_fit.hpp"

@@ -1,6 +1,6 @@
 // digiteyes live: registers the command; the run loop is app/live_view.cpp.
-// (Separate files because the tracker's options need core/tracker.hpp and the
-// loop needs app/pipeline.hpp, which cannot meet in one file; see live_session.hpp.)
+// (Separate files: the tracker's options need core/tracker.hpp, the loop the
+// window and GL headers.)
 #include <memory>
 
 #include "app/commands.hpp"
@@ -60,6 +60,10 @@ void addLiveCommand(CLI::App& app, Run& run) {
     run = [all]() {
       all->view.detector = all->tracking.detectorOn();  // InputError unless on|off
       all->view.detector_models = all->tracking.detector_models;
+      if (all->view.detector) {
+        all->view.detect_every = all->tracking.detectEvery();  // InputError outside 0..1000
+        all->view.detector_wait_ms = all->tracking.detector_wait_ms;
+      }
       auto cfg = std::make_shared<const TrackerConfig>(
           all->tracking.config());  // InputError on bad values
       return runLiveView(all->view, cfg, [all](TrackerConfig& tc, const HandModel& m) {

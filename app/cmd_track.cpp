@@ -1,6 +1,9 @@
 // digiteyes track: the tracker headless on any source, one JSON line per frame.
+// Options are parsed here and wired: the source (capture/), the session
+// (core/session/track_session: set-up, tracking, records, overlays, summary)
+// and the pipeline (capture/pipeline.hpp).
 //
-// Every source goes through the app pipeline (app/pipeline.hpp), the same path
+// Every source goes through the pipeline, the same path
 // as `digiteyes live`: a capture thread reads the source into the ring (files:
 // blocking, every frame; cameras and synth:: latest-wins, drops counted), the
 // tracker thread sets the tracker up on the first frame, tracks each frame and
@@ -23,25 +26,16 @@
 
 #include <unistd.h>
 
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-
 #include "app/commands.hpp"
 #include "app/common.hpp"
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "app/source_cli.hpp"
 #include "app/source_schemes.hpp"
 #include "app/tracking_options.hpp"
 #include "capture/source.hpp"
-#include "core/detect/detector_worker.hpp"
-#include "core/detect/guided_tracker.hpp"
-#include "core/draw.hpp"
 #include "core/error.hpp"
-#include "core/output_file.hpp"
-#include "core/ik.hpp"
-#include "core/init.hpp"
-#include "core/record.hpp"
-#include "core/tracker.hpp"
+#include "core/kinematics.hpp"
+#include "core/session/track_session.hpp"
 
 namespace digiteyes::app {
 
@@ -58,7 +52,6 @@ struct TrackOpts {
   TrackingOptions tracking;
 };
 
-// Folder sequences made by `digiteyes synth` carry camera.yaml and truth.jsonl.
 void progress(int64_t done, int total, double fps) {
   if (!isatty(STDERR_FILENO)) return;
   const int width = 30;
@@ -70,350 +63,9 @@ void progress(int64_t done, int total, double fps) {
   std::fflush(stderr);
 }
 
-// One frame's outcome on the tracker thread; `have` is false for frames past
-// --max-frames (still in the ring when the stop came), which write nothing.
-struct TrackStep {
-  bool have = false;
-  FrameRecord rec;
-};
-
-// The tracker side: set up at the first frame, then one record per frame.
-// Runs on the pipeline's tracker thread only (process and sink), apart from
-// the constructor and finish(), which run on main.
-class TrackSession {
- public:
-  TrackSession(const TrackOpts& o, bool live) : o_(o), live_(live), cfg_(o.tracking.config()) {}
-
-  // What can be decided before the source streams (the model, the camera
-  // file, the initial pose's file): errors come before a device is started.
-  void prepare(const SyntheticSequence* synth) {
-    // --model, else the synth: scenario's, else the model.yaml of a synth
-    // folder (the model its truth is in), else the full hand.
-    const std::string folder_model = folderFile(o_.source, "model.yaml");
-    const std::string model_path = !o_.model.empty() ? o_.model
-                                   : synth           ? synth->modelPath()
-                                   : !folder_model.empty() ? folder_model
-                                                           : defaultModelPath();
-    model_ = loadModelForHand(model_path, o_.hand);
-    cam_path_ = o_.camera.empty() ? folderFile(o_.source, "camera.yaml") : o_.camera;
-    if (synth && o_.camera.empty() && !(o_.fov > 0)) synth_camera_ = synth->camera();
-    if (cam_path_.empty() && !synth_camera_ && !(o_.fov > 0))
-      throw InputError(
-          "no camera: pass --camera FILE (OpenCV calibration YAML; `digiteyes calibrate` makes one) or --fov DEG");
-    if (!cam_path_.empty() && !(o_.fov > 0)) file_camera_ = loadCamera(cam_path_);
-    if (!o_.templates_out.empty()) OutputFile check(o_.templates_out);  // its folder exists, before any work
-    use_detector_ = o_.tracking.detectorOn();
-    if (o_.init == "detect" && !use_detector_)
-      throw InputError("--init detect starts from the hand detector, but --detector is off");
-    if (use_detector_) {
-      // Loaded here, on main, so that a missing model file is an error before the source streams.
-      detector_ = std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models));
-      // Evidence on every N-th frame comes from a detector thread of its own
-      // (a second detector: the first starts and re-acquires on the tracker thread).
-      if (o_.tracking.detectEvery() > 0)
-        worker_ = std::make_unique<detect::DetectorWorker>(
-            std::make_unique<detect::HandDetector>(detectorConfig(o_.tracking.detector_models)));
-    }
-    if (o_.init == "detect") {
-      init_from_detector_ = true;
-    } else if (!o_.init.empty()) {
-      init_spec_ = loadInit(o_.init);
-    } else if (synth) {
-      // A synth: source starts from its own first pose (as its folder's truth.jsonl would).
-      const auto named = stateToNamed(synth->model(), synth->frame(0).state);
-      init_named_ = std::map<std::string, double>(named.begin(), named.end());
-      init_origin_ = o_.source + " frame 0";
-    } else {
-      std::string truth = folderFile(o_.source, "truth.jsonl");
-      if (truth.empty() && use_detector_) {
-        init_from_detector_ = true;
-      } else {
-        if (truth.empty())
-          throw InputError(
-              "no initial pose: pass --init FILE (state or keypoints JSON), or leave the hand detector on "
-              "(--detector on) to start from the hand it finds");
-        auto rec = readJsonLines(truth);
-        if (rec.empty()) throw InputError(truth + ": no lines");
-        init_named_ = std::map<std::string, double>(rec[0].state.begin(), rec[0].state.end());
-        init_origin_ = truth + ":1";
-      }
-    }
-    if (init_from_detector_ && !o_.templates_in.empty())
-      throw InputError("--templates-in needs the pose they were captured at: pass --init FILE");
-    if (std::filesystem::is_directory(o_.source)) folder_files_ = listImageFolder(o_.source);
-    if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
-    if (!o_.overlay_dir.empty()) makeOutputFolder(o_.overlay_dir, "--overlay-dir");
-  }
-
-  // Tracker thread.
-  TrackStep process(const Frame& frame) {
-    TrackStep step;
-    if (stopping_) return step;
-    if (!guided_) setUp(frame);
-    step.have = true;
-    if (!guided_->started() && !frame.skipped && !frame.image.empty()) startFromDetector(frame);
-    if (!guided_->started()) {
-      // No hand yet (auto-initialisation): a lost line, no state.
-      step.rec.frame = frame.index;
-      step.rec.t = static_cast<double>(frame.t_ns) * 1e-9;
-      step.rec.lost = true;
-      step.rec.skipped = frame.skipped || frame.image.empty();
-      step.rec.events.push_back("waiting for a hand: " + waiting_why_);
-      ++lost_;
-      ++waiting_;
-      return step;
-    }
-    if (frame.skipped || frame.image.empty()) {
-      // An unreadable frame: say so in its line, keep the state.
-      std::cerr << "\ndigiteyes: warning: frame " << frame.index << " skipped: " << frame.note << "\n";
-      TrackOutput held_out;
-      held_out.state = guided_->tracker().state();
-      step.rec = guided_->tracker().record(held_out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
-      step.rec.skipped = true;
-      step.rec.links.clear();
-      step.rec.keypoints_visible.clear();
-      ++skipped_;
-      return step;
-    }
-    if (frame.image.cols != cam_.width || frame.image.rows != cam_.height) {
-      const size_t i = static_cast<size_t>(frame.index);
-      const std::string file = i < folder_files_.size() ? " (" + folder_files_[i] + ")" : "";
-      throw InputError(o_.source + ": frame " + std::to_string(frame.index) + file + " is " +
-                       std::to_string(frame.image.cols) + "x" + std::to_string(frame.image.rows) +
-                       ", but the camera is " + std::to_string(cam_.width) + "x" + std::to_string(cam_.height) +
-                       ": every frame must have the camera's size");
-    }
-    try {
-      TrackOutput out;
-      if (worker_) {
-        // Hand the frame to the detector thread; use its detection of this
-        // frame if it is there (or arrives within --detector-wait), else the
-        // newest of the last few frames through the motion model.
-        const int every = o_.tracking.detectEvery();
-        if (tracked_ % every == 0) worker_->submit(frame.index, frame.image, guided_->nextRegion());
-        auto r = worker_->resultFor(frame.index, std::chrono::milliseconds(o_.tracking.detector_wait_ms));
-        if (!r) r = worker_->newest();
-        if (r && frame.index - r->frame > 4) r.reset();  // too old to move
-        out = guided_->trackFrame(frame.image, frame.index, r ? std::optional(r->detection) : std::nullopt,
-                                  r ? r->frame : -1);
-      } else {
-        out = guided_->track(frame.image);
-      }
-      ++tracked_;
-      step.rec = guided_->tracker().record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
-      if (const auto& d = guided_->lastDetection()) {
-        step.rec.extra["presence"] = d->presence;
-        step.rec.extra["detector_ms"] = d->ms;
-        detector_ms_.add(d->ms);
-      }
-      tracker_ms_.add(out.timings.total_ms);
-      if (out.lost) ++lost_;
-      if (!o_.overlay_dir.empty()) writeOverlay(frame, out);
-    } catch (const InputError& e) {
-      throw InputError(o_.source + ": frame " + std::to_string(frame.index) + ": " + e.what());
-    }
-    return step;
-  }
-
-  // Tracker thread, after the result is published. Returns true when
-  // --max-frames lines are written (the caller stops the pipeline).
-  bool sink(const Snapshot<TrackStep>& s) {
-    if (!s.result.have) return false;
-    FrameRecord rec = s.result.rec;
-    rec.extra["latency_ms"] = s.latency_ms;
-    if (live_) rec.extra["dropped"] = static_cast<double>(s.drops);
-    if (writer_) writer_->write(rec);
-    latency_ms_.add(s.latency_ms);
-    ++count_;
-    last_line_s_ = elapsed();
-    if (!o_.quiet) progress(count_, o_.max_frames, static_cast<double>(count_) / std::max(elapsed(), 1e-9));
-    if (o_.max_frames > 0 && count_ >= o_.max_frames) {
-      stopping_ = true;
-      return true;
-    }
-    return false;
-  }
-
-  // Main thread, after the tracker thread has ended: the detector thread
-  // stops (its last detection is dropped), then the files close.
-  void flush() {
-    if (worker_) worker_->stop();
-    if (writer_) writer_->close();
-  }
-  int64_t count() const { return count_; }
-  bool started() const { return guided_ && guided_->started(); }
-  const std::string& waitingWhy() const { return waiting_why_; }
-  std::string summary(const PipelineSummary& ps) {
-    char buf[512];
-    std::snprintf(buf, sizeof buf,
-                  "digiteyes: %lld frames, %d lost, %d skipped; tracker %.2f ms/frame mean, %.2f median; %.1f "
-                  "frames/s\n",
-                  static_cast<long long>(count_), lost_, skipped_, tracker_ms_.mean(), tracker_ms_.quantile(0.5),
-                  static_cast<double>(count_) / std::max(ps.wall_s, 1e-9));
-    std::string s = buf;
-    if (use_detector_) {
-      std::snprintf(buf, sizeof buf,
-                    "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found; "
-                    "%d detections ignored (NaN or outside the frame); %lld evidence detections, %.2f ms mean\n",
-                    !init_from_detector_ ? (worker_ ? "evidence (detector thread) and re-acquisition"
-                                                    : "re-acquisition")
-                    : !started()         ? "found no hand to start from"
-                    : worker_            ? "started the tracker; evidence (detector thread)"
-                                         : "started the tracker",
-                    guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
-                    static_cast<long long>(detector_ms_.count()), detector_ms_.mean());
-      s += buf;
-    }
-    if (latency_ms_.count() > 0) {
-      std::snprintf(buf, sizeof buf,
-                    "digiteyes: latency capture->result: mean %.2f ms, median %.2f, p95 %.2f, max %.2f; "
-                    "%llu dropped by the ring (%s)\n",
-                    latency_ms_.mean(), latency_ms_.quantile(0.5), latency_ms_.quantile(0.95), latency_ms_.max(),
-                    static_cast<unsigned long long>(ps.dropped), ps.policy.c_str());
-      s += buf;
-    }
-    if (count_ > 1 && last_line_s_ > 0) {
-      // The steady rate: the one-off set-up (templates from the first frame) left out.
-      std::snprintf(buf, sizeof buf, "digiteyes: set-up %.1f ms; after it %.1f frames/s\n", setup_ms_,
-                    static_cast<double>(count_) / last_line_s_);
-      s += buf;
-    }
-    if (!live_ && ps.captured > 0) {
-      // Files: what reading and decoding cost on the capture thread (beside the tracker, not in its time).
-      std::snprintf(buf, sizeof buf, "digiteyes: source read+decode %.2f ms CPU/frame mean (capture thread)\n",
-                    ps.read_ms / static_cast<double>(ps.captured));
-      s += buf;
-    }
-    return s;
-  }
-
- private:
-  double elapsed() const {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
-  }
-
-  void setUp(const Frame& frame) {
-    const auto setup_start = std::chrono::steady_clock::now();
-    // A skipped frame's image holds no pixels of its own: never initialise on it.
-    if (frame.skipped || frame.image.empty())
-      throw InputError(o_.source + ": first frame is unreadable (" + frame.note + ")");
-    if (file_camera_)
-      cam_ = *file_camera_;
-    else if (synth_camera_)
-      cam_ = *synth_camera_;
-    else
-      cam_ = cameraFromOptions("", o_.fov, frame.image.cols, frame.image.rows);  // --fov wins over a folder's file
-    detect::GuideConfig guide;
-    guide.keep_side = !o_.hand.empty();
-    guide.detect_every = 0;  // per-frame evidence comes from worker_ (trackFrame)
-    guide.tolerance = o_.tracking.evidence_tolerance;
-    guide.bias_rate = o_.tracking.evidence_bias_rate;
-    guide.fit_palm_at_start = o_.tracking.fit_palm;
-    guide.propose = o_.tracking.propose;
-    if (init_from_detector_) {
-      o_.tracking.applyOrder(cfg_, model_);
-      guided_ = std::make_unique<detect::GuidedTracker>(model_, cam_, cfg_, std::move(detector_), guide);
-      t0_ = std::chrono::steady_clock::now();
-      setup_ms_ = std::chrono::duration<double, std::milli>(t0_ - setup_start).count();
-      return;  // process() starts it on the first frame with a hand
-    }
-    HandState init_state;
-    if (init_spec_) {
-      IkOptions ik;
-      ik.fit_shape = o_.fit_shape;
-      ik.fit_palm = o_.fit_shape;  // the person's palm too (wrist point, finger anchors)
-      IkResult r = initialState(model_, cam_, *init_spec_, o_.hand.empty(), ik);
-      model_ = r.model;
-      init_state = r.state;
-      if (!r.ok) throw InputError(o_.init + ": the model could not be fitted to the keypoints");
-      if (!o_.quiet && !init_spec_->hasState())
-        std::cerr << "digiteyes: fitted " << (model_.side == Side::Left ? "left" : "right") << " hand to " << o_.init
-                  << ", rms " << r.rms << (init_spec_->keypoints3d.empty() ? " px" : " mm") << "\n";
-    } else {
-      init_state = stateFromNamed(model_, init_named_, HandState::rest(model_), init_origin_);
-    }
-    o_.tracking.applyOrder(cfg_, model_);
-    guided_ = std::make_unique<detect::GuidedTracker>(model_, cam_, cfg_, std::move(detector_), guide);
-    if (!o_.templates_in.empty()) {
-      TemplateSet loaded = loadTemplates(o_.templates_in);
-      const Tracker probe(model_, cam_, cfg_);
-      checkTemplatesFit(loaded, static_cast<int>(model_.links.size()), probe.workCamera().width,
-                        probe.workCamera().height, std::clamp(cfg_.pyramid_levels, 1, 5), o_.templates_in);
-      guided_->startWithTemplates(std::move(loaded), init_state);
-    } else {
-      try {
-        guided_->start(frame.image, init_state);
-      } catch (const InputError& e) {
-        throw InputError(o_.source + ": frame " + std::to_string(frame.index) + ": " + e.what());
-      }
-    }
-    if (!o_.templates_out.empty()) saveTemplates(guided_->tracker().templates(), o_.templates_out);
-    t0_ = std::chrono::steady_clock::now();
-    setup_ms_ = std::chrono::duration<double, std::milli>(t0_ - setup_start).count();
-  }
-
-  // Automatic initialisation on this frame (tracker thread).
-  void startFromDetector(const Frame& frame) {
-    detect::HandDetection d;
-    const std::string why = guided_->startFromDetector(frame.image, &d);
-    if (!why.empty()) {
-      waiting_why_ = why;
-      if (!told_waiting_ && !o_.quiet) {
-        std::cerr << "digiteyes: frame " << frame.index << ": " << why << "; waiting for a hand\n";
-        told_waiting_ = true;
-      }
-      return;
-    }
-    model_ = guided_->model();
-    if (!o_.quiet)
-      std::cerr << "digiteyes: frame " << frame.index << ": started from the hand detector ("
-                << (model_.side == Side::Left ? "left" : "right") << " hand, presence " << d.presence << ")\n";
-    if (!o_.templates_out.empty()) saveTemplates(guided_->tracker().templates(), o_.templates_out);
-  }
-
-  void writeOverlay(const Frame& frame, const TrackOutput& out) {
-    cv::Mat ov = frame.image.channels() == 3 ? frame.image.clone() : cv::Mat();
-    if (ov.empty()) cv::cvtColor(frame.image, ov, cv::COLOR_GRAY2BGR);
-    char status_line[160];
-    std::snprintf(status_line, sizeof status_line, "frame %lld  %s  residual %.2f  conf %.2f  %d it  %.1f ms",
-                  static_cast<long long>(frame.index), out.lost ? "LOST" : "tracking", out.residual, out.confidence,
-                  out.iterations, out.timings.total_ms);
-    drawTrackOverlay(ov, model_, cam_, out.state, out.order, out.lost, status_line);
-    char name[64];
-    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
-    writeImageFile(o_.overlay_dir + name, ov);
-  }
-
-  const TrackOpts& o_;
-  const bool live_;
-  TrackerConfig cfg_;
-  HandModel model_;
-  std::string cam_path_;
-  std::optional<Camera> file_camera_;
-  std::optional<Camera> synth_camera_;
-  std::optional<InitSpec> init_spec_;
-  std::map<std::string, double> init_named_;
-  std::string init_origin_;
-  std::vector<std::string> folder_files_;
-  std::unique_ptr<JsonLinesWriter> writer_;
-  bool use_detector_ = false, init_from_detector_ = false;
-  std::unique_ptr<detect::HandDetector> detector_;  // made on main, then handed to guided_ (tracker thread)
-  std::unique_ptr<detect::DetectorWorker> worker_;  // the detector thread (--detect-every N >= 1)
-  int64_t tracked_ = 0;
-  // Tracker thread.
-  Camera cam_;
-  std::unique_ptr<detect::GuidedTracker> guided_;
-  std::string waiting_why_;
-  bool told_waiting_ = false;
-  int waiting_ = 0;
-  bool stopping_ = false;
-  int64_t count_ = 0;
-  int lost_ = 0, skipped_ = 0;
-  BoundedSample tracker_ms_, latency_ms_, detector_ms_;  // bounded: flat memory on endless runs
-  std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();  // set-up done
-  double setup_ms_ = 0;        // the tracker's set-up on the first frame (templates)
-  double last_line_s_ = 0;     // t0_ -> the last line written
-};
+session::RunFigures figures(const PipelineSummary& ps) {
+  return {ps.wall_s, ps.dropped, ps.policy, ps.captured, ps.read_ms};
+}
 
 // The progress bar is on the terminal: a message must start on a new line.
 bool progressShown(const TrackOpts& o) { return !o.quiet && isatty(STDERR_FILENO); }
@@ -448,8 +100,50 @@ int runTrack(const TrackOpts& o) {
                                   {"--overlay-dir", o.overlay_dir},
                                   {"--templates-out", o.templates_out}})
     refuseOverwritingInputs(opt, path, inputs);
-  TrackSession session(o, live);
-  session.prepare(synth.get());
+  // Folder sequences made by `digiteyes synth` carry camera.yaml, model.yaml and truth.jsonl.
+  session::TrackSessionConfig sc;
+  sc.source = o.source;
+  sc.live = live;
+  if (std::filesystem::is_directory(o.source)) sc.folder_files = listImageFolder(o.source);
+  // --model, else the synth: scenario's, else the model.yaml of a synth
+  // folder (the model its truth is in), else the full hand.
+  const std::string folder_model = folderFile(o.source, "model.yaml");
+  sc.model_path = !o.model.empty()          ? o.model
+                  : synth                   ? synth->modelPath()
+                  : !folder_model.empty()   ? folder_model
+                                            : defaultModelPath();
+  sc.hand = o.hand;
+  sc.camera_path = o.camera.empty() ? folderFile(o.source, "camera.yaml") : o.camera;
+  if (synth) {
+    sc.synth_camera = synth->camera();
+    const auto named = stateToNamed(synth->model(), synth->frame(0).state);
+    sc.synth_start = std::map<std::string, double>(named.begin(), named.end());
+  }
+  sc.fov = o.fov;
+  sc.init = o.init;
+  sc.truth_path = folderFile(o.source, "truth.jsonl");
+  sc.fit_shape = o.fit_shape;
+  sc.quiet = o.quiet;
+  sc.templates_in = o.templates_in;
+  sc.templates_out = o.templates_out;
+  sc.out = o.out;
+  sc.overlay_dir = o.overlay_dir;
+  sc.max_frames = o.max_frames;
+  sc.tracker = o.tracking.config();  // InputError on bad values
+  sc.configure = [&o](TrackerConfig& tc, const HandModel& m) { o.tracking.applyOrder(tc, m); };
+  sc.detector = o.tracking.detectorOn();  // InputError unless on|off
+  if (sc.detector) {
+    sc.detector_config = detectorConfig(o.tracking.detector_models);
+    sc.detect_every = o.tracking.detectEvery();  // InputError outside 0..1000
+    sc.detector_wait_ms = o.tracking.detector_wait_ms;
+  }
+  sc.guide.tolerance = o.tracking.evidence_tolerance;
+  sc.guide.bias_rate = o.tracking.evidence_bias_rate;
+  sc.guide.fit_palm_at_start = o.tracking.fit_palm;
+  sc.guide.propose = o.tracking.propose;
+  if (!o.quiet) sc.progress = [&o](int64_t n, double fps) { progress(n, o.max_frames, fps); };
+  session::TrackSession session(std::move(sc));
+  session.prepare();
 
   PipelineConfig pc;
   pc.handle_signals = true;    // SIGINT/SIGTERM: ordered shutdown, complete lines, summary
@@ -463,11 +157,12 @@ int runTrack(const TrackOpts& o) {
     std::cerr << (progressShown(o) ? "\n" : "") << "digiteyes: error: " << e << std::endl;
     told.store(true);
   };
+  using session::TrackStep;
   Pipeline<TrackStep>* self = nullptr;
   Pipeline<TrackStep> pipeline(
       std::move(source), pc, [&session](const Frame& f) { return session.process(f); },
       [&session, &self](const Snapshot<TrackStep>& s) {
-        if (session.sink(s) && self) self->stop();
+        if (session.sink(s.result, s.latency_ms, s.drops) && self) self->stop();
       },
       [&session] { session.flush(); });
   self = &pipeline;
@@ -477,7 +172,7 @@ int runTrack(const TrackOpts& o) {
   if (session.count() == 0 && summary.error.empty() && summary.signal == 0)
     throw InputError(o.source + ": the source has no frames");
   if (!session.started() && summary.error.empty() && summary.signal == 0) {
-    if (!o.quiet) std::cerr << session.summary(summary);
+    if (!o.quiet) std::cerr << session.summary(figures(summary));
     throw InputError(o.source + ": the hand detector found no hand in " + std::to_string(session.count()) +
                      (session.count() == 1 ? " frame (" : " frames (") + session.waitingWhy() + "); pass --init FILE to start from a pose");
   }
@@ -487,7 +182,7 @@ int runTrack(const TrackOpts& o) {
   }
   if (!o.quiet) {
     if (isatty(STDERR_FILENO) && summary.error.empty()) std::fprintf(stderr, "\n");
-    std::cerr << session.summary(summary);
+    std::cerr << session.summary(figures(summary));
   }
   if (!summary.error.empty()) {
     std::fprintf(stderr, "digiteyes: %s ended after %lld frames; every frame up to there is in the output\n",

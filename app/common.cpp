@@ -76,7 +76,7 @@ CLI::Validator fovDegrees() {
 }
 
 detect::DetectorConfig detectorConfig(const std::string& folder) {
-  return folder.empty() ? detect::defaultDetectorConfig(dataPath("")) : detect::detectorConfigIn(folder);
+  return detect::detectorConfigFor(folder, dataPath(""));
 }
 
 std::string folderFile(const std::string& source, const std::string& name) {
@@ -87,20 +87,5 @@ std::string folderFile(const std::string& source, const std::string& name) {
 }
 
 std::string defaultModelPath() { return dataPath("models/full-hand.yaml"); }
-
-HandModel loadModelForHand(const std::string& path, const std::string& hand) {
-  HandModel m = loadModel(path);
-  if (hand.empty()) return m;
-  if (hand != "left" && hand != "right")
-    throw InputError("--hand: expected 'left' or 'right', got '" + hand + "'");
-  Side want = hand == "left" ? Side::Left : Side::Right;
-  return want == m.side ? m : m.mirrored();
-}
-
-Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height) {
-  if (!camera_path.empty()) return loadCamera(camera_path);
-  if (!(fov_deg > 1 && fov_deg < 179)) throw InputError("--fov: expected degrees in (1, 179)");
-  return Camera::fromFov(fov_deg, width, height);
-}
 
 }  // namespace digiteyes::app

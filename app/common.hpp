@@ -1,5 +1,6 @@
-// Shared option handling for the subcommands: model and camera loading with
-// --hand and --fov, data-folder defaults.
+// Shared option handling for the subcommands: data-folder defaults, output
+// checks, number validators. (Model and camera loading with --hand and --fov:
+// core/model.hpp loadModelForHand, core/camera.hpp cameraFromOptions.)
 #pragma once
 
 #include <optional>
@@ -16,10 +17,9 @@ namespace digiteyes::app {
 
 std::string dataPath(const std::string& relative);  // the shipped data folder
 std::string defaultModelPath();
-// Loads the model and mirrors it when `hand` names the other side ("" = as in file).
-HandModel loadModelForHand(const std::string& path, const std::string& hand);
 // The hand detector's settings with the model files in `folder`
-// (--detector-models), or the shipped ones when it is "".
+// (--detector-models), or the shipped ones when it is "" (the app's data
+// folder bound to detect::detectorConfigFor).
 detect::DetectorConfig detectorConfig(const std::string& folder);
 // Outputs never destroy inputs: throws InputError when `output` (a file or a
 // folder, named by `option`) is one of `inputs`, lies inside an input folder,
@@ -37,8 +37,5 @@ CLI::Validator fovDegrees();
 // `name` inside the folder `source` when the source is a folder that has it
 // (camera.yaml, model.yaml, truth.jsonl of a synth folder), else "".
 std::string folderFile(const std::string& source, const std::string& name);
-
-// From --camera, or from --fov and an image size when no file is given.
-Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height);
 
 }  // namespace digiteyes::app

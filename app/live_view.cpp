@@ -33,18 +33,19 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "app/common.hpp"
-#include "app/live_session.hpp"
 #include "app/live_view.hpp"
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "app/source_schemes.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
+#include "core/session/live_session.hpp"
 #include "ui/init_editor.hpp"
 #include "ui/text.hpp"
 #include "ui/view.hpp"
 
 namespace digiteyes::app {
+using namespace digiteyes::session;  // LiveSession and its commands, results
 
 namespace {
 
@@ -256,6 +257,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   LiveSessionConfig sc;
   // --model, else a synth: source's, else a synth folder's model.yaml (as track).
   sc.model_path = !o.model.empty() ? o.model : synth ? synth->modelPath() : folderFile(uri, "model.yaml");
+  if (sc.model_path.empty()) sc.model_path = defaultModelPath();
   if (synth) sc.camera = synth->camera();
   sc.hand = o.hand;
   sc.init_path = o.init;
@@ -267,7 +269,9 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.tracker = std::move(tracker_cfg);
   sc.configure = std::move(configure);
   sc.detector = o.detector;
-  sc.detector_models = o.detector_models;
+  if (o.detector) sc.detector_config = detectorConfig(o.detector_models);
+  sc.detect_every = o.detect_every;
+  sc.detector_wait_ms = o.detector_wait_ms;
   if (o.save_dir.empty()) throw InputError("--save-dir: empty folder name");
   if (o.save_dir_given) prepareSaveFolder(o.save_dir);
   const bool record_made = !o.record.empty() && prepareRecordFolder(o.record);

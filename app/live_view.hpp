@@ -1,4 +1,4 @@
-// The live view's run loop (app/live_view.cpp): source, pipeline, LiveSession
+// The live view's run loop (app/live_view.cpp): source, pipeline, LiveSession (core/session)
 // and the GLFW window, wired together. Called by `digiteyes live` on the main
 // thread; returns the exit status (4 in test mode when GL reported errors).
 #pragma once
@@ -25,6 +25,7 @@ struct LiveViewOptions {
   bool exit_at_end = false;
   bool detector = true;  // --detector on: auto-alignment (a, and at the start) and re-acquisition
   std::string detector_models;  // --detector-models ("" = the shipped networks)
+  int detect_every = 0, detector_wait_ms = 0;  // --detect-every, --detector-wait (as `track`)
   std::vector<int> window_pos;
   SourceCliOptions source_options;  // --fps, --loop (as `track`)
 };

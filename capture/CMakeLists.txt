@@ -6,6 +6,7 @@ pkg_check_modules(LIBCAMERA REQUIRED IMPORTED_TARGET libcamera)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 add_library(digiteyes_capture STATIC
   capture_thread.cpp
+  pipeline.cpp
   file_source.cpp
   libcamera_source.cpp
   png_decode.cpp

@@ -7,7 +7,9 @@
 #   core/synth   ground truth: renderer, scenarios, calibration boards, digiteyes_synth
 #   core/eval    evaluation against the truth and plots, digiteyes_eval
 #   core/calib   chessboard camera calibration (OpenCV calib3d), digiteyes_calib
+#   core/session the track and live sessions (core/detect too), digiteyes_session
 add_library(digiteyes_core STATIC
+  bounded_sample.cpp
   camera.cpp
   capture_templates.cpp
   draw.cpp
@@ -38,3 +40,4 @@ add_subdirectory(detect)
 add_subdirectory(synth)
 add_subdirectory(eval)
 add_subdirectory(calib)
+add_subdirectory(session)

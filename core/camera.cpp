@@ -136,4 +136,10 @@ AffineMap affineApproximation(const Camera& cam, const Eigen::Isometry3d& camera
   return affineFromSupportPixels(sup, w[0], w[1], w[2]);
 }
 
+Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height) {
+  if (!camera_path.empty()) return loadCamera(camera_path);
+  if (!(fov_deg > 1 && fov_deg < 179)) throw InputError("--fov: expected degrees in (1, 179)");
+  return Camera::fromFov(fov_deg, width, height);
+}
+
 }  // namespace digiteyes

@@ -58,4 +58,8 @@ AffineMap affineFromSupportPixels(const AffineSupport& sup, const Eigen::Vector2
 AffineMap affineApproximation(const Camera& cam, const Eigen::Isometry3d& camera_T_link,
                               const AffineSupport& sup);
 
+// The camera file when `camera_path` is given (--camera), else a pinhole of
+// `fov_deg` (--fov, degrees in (1, 179)) for frames of width x height.
+Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height);
+
 }  // namespace digiteyes

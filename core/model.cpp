@@ -305,4 +305,13 @@ HandModel parseModel(const std::string& text, const std::string& origin) {
 
 HandModel loadModel(const std::string& path) { return parseModel(readTextFile(path), path); }
 
+HandModel loadModelForHand(const std::string& path, const std::string& hand) {
+  HandModel m = loadModel(path);
+  if (hand.empty()) return m;
+  if (hand != "left" && hand != "right")
+    throw InputError("--hand: expected 'left' or 'right', got '" + hand + "'");
+  Side want = hand == "left" ? Side::Left : Side::Right;
+  return want == m.side ? m : m.mirrored();
+}
+
 }  // namespace digiteyes

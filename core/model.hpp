@@ -113,4 +113,8 @@ HandModel loadModel(const std::string& path);
 // Parses model text (YAML, with or without the %YAML:1.0 header). `origin` names it.
 HandModel parseModel(const std::string& text, const std::string& origin);
 
+// loadModel, mirrored when `hand` ("left" or "right", as --hand takes it)
+// names the other side; "" = as in the file. InputError on another word.
+HandModel loadModelForHand(const std::string& path, const std::string& hand);
+
 }  // namespace digiteyes

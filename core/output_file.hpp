@@ -59,4 +59,16 @@ void makeOutputFolder(const std::string& dir, const std::string& option);
 // Writes `bytes` into an open-able existing special file (device, FIFO), in place.
 void writeInPlace(const std::string& path, const std::string& bytes, const std::string& shown);
 
+// Where frames go as pictures besides PNG folders: a video file
+// (capture/overlay_video.hpp, --overlay-video). Thread-bound: one thread
+// writes, close() after the last frame.
+class ImageSink {
+ public:
+  virtual ~ImageSink() = default;
+  virtual void write(const cv::Mat& bgr) = 0;
+  // Completes the output (renamed into place); without it none is left that looks complete.
+  virtual void close() = 0;
+  virtual std::string report() const { return ""; }  // a line for the summary ("" = none)
+};
+
 }  // namespace digiteyes

@@ -191,8 +191,6 @@ JsonLinesWriter::~JsonLinesWriter() {
   }
 }
 
-void JsonLinesWriter::write(const FrameRecord& r) { writeRaw(toJsonLine(r)); }
-
 void JsonLinesWriter::writeRaw(const std::string& s) {
   if (!f_) throw InputError(path_ + ": writer is closed");
   std::string line = s + "\n";

@@ -60,19 +60,34 @@ struct NumberedRecord {
 };
 std::vector<NumberedRecord> readNumberedJsonLines(const std::string& path);
 
+// Where JSON lines go, one complete line per write: a file (JsonLinesWriter
+// below) or one datagram per line (capture/udp_sink.hpp, `--out
+// udp://HOST:PORT`). Thread-bound: one thread writes, close() after the last.
+class LineSink {
+ public:
+  virtual ~LineSink() = default;
+  void write(const FrameRecord& r) { writeRaw(toJsonLine(r)); }
+  virtual void writeRaw(const std::string& json_line) = 0;  // one line, without its newline
+  virtual void close() = 0;
+  // The name given (--out's path or URI), for messages.
+  virtual const std::string& name() const = 0;
+  // A line for the run's summary ("" = nothing to say): lines dropped, send errors.
+  virtual std::string report() const { return ""; }
+};
+
 // Appends complete lines to a file, flushing each; write failures (disk full)
 // throw InputError naming the file. A file the writer created and never wrote
 // a line to is removed when it closes (a run that failed before its first
 // line leaves no empty output behind). Thread-bound.
-class JsonLinesWriter {
+class JsonLinesWriter : public LineSink {
  public:
   explicit JsonLinesWriter(const std::string& path);
   ~JsonLinesWriter();
   JsonLinesWriter(const JsonLinesWriter&) = delete;
   JsonLinesWriter& operator=(const JsonLinesWriter&) = delete;
-  void write(const FrameRecord& r);
-  void writeRaw(const std::string& json_line);
-  void close();
+  void writeRaw(const std::string& json_line) override;
+  void close() override;
+  const std::string& name() const override { return path_; }
   const std::string& path() const { return path_; }
 
  private:

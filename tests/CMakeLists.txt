@@ -35,7 +35,7 @@ digiteyes_test(test_tracking test_tracking.cpp)
 digiteyes_test(test_regressions test_regressions.cpp fuzz/fuzz_targets.cpp)
 target_compile_definitions(test_regressions PRIVATE DIGITEYES_FUZZ_DIR="${CMAKE_CURRENT_SOURCE_DIR}/fuzz")
 digiteyes_test(test_guards test_guards.cpp)
-digiteyes_test(test_faults test_faults.cpp ../app/pipeline.cpp)
+digiteyes_test(test_faults test_faults.cpp)
 target_link_libraries(test_faults PRIVATE digiteyes_capture opencv_videoio)
 # Visibility ordering (Eq. 5, 6, Fig. 7, App. A) against a template depth render and the scenarios.
 digiteyes_test(test_visibility test_visibility.cpp)
@@ -54,7 +54,7 @@ add_test(NAME test_ring_tsan COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tsan_ring.sh ${
 set_tests_properties(test_ring_tsan PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)
 digiteyes_test(test_sources test_sources.cpp)
 target_link_libraries(test_sources PRIVATE digiteyes_capture opencv_videoio)
-digiteyes_test(test_pipeline test_pipeline.cpp ../app/pipeline.cpp ../app/source_schemes.cpp)
+digiteyes_test(test_pipeline test_pipeline.cpp ../app/source_schemes.cpp)
 target_link_libraries(test_pipeline PRIVATE digiteyes_capture)
 if(DIGITEYES_BUILD_BENCH)
   find_package(benchmark REQUIRED)
@@ -80,7 +80,7 @@ endif()
 # Real drivers (vivid, vimc) in a QEMU guest: one boot runs every check
 # (tests/vm/run_vm_checks.sh); each check is its own ctest test that reads the
 # boot's result and reports SKIPPED (exit 77) with the reason when no VM could run.
-add_executable(capture_probe vm/capture_probe.cpp ../app/pipeline.cpp)
+add_executable(capture_probe vm/capture_probe.cpp)
 target_link_libraries(capture_probe PRIVATE digiteyes_capture digiteyes_core CLI11::CLI11)
 digiteyes_warnings(capture_probe)
 set(DIGITEYES_VM_RESULTS "${CMAKE_BINARY_DIR}/vm-results")

@@ -30,7 +30,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 #include "core/record.hpp"
@@ -478,11 +478,11 @@ TEST(Faults, LiveSourceStallsMidStream) {
   const fs::path out = dir.path / "stall.jsonl";
   JsonLinesWriter writer(out.string());
   int flushed = 0, written = 0;
-  app::PipelineConfig pc;
+  PipelineConfig pc;
   pc.handle_signals = false;
   pc.capture.poll = std::chrono::milliseconds(50);
   pc.capture.stall_timeout_s = 1.5;
-  app::Pipeline<FrameRecord> p(
+  Pipeline<FrameRecord> p(
       std::make_unique<StallingSource>(25), pc,
       [](const Frame& f) {
         FrameRecord r;
@@ -490,7 +490,7 @@ TEST(Faults, LiveSourceStallsMidStream) {
         r.t = static_cast<double>(f.t_ns) * 1e-9;
         return r;
       },
-      [&](const app::Snapshot<FrameRecord>& s) {
+      [&](const Snapshot<FrameRecord>& s) {
         EXPECT_EQ(flushed, 0) << "no sink call after flush";
         writer.write(s.result);
         ++written;
@@ -501,7 +501,7 @@ TEST(Faults, LiveSourceStallsMidStream) {
       });
   const auto t0 = std::chrono::steady_clock::now();
   p.start();
-  app::PipelineSummary s = p.wait();
+  PipelineSummary s = p.wait();
   const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_NE(s.error.find("v4l2:/dev/video9"), std::string::npos) << s.error;
   EXPECT_NE(s.error.find("no frame for 1.5 s (device stalled)"), std::string::npos) << s.error;

@@ -13,7 +13,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "app/source_schemes.hpp"
 #include "core/error.hpp"
 #include "core/record.hpp"

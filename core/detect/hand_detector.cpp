@@ -188,4 +188,8 @@ HandDetection HandDetector::detect(const cv::Mat& image) {
   return best;
 }
 
+DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir) {
+  return folder.empty() ? defaultDetectorConfig(data_dir) : detectorConfigIn(folder);
+}
+
 }  // namespace digiteyes::detect

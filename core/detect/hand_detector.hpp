@@ -92,4 +92,8 @@ class HandDetector {
 // projected keypoints).
 inline HandRect nextRect(const std::array<Eigen::Vector2d, 21>& kp) { return rectFromLandmarks(kp); }
 
+// The networks in `folder` (--detector-models) when it is given, else the
+// shipped ones under `data_dir`.
+DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir);
+
 }  // namespace digiteyes::detect

@@ -25,7 +25,7 @@
 #include <CLI/CLI.hpp>
 #include <opencv2/core.hpp>
 
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "capture/capture_thread.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
@@ -180,11 +180,11 @@ Outcome runPipeline(const PipelineCheck& c) {
   std::cout << "opened: " << src->description() << std::endl;
   std::unique_ptr<JsonLinesWriter> writer;
   if (!c.out.empty()) writer = std::make_unique<JsonLinesWriter>(c.out);
-  app::PipelineConfig pc;
+  PipelineConfig pc;
   pc.snapshot_image = false;
   int64_t written = 0;  // tracker thread only
-  app::Pipeline<FrameRecord>* self = nullptr;
-  app::Pipeline<FrameRecord> pipeline(
+  Pipeline<FrameRecord>* self = nullptr;
+  Pipeline<FrameRecord> pipeline(
       std::move(src), pc,
       [](const Frame& f) {
         FrameRecord r;
@@ -194,7 +194,7 @@ Outcome runPipeline(const PipelineCheck& c) {
         r.skipped = f.skipped;
         return r;
       },
-      [&](const app::Snapshot<FrameRecord>& s) {
+      [&](const Snapshot<FrameRecord>& s) {
         FrameRecord r = s.result;
         r.extra["latency_ms"] = s.latency_ms;
         if (writer) writer->write(r);
@@ -211,7 +211,7 @@ Outcome runPipeline(const PipelineCheck& c) {
   } catch (const InputError& e) {
     return {2, std::string("start failed: ") + e.what()};
   }
-  app::PipelineSummary s = pipeline.wait();
+  PipelineSummary s = pipeline.wait();
   std::printf("pipeline ended at monotonic %.3f s\n", static_cast<double>(steadyNowNs()) * 1e-9);
   std::cout << s.text();
   std::string stats = s.text();

@@ -1,4 +1,4 @@
-// The tracker side of `digiteyes live`: the one object that owns the tracker
+// core/session/live_session: the tracker side of `digiteyes live`: the one object that owns the tracker
 // (a detect::GuidedTracker: the layered-template Tracker with the hand
 // detector beside it for re-acquisition; without --detector, the Tracker
 // alone). The pipeline's tracker thread calls process() once per frame; the
@@ -26,10 +26,10 @@
 // on the tracker thread, which owns the detector from then on; commands(),
 // notices() and alignAnswer() are thread-safe.
 //
-// This header does not include core/tracker.hpp (forward declarations keep it
-// light): the session's .cpp holds the tracker; live_view.cpp holds the
-// pipeline. (The capture thread's settings are CaptureThreadConfig, distinct
-// from core's template CaptureConfig, so one file may include both.)
+// No GL, window or capture code: app/live_view.cpp wires it to the pipeline
+// (capture/pipeline.hpp) and the view (ui/). The shared parts with `track`
+// (skipped frames, the start from an init file, the detector thread's
+// evidence) are in session_parts.hpp.
 #pragma once
 
 #include <chrono>
@@ -44,12 +44,14 @@
 
 #include <opencv2/core.hpp>
 
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "core/camera.hpp"
+#include "core/detect/hand_detector.hpp"
 #include "core/frame.hpp"
 #include "core/init.hpp"
 #include "core/model.hpp"
 #include "core/record.hpp"
+#include "core/session/session_parts.hpp"
 #include "core/state.hpp"
 #include "core/templates.hpp"
 #include "core/warp.hpp"
@@ -63,7 +65,7 @@ class GuidedTracker;
 class HandDetector;
 }  // namespace digiteyes::detect
 
-namespace digiteyes::app {
+namespace digiteyes::session {
 
 struct LiveCommand {
   enum class Type { kSetPose, kCapture, kReset, kFreeze, kUnfreeze, kAutoAlign, kQuit };
@@ -133,13 +135,15 @@ struct AlignAnswer {
 };
 
 struct LiveSessionConfig {
-  std::string model_path, hand, init_path, camera_path;
+  std::string model_path;  // required (app decides: --model, the synth's, the folder's, the default)
+  std::string hand, init_path, camera_path;
   std::optional<Camera> camera;  // used when camera_path is empty (a synth: source's camera)
   double fov_deg = 60;
   bool camera_from_folder = false;  // camera_path was found beside the frames, not given
   bool live_source = false;
   double settle_s = 0.5;   // live: show frames this long before freezing (auto exposure)
-  std::string out_path;    // --out
+  std::string out_path;    // --out: a path or a URI
+  std::function<std::unique_ptr<LineSink>(const std::string&)> open_out;  // empty: a JsonLinesWriter
   std::string record_dir;  // --record
   std::shared_ptr<const TrackerConfig> tracker;  // required
   // Completes the tracker's settings once the model is final (the visibility
@@ -149,7 +153,10 @@ struct LiveSessionConfig {
   // --detector on: auto-alignment (kAutoAlign; at the start without --init)
   // and re-acquisition while tracking. Off: the pure method, as before.
   bool detector = false;
-  std::string detector_models;  // --detector-models: the networks' folder ("" = the shipped ones)
+  detect::DetectorConfig detector_config;  // the networks (--detector-models, else the shipped ones)
+  // Keypoint evidence from a detector thread on every N-th tracked frame
+  // (--detect-every, session_parts.hpp EvidenceFeed); 0 = none.
+  int detect_every = 0, detector_wait_ms = 0;
 };
 
 class LiveSession {
@@ -184,7 +191,7 @@ class LiveSession {
   LiveResult step(const Frame& frame, bool have_frame);
   void autoAlign(bool at_start);
   void publishAlign(const std::string& message);
-  TrackOutput trackFrame(const cv::Mat& image);
+  TrackOutput trackFrame(const cv::Mat& image, int64_t index);
   detect::HandDetector* detector();
   FrameRecord poseRecord(const HandState& s, int64_t index, double t_s) const;
   void capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s);
@@ -218,7 +225,9 @@ class LiveSession {
   AlignAnswer align_;            // the next answer to publish
   int reacquisitions_seen_ = 0;
   std::optional<std::chrono::steady_clock::time_point> first_frame_time_;
-  std::unique_ptr<JsonLinesWriter> out_, record_out_;
+  EvidenceFeed evidence_;  // the detector thread (--detect-every N >= 1)
+  std::unique_ptr<LineSink> out_;
+  std::unique_ptr<JsonLinesWriter> record_out_;
   int64_t recorded_ = 0;
   // Holds of a frozen file or synth: source (steady ns), and what was tracked.
   std::vector<std::pair<int64_t, int64_t>> held_ns_;
@@ -238,4 +247,4 @@ class LiveSession {
 // {"state": {...}} (the --init format) for a state.
 std::string stateJson(const HandModel& model, const HandState& s);
 
-}  // namespace digiteyes::app
+}  // namespace digiteyes::session

@@ -1,5 +1,5 @@
 // The pipeline's threads, signal handling and shutdown order; see pipeline.hpp.
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 
 #include <pthread.h>
 
@@ -8,7 +8,7 @@
 #include <cstdio>
 #include <sstream>
 
-namespace digiteyes::app {
+namespace digiteyes {
 namespace {
 
 // The one process-wide flag a signal handler may touch. SA_RESETHAND makes a
@@ -207,34 +207,6 @@ PipelineSummary PipelineBase::wait() {
   return s;
 }
 
-void BoundedSample::add(double v) {
-  sum_ += v;
-  max_ = n_ == 0 ? v : std::max(max_, v);
-  ++n_;
-  if (v_.size() < kSize) {
-    v_.push_back(static_cast<float>(v));
-    return;
-  }
-  // Reservoir sampling (Vitter's algorithm R): the n-th value replaces a
-  // random stored one with probability kSize / n, so the kSize stored values
-  // stay a uniform sample of all n, in fixed memory.
-  rng_ ^= rng_ >> 12;
-  rng_ ^= rng_ << 25;
-  rng_ ^= rng_ >> 27;
-  const uint64_t r = rng_ * 0x2545F4914F6CDD1DULL;
-  const auto k = static_cast<int64_t>(r % static_cast<uint64_t>(n_));  // 0..n-1 (modulo bias < 2^-40)
-  if (k < static_cast<int64_t>(kSize)) v_[static_cast<std::size_t>(k)] = static_cast<float>(v);
-}
-
-double BoundedSample::quantile(double q) const {
-  if (v_.empty()) return 0;
-  std::vector<float> v = v_;
-  const std::size_t i =
-      std::min(v.size() - 1, static_cast<std::size_t>(std::max(0.0, q) * static_cast<double>(v.size())));
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(i), v.end());
-  return v[i];
-}
-
 std::string PipelineSummary::text() const {
   std::ostringstream o;
   char buf[256];
@@ -263,4 +235,4 @@ std::string PipelineSummary::text() const {
   return o.str();
 }
 
-}  // namespace digiteyes::app
+}  // namespace digiteyes

@@ -1,4 +1,4 @@
-#include "app/live_session.hpp"
+#include "core/session/live_session.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,6 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "app/common.hpp"
 #include "core/detect/detection_fit.hpp"
 #include "core/detect/guided_tracker.hpp"
 #include "core/detect/hand_detector.hpp"
@@ -19,7 +18,7 @@
 #include "core/kinematics.hpp"
 #include "core/tracker.hpp"
 
-namespace digiteyes::app {
+namespace digiteyes::session {
 
 void CommandQueue::push(LiveCommand c) {
   {
@@ -62,8 +61,10 @@ LiveSession::LiveSession(LiveSessionConfig cfg) : cfg_(std::move(cfg)) {
   if (!cfg_.tracker) cfg_.tracker = std::make_shared<const TrackerConfig>();
   // Made here, on main, before the tracker thread starts (a missing network
   // file is an error before the window opens); used on the tracker thread only.
-  if (cfg_.detector)
-    detector_ = std::make_unique<detect::HandDetector>(detectorConfig(cfg_.detector_models));
+  if (cfg_.detector) {
+    detector_ = std::make_unique<detect::HandDetector>(cfg_.detector_config);
+    evidence_.prepare(cfg_.detect_every, cfg_.detector_wait_ms, cfg_.detector_config);
+  }
 }
 LiveSession::~LiveSession() = default;
 
@@ -77,8 +78,7 @@ void LiveSession::setUp(const Frame& frame) {
     throw InputError("the first frame is unreadable" +
                      (frame.note.empty() ? std::string() : " (" + frame.note + ")"));
   const int w = frame.image.cols, h = frame.image.rows;
-  HandModel model =
-      loadModelForHand(cfg_.model_path.empty() ? defaultModelPath() : cfg_.model_path, cfg_.hand);
+  HandModel model = loadModelForHand(cfg_.model_path, cfg_.hand);
   std::vector<std::string> notes;
   if (!cfg_.camera_path.empty()) {
     Camera c = loadCamera(cfg_.camera_path);
@@ -107,16 +107,15 @@ void LiveSession::setUp(const Frame& frame) {
   HandState start = HandState::rest(model);
   if (!cfg_.init_path.empty()) {
     const InitSpec spec = loadInit(cfg_.init_path);
-    IkResult r = initialState(model, camera_, spec, cfg_.hand.empty() && !spec.hasState());
-    if (!r.ok)
-      throw InputError(cfg_.init_path + ": the model could not be fitted to the keypoints");
+    IkResult r = startFromInit(model, camera_, spec, cfg_.hand.empty() && !spec.hasState(), {}, cfg_.init_path);
     model = r.model;
     start = r.state;
   }
   model_ = std::make_shared<const HandModel>(std::move(model));
   set_up_ = true;
   align_at_start_ = cfg_.detector && cfg_.init_path.empty();
-  if (!cfg_.out_path.empty()) out_ = std::make_unique<JsonLinesWriter>(cfg_.out_path);
+  if (!cfg_.out_path.empty())
+    out_ = cfg_.open_out ? cfg_.open_out(cfg_.out_path) : std::make_unique<JsonLinesWriter>(cfg_.out_path);
   {
     std::lock_guard<std::mutex> lock(notices_mutex_);
     notices_ = notes;
@@ -255,7 +254,7 @@ void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const
     }
   }
   // Like `track`: the capture frame is the first frame tracked.
-  TrackOutput out = trackFrame(image);
+  TrackOutput out = trackFrame(image, index);
   countTracked(out.lost);
   FrameRecord rec = guided_->tracker().record(out, index, t_s);
   rec.phase = "track";
@@ -426,6 +425,10 @@ std::string LiveSession::summary() const {
                   static_cast<long long>(latency_ms_.count()));
     s += buf;
   }
+  if (out_) {
+    const std::string r = out_->report();
+    if (!r.empty()) s += "digiteyes: --out " + r + "\n";
+  }
   return s;
 }
 
@@ -481,19 +484,13 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
   if (!have_frame) {
     // An unreadable frame: the line says so and the state is held, as in `track`.
     LiveResult r = resultFor(nullptr);
-    TrackOutput held;
-    held.state = guided_->tracker().state();
-    auto rec = std::make_shared<FrameRecord>(
-        guided_->tracker().record(held, frame.index, frame.t_ns * 1e-9));
-    rec->skipped = true;
+    auto rec = std::make_shared<FrameRecord>(skippedFrameRecord(guided_->tracker(), frame));
     rec->phase = "track";
-    rec->links.clear();
-    rec->keypoints_visible.clear();
     r.record = rec;
     ++skipped_;
     return r;
   }
-  TrackOutput out = trackFrame(frame.image);
+  TrackOutput out = trackFrame(frame.image, frame.index);
   countTracked(out.lost);
   LiveResult r = resultFor(&out);
   auto rec =
@@ -503,8 +500,8 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
   return r;
 }
 
-TrackOutput LiveSession::trackFrame(const cv::Mat& image) {
-  TrackOutput out = guided_->track(image);
+TrackOutput LiveSession::trackFrame(const cv::Mat& image, int64_t index) {
+  TrackOutput out = evidence_.track(*guided_, image, index);
   if (guided_->reacquisitions() != reacquisitions_seen_) {
     // Re-acquired from the detector: the templates were captured anew.
     reacquisitions_seen_ = guided_->reacquisitions();
@@ -525,8 +522,9 @@ void LiveSession::sink(const LiveResult& result, const cv::Mat& image, double la
 }
 
 void LiveSession::flush() {
+  evidence_.stop();
   if (out_) out_->close();
   if (record_out_) record_out_->close();
 }
 
-}  // namespace digiteyes::app
+}  // namespace digiteyes::session

@@ -1,19 +1,19 @@
-// The live pipeline: source -> capture thread -> SPSC ring -> tracker thread ->
+// capture/pipeline: the live pipeline: source -> capture thread -> SPSC ring -> tracker thread ->
 // (latest-value slot for the view, and a sink such as the JSON-lines writer).
 // Headless and live runs share this one path; only the callbacks differ.
 //
 // Use (e.g. `digiteyes track`):
 //
 //   auto source = digiteyes::openSource(uri, source_options, extra_schemes);  // throws InputError
-//   digiteyes::app::Pipeline<MyResult> pipeline(std::move(source), config,
+//   digiteyes::Pipeline<MyResult> pipeline(std::move(source), config,
 //       [&](const digiteyes::Frame& f) { return tracker.track(f); },          // tracker thread
-//       [&](const digiteyes::app::Snapshot<MyResult>& s) { writer.write(...); },  // tracker thread
+//       [&](const digiteyes::Snapshot<MyResult>& s) { writer.write(...); },  // tracker thread
 //       [&] { writer.close(); });                                             // after the tracker ends
 //   pipeline.start();                      // throws InputError if the source cannot start
 //   // headless: just wait. With a view (main thread):
 //   //   while (!pipeline.done() && !window.shouldClose()) draw(pipeline.latest());
 //   //   pipeline.stop();
-//   digiteyes::app::PipelineSummary summary = pipeline.wait();  // ordered shutdown, see below
+//   digiteyes::PipelineSummary summary = pipeline.wait();  // ordered shutdown, see below
 //   std::cerr << summary.text();
 //   if (!summary.error.empty()) throw digiteyes::InputError(summary.error);
 //
@@ -77,9 +77,10 @@
 #include "capture/capture_thread.hpp"
 #include "capture/ring.hpp"
 #include "capture/source.hpp"
+#include "core/bounded_sample.hpp"
 #include "core/frame.hpp"
 
-namespace digiteyes::app {
+namespace digiteyes {
 
 struct PipelineConfig {
   std::size_t ring_capacity = 0;     // frames that may wait; 0 = 2 for live sources, 4 for files
@@ -105,30 +106,6 @@ struct Snapshot {
   double latency_ms = 0;   // capture timestamp -> published
   uint64_t drops = 0;      // frames dropped by the ring so far
   int64_t processed = 0;   // frames processed so far, this one included
-};
-
-// A series summarised in bounded memory, for runs of any length (the soak's
-// 10^6 frames): count, mean and max over every value; quantiles from a uniform
-// random sample of at most kSize values (reservoir sampling; exact while there
-// are at most kSize values). One thread at a time.
-class BoundedSample {
- public:
-  static constexpr std::size_t kSize = std::size_t{1} << 16;
-  BoundedSample() { v_.reserve(kSize); }
-  void add(double v);
-  int64_t count() const { return n_; }
-  double mean() const { return n_ ? sum_ / static_cast<double>(n_) : 0; }
-  double max() const { return max_; }
-  // The q-quantile (0..1) of the sample; 0 when empty.
-  double quantile(double q) const;
-  std::size_t stored() const { return v_.size(); }
-  std::size_t capacity() const { return v_.capacity(); }
-
- private:
-  std::vector<float> v_;
-  double sum_ = 0, max_ = 0;
-  int64_t n_ = 0;
-  uint64_t rng_ = 0x9e3779b97f4a7c15ULL;  // xorshift64* state (fixed seed: reproducible summaries)
 };
 
 struct LatencySummary {
@@ -259,4 +236,4 @@ class Pipeline : public PipelineBase {
   std::shared_ptr<const Snapshot<Result>> latest_;  // guarded by latest_mutex_
 };
 
-}  // namespace digiteyes::app
+}  // namespace digiteyes

@@ -1,0 +1,60 @@
+// What the track and live sessions share; see session_parts.hpp.
+#include "core/session/session_parts.hpp"
+
+#include <chrono>
+#include <optional>
+
+#include "core/detect/detector_worker.hpp"
+#include "core/detect/guided_tracker.hpp"
+#include "core/detect/hand_detector.hpp"
+#include "core/error.hpp"
+
+namespace digiteyes::session {
+
+FrameRecord skippedFrameRecord(const Tracker& tracker, const Frame& frame) {
+  TrackOutput held;
+  held.state = tracker.state();
+  FrameRecord rec = tracker.record(held, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+  rec.skipped = true;
+  rec.links.clear();
+  rec.keypoints_visible.clear();
+  return rec;
+}
+
+IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec, bool try_both_hands,
+                       const IkOptions& ik, const std::string& path) {
+  IkResult r = initialState(model, camera, spec, try_both_hands, ik);
+  if (!r.ok) throw InputError(path + ": the model could not be fitted to the keypoints");
+  return r;
+}
+
+EvidenceFeed::EvidenceFeed() = default;
+EvidenceFeed::~EvidenceFeed() = default;
+
+void EvidenceFeed::prepare(int every, int wait_ms, const detect::DetectorConfig& detector) {
+  every_ = every;
+  wait_ms_ = wait_ms;
+  if (every_ > 0)
+    worker_ = std::make_unique<detect::DetectorWorker>(std::make_unique<detect::HandDetector>(detector));
+}
+
+TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& image, int64_t index) {
+  TrackOutput out;
+  if (worker_) {
+    if (tracked_ % every_ == 0) worker_->submit(index, image, guided.nextRegion());
+    auto r = worker_->resultFor(index, std::chrono::milliseconds(wait_ms_));
+    if (!r) r = worker_->newest();
+    if (r && index - r->frame > 4) r.reset();  // too old to move
+    out = guided.trackFrame(image, index, r ? std::optional(r->detection) : std::nullopt, r ? r->frame : -1);
+  } else {
+    out = guided.track(image);
+  }
+  ++tracked_;
+  return out;
+}
+
+void EvidenceFeed::stop() {
+  if (worker_) worker_->stop();
+}
+
+}  // namespace digiteyes::session

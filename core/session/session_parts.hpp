@@ -1,0 +1,68 @@
+// core/session: what the `track` session (track_session.hpp) and the `live`
+// session (live_session.hpp) share, written once: the line of a frame the
+// source could not decode, the start pose from an init file, and the hand-over
+// of frames to the detector thread for keypoint evidence (--detect-every).
+// Runs on the pipeline's tracker thread (EvidenceFeed::prepare on main).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include <opencv2/core/mat.hpp>
+
+#include "core/camera.hpp"
+#include "core/frame.hpp"
+#include "core/ik.hpp"
+#include "core/init.hpp"
+#include "core/model.hpp"
+#include "core/record.hpp"
+#include "core/state.hpp"
+#include "core/tracker.hpp"
+
+namespace digiteyes::detect {
+class DetectorWorker;
+class GuidedTracker;
+struct DetectorConfig;
+}  // namespace digiteyes::detect
+
+namespace digiteyes::session {
+
+// A frame the source could not decode: its line holds the tracker's state,
+// marked skipped, without visibility (nothing was segmented).
+FrameRecord skippedFrameRecord(const Tracker& tracker, const Frame& frame);
+
+// The model and state an init file's spec gives (a state, or the model fitted
+// to its keypoints); InputError "PATH: the model could not be fitted to the
+// keypoints" when the fit fails.
+IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec, bool try_both_hands,
+                       const IkOptions& ik, const std::string& path);
+
+// Keypoint evidence from a detector thread of its own (a second detector; the
+// guided tracker's own starts and re-acquires on the tracker thread). On every
+// `every`-th tracked frame the frame is handed over (copied; latest wins);
+// the tracker uses the detection of the frame it tracks if it has arrived
+// (waiting at most `wait_ms`; 0 = never), else the newest of the last 4
+// frames moved through the motion model, else none. every = 0: no thread,
+// the guided tracker tracks alone.
+class EvidenceFeed {
+ public:
+  EvidenceFeed();
+  ~EvidenceFeed();
+  // Main thread, before the pipeline starts (a missing network file is an
+  // error before any frame): starts the detector thread when every >= 1.
+  void prepare(int every, int wait_ms, const detect::DetectorConfig& detector);
+  bool threaded() const { return worker_ != nullptr; }
+  // Tracker thread: one frame through `guided` (started).
+  TrackOutput track(detect::GuidedTracker& guided, const cv::Mat& image, int64_t index);
+  // After the tracker thread has ended: the detector thread stops (a
+  // detection in hand is finished and dropped).
+  void stop();
+
+ private:
+  std::unique_ptr<detect::DetectorWorker> worker_;
+  int every_ = 0, wait_ms_ = 0;
+  int64_t tracked_ = 0;
+};
+
+}  // namespace digiteyes::session
