@@ -21,6 +21,8 @@
 #include "app/common.hpp"
 #include "capture/pipeline.hpp"
 #include "app/source_schemes.hpp"
+#include "capture/line_sinks.hpp"
+#include "capture/overlay_video.hpp"
 #include "capture/source.hpp"
 #include "core/detect/detection_fit.hpp"
 #include "core/detect/draw_detection.hpp"
@@ -35,8 +37,10 @@ namespace digiteyes::app {
 namespace {
 
 struct DetectOpts {
-  std::string source, camera, model, hand, out, overlay_dir, models;
+  std::vector<std::string> out;  // --out, each a file or udp://HOST:PORT
+  std::string source, camera, model, hand, overlay_dir, overlay_video, models;
   double fov = 0;
+  double overlay_fps = 0;  // --overlay-fps; 0 = the source's, else OverlayVideo::kDefaultFps
   int max_frames = 0;
   bool no_track = false, no_fit = false, quiet = false;
 };
@@ -48,7 +52,7 @@ struct DetectStep {
 
 class DetectSession {
  public:
-  explicit DetectSession(const DetectOpts& o) : o_(o) {}
+  DetectSession(const DetectOpts& o, std::unique_ptr<ImageSink> video) : o_(o), video_(std::move(video)) {}
 
   void prepare(const SyntheticSequence* synth) {
     detect::DetectorConfig dc = detectorConfig(o_.models);
@@ -71,7 +75,7 @@ class DetectSession {
                                                       : defaultModelPath();
       model_ = loadModelForHand(mp, o_.hand);
     }
-    if (!o_.out.empty()) writer_ = std::make_unique<JsonLinesWriter>(o_.out);
+    writer_ = openLineSinks(o_.out, [](const std::string& spec) { return openLineSink(spec); });  // files, udp://
     if (!o_.overlay_dir.empty()) makeOutputFolder(o_.overlay_dir, "--overlay-dir");
   }
 
@@ -133,7 +137,7 @@ class DetectSession {
       last_fit_.reset();
     }
     ms_.add(d.ms);
-    if (!o_.overlay_dir.empty()) writeOverlay(frame, d, ok);
+    if (!o_.overlay_dir.empty() || video_) writeOverlay(frame, d, ok);
     return step;
   }
 
@@ -147,7 +151,14 @@ class DetectSession {
     }
     return false;
   }
-  void flush() {
+  // After a failure the lines written are kept, the video is discarded.
+  void flush(bool failed) {
+    if (video_) {
+      if (failed)
+        video_->discard();
+      else
+        video_->close();
+    }
     if (writer_) writer_->close();
   }
   int64_t count() const { return count_; }
@@ -158,7 +169,10 @@ class DetectSession {
                   "outside the frame); detector %.1f ms/frame mean, %.1f median (OpenCV threads %d)\n",
                   static_cast<long long>(count_), static_cast<long long>(found_), static_cast<long long>(skipped_),
                   static_cast<long long>(ignored_), ms_.mean(), ms_.quantile(0.5), cv::getNumThreads());
-    return buf;
+    std::string s = buf;
+    if (writer_ && !writer_->report().empty()) s += "digiteyes: --out " + writer_->report() + "\n";
+    if (video_ && !video_->report().empty()) s += "digiteyes: --overlay-video " + video_->report() + "\n";
+    return s;
   }
 
  private:
@@ -175,9 +189,12 @@ class DetectSession {
     detect::HandDetection shown = d;
     shown.found = ok;
     detect::drawDetection(ov, shown, status);
-    char name[64];
-    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
-    writeImageFile(o_.overlay_dir + name, ov);
+    if (!o_.overlay_dir.empty()) {
+      char name[64];
+      std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
+      writeImageFile(o_.overlay_dir + name, ov);
+    }
+    if (video_) video_->write(ov);
   }
 
   const DetectOpts& o_;
@@ -187,13 +204,15 @@ class DetectSession {
   HandModel model_;
   std::optional<HandState> last_fit_;
   Side last_side_ = Side::Right;
-  std::unique_ptr<JsonLinesWriter> writer_;
+  std::unique_ptr<LineSink> writer_;
+  std::unique_ptr<ImageSink> video_;  // --overlay-video
   bool stopping_ = false;
   int64_t count_ = 0, found_ = 0, skipped_ = 0, ignored_ = 0;
   BoundedSample ms_;
 };
 
 int runDetect(const DetectOpts& o) {
+  checkLineSinkSpecs(o.out);  // a bad udp:// URI or host before any work
   if (o.max_frames < 0) throw InputError("--max-frames: expected a count >= 0, got " + std::to_string(o.max_frames));
   if (o.fov != 0 && !(o.fov > 1 && o.fov < 179))
     throw InputError("--fov: expected degrees in (1, 179), got " + std::to_string(o.fov));
@@ -203,9 +222,12 @@ int runDetect(const DetectOpts& o) {
   std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
   // Outputs never destroy inputs (the source, the camera and model files).
   const std::vector<std::string> inputs = {o.source, o.camera, o.model, o.models};
-  refuseOverwritingInputs("--out", o.out, inputs);
+  for (const auto& out : o.out) refuseOverwritingInputs("--out", out, inputs);
   refuseOverwritingInputs("--overlay-dir", o.overlay_dir, inputs);
-  DetectSession session(o);
+  refuseOverwritingInputs("--overlay-video", o.overlay_video, inputs);
+  std::unique_ptr<ImageSink> video;
+  if (!o.overlay_video.empty()) video = std::make_unique<OverlayVideo>(o.overlay_video, overlayFps(o.overlay_fps, *source));
+  DetectSession session(o, std::move(video));
   session.prepare(synth.get());
 
   PipelineConfig pc;
@@ -217,7 +239,7 @@ int runDetect(const DetectOpts& o) {
       [&session, &self](const Snapshot<DetectStep>& s) {
         if (session.sink(s) && self) self->stop();
       },
-      [&session] { session.flush(); });
+      [&session, &self] { session.flush(self && self->failed()); });
   self = &pipeline;
   pipeline.start();
   PipelineSummary summary = pipeline.wait();
@@ -244,8 +266,14 @@ void addDetectCommand(CLI::App& app, Run& run) {
       ->check(fovDegrees());
   c->add_option("--model", o->model, "Hand model YAML for the 3D fit (default: data/models/full-hand.yaml)");
   c->add_option("--hand", o->hand, "left or right for the fit (default: the detector's handedness)");
-  c->add_option("--out", o->out, "JSON lines output, one per frame");
+  c->add_option("--out", o->out, "JSON lines output, one per frame: a file, or udp://HOST:PORT (one line per datagram); "
+                 "may be given more than once");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the keypoints and the crop");
+  auto* video = c->add_option("--overlay-video", o->overlay_video,
+                              "The same overlay pictures as one video: FILE.mp4 (mp4v) or FILE.avi (MJPG)");
+  c->add_option("--overlay-fps", o->overlay_fps, "--overlay-video's frame rate (default: the source's, else 30)")
+      ->check(numberIn(0.001, 1000, "frames per second in (0, 1000]"))
+      ->needs(video);
   c->add_option("--max-frames", o->max_frames, "Stop after N frames")
       ->check(numberIn(1, 1e9, "a number of frames, 1 or more", true));
   c->add_option("--detector-models", o->models,

@@ -40,7 +40,8 @@ void addLiveCommand(CLI::App& app, Run& run) {
       "default: the hand detector's fit to the first frame (a: again), else the model's pose");
   c->add_option(
       "--out", o->out,
-      "JSON lines, one per tracked frame and one per initialisation step (\"phase\": \"init\")");
+      "JSON lines, one per tracked frame and one per initialisation step (\"phase\": \"init\"): a file, "
+      "or udp://HOST:PORT (one line per datagram); may be given more than once");
   c->add_option("--record", o->record,
                 "Record the tracked frames, camera.yaml, init.json and live.jsonl into DIR "
                 "(replay: digiteyes track "

@@ -32,6 +32,8 @@
 #include "app/source_cli.hpp"
 #include "app/source_schemes.hpp"
 #include "app/tracking_options.hpp"
+#include "capture/line_sinks.hpp"
+#include "capture/overlay_video.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
@@ -42,8 +44,10 @@ namespace digiteyes::app {
 namespace {
 
 struct TrackOpts {
-  std::string source, camera, model, hand, init, out, overlay_dir, templates_in, templates_out, size;
+  std::vector<std::string> out;  // --out, each a file or udp://HOST:PORT
+  std::string source, camera, model, hand, init, overlay_dir, overlay_video, templates_in, templates_out, size;
   double fov = 0;
+  double overlay_fps = 0;      // --overlay-fps; 0 = the source's, else OverlayVideo::kDefaultFps
   double stall_timeout_s = 5;  // live sources: no frame for this long ends the run
   int max_frames = 0;
   bool fit_shape = false;
@@ -71,6 +75,7 @@ session::RunFigures figures(const PipelineSummary& ps) {
 bool progressShown(const TrackOpts& o) { return !o.quiet && isatty(STDERR_FILENO); }
 
 int runTrack(const TrackOpts& o) {
+  checkLineSinkSpecs(o.out);  // a bad udp:// URI or host before any work
   SourceOptions so;
   if (!o.size.empty()) {
     int w = 0, h = 0;
@@ -86,7 +91,7 @@ int runTrack(const TrackOpts& o) {
   // Folders: the gray conversion the tracker would do first (bit for bit the
   // same) done on the capture thread, beside the tracking; an overlay needs
   // the colour frames, and so does the hand detector (its networks see colour).
-  so.gray = o.overlay_dir.empty() && !o.tracking.detectorOn();
+  so.gray = o.overlay_dir.empty() && o.overlay_video.empty() && !o.tracking.detectorOn();
   const std::string data_dir = dataPath("");
   const auto synth = synthSequenceFor(o.source, so, data_dir);
   std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
@@ -96,8 +101,9 @@ int runTrack(const TrackOpts& o) {
   // Outputs never destroy inputs (the source folder or file, the files the run reads).
   const std::vector<std::string> inputs = {o.source, o.camera, o.model, o.init, o.templates_in,
                                            o.tracking.detector_models};
-  for (const auto& [opt, path] : {std::pair<const char*, const std::string&>{"--out", o.out},
-                                  {"--overlay-dir", o.overlay_dir},
+  for (const auto& out : o.out) refuseOverwritingInputs("--out", out, inputs);
+  for (const auto& [opt, path] : {std::pair<const char*, const std::string&>{"--overlay-dir", o.overlay_dir},
+                                  {"--overlay-video", o.overlay_video},
                                   {"--templates-out", o.templates_out}})
     refuseOverwritingInputs(opt, path, inputs);
   // Folder sequences made by `digiteyes synth` carry camera.yaml, model.yaml and truth.jsonl.
@@ -127,7 +133,10 @@ int runTrack(const TrackOpts& o) {
   sc.templates_in = o.templates_in;
   sc.templates_out = o.templates_out;
   sc.out = o.out;
+  sc.open_out = [](const std::string& spec) { return openLineSink(spec); };  // a file or udp://
   sc.overlay_dir = o.overlay_dir;
+  if (!o.overlay_video.empty())
+    sc.overlay_video = std::make_unique<OverlayVideo>(o.overlay_video, overlayFps(o.overlay_fps, *source));
   sc.max_frames = o.max_frames;
   sc.tracker = o.tracking.config();  // InputError on bad values
   sc.configure = [&o](TrackerConfig& tc, const HandModel& m) { o.tracking.applyOrder(tc, m); };
@@ -164,7 +173,7 @@ int runTrack(const TrackOpts& o) {
       [&session, &self](const Snapshot<TrackStep>& s) {
         if (session.sink(s.result, s.latency_ms, s.drops) && self) self->stop();
       },
-      [&session] { session.flush(); });
+      [&session, &self] { session.flush(self && self->failed()); });
   self = &pipeline;
   pipeline.start();  // throws InputError when the device cannot stream
   PipelineSummary summary = pipeline.wait();  // rethrows a tracker-thread failure (bad frame, disk full)
@@ -215,8 +224,15 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_flag("--fit-shape", o->fit_shape,
               "With keypoints: fit the hand's shape too (3D: link lengths; 2D and 3D: the wrist point and the "
               "finger anchors in the palm)");
-  c->add_option("--out", o->out, "JSON lines output, one per frame (with latency_ms: capture -> result)");
+  c->add_option("--out", o->out,
+                 "JSON lines output, one per frame (with latency_ms: capture -> result): a file, or udp://HOST:PORT "
+                 "(one line per datagram); may be given more than once");
   c->add_option("--overlay-dir", o->overlay_dir, "Write each frame with the segmentation, templates and skeleton");
+  auto* video = c->add_option("--overlay-video", o->overlay_video,
+                              "The same overlay pictures as one video: FILE.mp4 (mp4v) or FILE.avi (MJPG)");
+  c->add_option("--overlay-fps", o->overlay_fps, "--overlay-video's frame rate (default: the source's, else 30)")
+      ->check(numberIn(0.001, 1000, "frames per second in (0, 1000]"))
+      ->needs(video);
   c->add_option("--max-frames", o->max_frames, "Stop after N frames")
       ->check(numberIn(1, 1e9, "a number of frames, 1 or more", true));
   c->add_option("--size", o->size, "Cameras and synth:: capture size WIDTHxHEIGHT (default: 640x480 when offered)");

@@ -5,6 +5,8 @@
 #include <cstdlib>
 #include <filesystem>
 
+#include "capture/overlay_video.hpp"
+#include "capture/source.hpp"
 #include "core/error.hpp"
 
 namespace digiteyes::app {
@@ -84,6 +86,12 @@ std::string folderFile(const std::string& source, const std::string& name) {
   std::error_code ec;
   if (std::filesystem::is_directory(p, ec) && std::filesystem::exists(p / name, ec)) return (p / name).string();
   return "";
+}
+
+double overlayFps(double given, const FrameSource& source) {
+  if (given > 0) return given;
+  const double f = source.frameRate();
+  return f > 0 && f <= 1000 ? f : OverlayVideo::kDefaultFps;
 }
 
 std::string defaultModelPath() { return dataPath("models/full-hand.yaml"); }

@@ -13,6 +13,10 @@
 #include "core/detect/hand_detector.hpp"
 #include "core/model.hpp"
 
+namespace digiteyes {
+class FrameSource;
+}  // namespace digiteyes
+
 namespace digiteyes::app {
 
 std::string dataPath(const std::string& relative);  // the shipped data folder
@@ -33,6 +37,10 @@ void refuseOverwritingInputs(const std::string& option, const std::string& outpu
 CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whole = false);
 // The field of view in degrees, (1, 179), as --fov takes it.
 CLI::Validator fovDegrees();
+
+// --overlay-video's frame rate: --overlay-fps when given (> 0), else the
+// source's when it knows one, else OverlayVideo::kDefaultFps.
+double overlayFps(double given, const FrameSource& source);
 
 // `name` inside the folder `source` when the source is a folder that has it
 // (camera.yaml, model.yaml, truth.jsonl of a synth folder), else "".

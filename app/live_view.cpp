@@ -36,6 +36,7 @@
 #include "app/live_view.hpp"
 #include "capture/pipeline.hpp"
 #include "app/source_schemes.hpp"
+#include "capture/line_sinks.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
@@ -232,10 +233,11 @@ const std::vector<const char*> kTrackHelp = {
 int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> tracker_cfg,
                 std::function<void(TrackerConfig&, const HandModel&)> configure) {
   if (!(o.fov > 1 && o.fov < 179)) throw InputError("--fov: expected degrees in (1, 179)");
+  checkLineSinkSpecs(o.out);  // a bad udp:// URI or host before the window opens
   const std::string uri = o.source.empty() ? firstCamera() : o.source;
   // Outputs never destroy inputs (as in track): refused before the window opens.
   const std::vector<std::string> inputs = {uri, o.camera, o.model, o.init};
-  refuseOverwritingInputs("--out", o.out, inputs);
+  for (const auto& out : o.out) refuseOverwritingInputs("--out", out, inputs);
   refuseOverwritingInputs("--record", o.record, inputs);
   refuseOverwritingInputs("--save-dir", o.save_dir, inputs);
   SourceOptions so;
@@ -264,7 +266,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.camera_path = o.camera.empty() ? folderFile(uri, "camera.yaml") : o.camera;
   sc.fov_deg = o.fov;
   sc.live_source = live;
-  sc.out_path = o.out;
+  sc.out = o.out;
+  sc.open_out = [](const std::string& spec) { return openLineSink(spec); };  // a file or udp://
   sc.record_dir = o.record;
   sc.tracker = std::move(tracker_cfg);
   sc.configure = std::move(configure);

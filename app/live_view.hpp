@@ -18,7 +18,8 @@ class HandModel;
 namespace digiteyes::app {
 
 struct LiveViewOptions {
-  std::string source, camera, model, hand, init, out, record, save_dir = "out/live";
+  std::string source, camera, model, hand, init, record, save_dir = "out/live";
+  std::vector<std::string> out;  // --out, each a file or udp://HOST:PORT
   bool save_dir_given = false;  // --save-dir on the command line: checked at the start
   double fov = 60;
   bool test_mode = false;

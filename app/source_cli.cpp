@@ -55,6 +55,7 @@ class LoopingSource final : public FrameSource {
   std::string description() const override { return inner_->description() + ", looped"; }
   int width() const override { return inner_->width(); }
   int height() const override { return inner_->height(); }
+  double frameRate() const override { return inner_->frameRate(); }
 
  private:
   std::unique_ptr<FrameSource> inner_;

@@ -137,6 +137,7 @@ class VideoFileSource final : public FrameSource {
   bool isLive() const override { return false; }
   int width() const override { return width_; }
   int height() const override { return height_; }
+  double frameRate() const override { return fps_; }
   std::string description() const override {
     return path_ + " (video " + std::to_string(width_) + "x" + std::to_string(height_) + ", " +
            std::to_string(count_) + " frames)";
@@ -195,6 +196,7 @@ class ImageFolderSource final : public FrameSource {
   bool isLive() const override { return false; }
   int width() const override { return width_; }
   int height() const override { return height_; }
+  double frameRate() const override { return fps_; }
   std::string description() const override {
     return path_ + " (folder of " + std::to_string(files_.size()) + " images, " + std::to_string(width_) + "x" +
            std::to_string(height_) + ")";

@@ -66,6 +66,9 @@ class FrameSource {
   // Negotiated image size (after open()); 0x0 when not known in advance.
   virtual int width() const { return 0; }
   virtual int height() const { return 0; }
+  // Frames per second of the stream, the rate its timestamps step by (video
+  // files: the container's; folders: --fps or 30); 0 when not known.
+  virtual double frameRate() const { return 0; }
 
  protected:
   std::string error_;
@@ -105,6 +108,7 @@ class FunctionSource : public FrameSource {
   std::string description() const override { return description_; }
   int width() const override { return width_; }
   int height() const override { return height_; }
+  double frameRate() const override { return rate_hz_; }
 
  private:
   std::string description_;

@@ -68,6 +68,8 @@ class ImageSink {
   virtual void write(const cv::Mat& bgr) = 0;
   // Completes the output (renamed into place); without it none is left that looks complete.
   virtual void close() = 0;
+  // The run failed: nothing is left (the temporary is removed).
+  virtual void discard() = 0;
   virtual std::string report() const { return ""; }  // a line for the summary ("" = none)
 };
 

@@ -3,6 +3,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <fstream>
 
 #include <stdio_ext.h>
@@ -222,6 +223,51 @@ void JsonLinesWriter::close() {
   }
   if (f_ && created_ && !wrote_) ::unlink(path_.c_str());  // a run that wrote nothing leaves nothing
   f_ = nullptr;
+}
+
+LineTee::LineTee(std::vector<std::unique_ptr<LineSink>> sinks) : sinks_(std::move(sinks)) {
+  for (const auto& k : sinks_) name_ += (name_.empty() ? "" : ", ") + k->name();
+}
+
+void LineTee::writeRaw(const std::string& json_line) {
+  for (auto& k : sinks_) k->writeRaw(json_line);
+}
+
+void LineTee::close() {
+  std::exception_ptr first;
+  for (auto& k : sinks_) {
+    try {
+      k->close();
+    } catch (...) {
+      if (!first) first = std::current_exception();
+    }
+  }
+  if (first) std::rethrow_exception(first);
+}
+
+std::string LineTee::report() const {
+  std::string r;
+  for (const auto& k : sinks_) {
+    const std::string one = k->report();
+    if (!one.empty()) r += (r.empty() ? "" : "; ") + one;
+  }
+  return r;
+}
+
+std::unique_ptr<LineSink> openLineSinks(const std::vector<std::string>& specs,
+                                        const std::function<std::unique_ptr<LineSink>(const std::string&)>& open_one) {
+  std::vector<std::unique_ptr<LineSink>> sinks;
+  for (size_t i = 0; i < specs.size(); ++i) {
+    for (size_t j = 0; j < i; ++j)
+      if (specs[j] == specs[i]) throw InputError("--out " + specs[i] + ": given twice");
+    if (open_one)
+      sinks.push_back(open_one(specs[i]));
+    else
+      sinks.push_back(std::make_unique<JsonLinesWriter>(specs[i]));
+  }
+  if (sinks.empty()) return nullptr;
+  if (sinks.size() == 1) return std::move(sinks[0]);
+  return std::make_unique<LineTee>(std::move(sinks));
 }
 
 }  // namespace digiteyes

@@ -4,7 +4,9 @@
 #pragma once
 
 #include <cstdio>
+#include <functional>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <utility>
@@ -75,6 +77,21 @@ class LineSink {
   virtual std::string report() const { return ""; }
 };
 
+// Several sinks as one (`--out FILE --out udp://HOST:PORT`): each line to
+// each, in the order given; its report joins theirs.
+class LineTee : public LineSink {
+ public:
+  explicit LineTee(std::vector<std::unique_ptr<LineSink>> sinks);
+  void writeRaw(const std::string& json_line) override;
+  void close() override;  // closes every sink, then rethrows the first failure
+  const std::string& name() const override { return name_; }
+  std::string report() const override;
+
+ private:
+  std::vector<std::unique_ptr<LineSink>> sinks_;
+  std::string name_;
+};
+
 // Appends complete lines to a file, flushing each; write failures (disk full)
 // throw InputError naming the file. A file the writer created and never wrote
 // a line to is removed when it closes (a run that failed before its first
@@ -96,5 +113,11 @@ class JsonLinesWriter : public LineSink {
   bool created_ = false;  // the file did not exist before: removed if the run ends with nothing in it
   bool wrote_ = false;
 };
+
+// --out's sinks: `open_one` for each spec (empty: a JsonLinesWriter on the
+// path; capture/line_sinks.hpp's openLineSink also takes udp://), a LineTee
+// when there are several; InputError when a spec is given twice.
+std::unique_ptr<LineSink> openLineSinks(const std::vector<std::string>& specs,
+                                        const std::function<std::unique_ptr<LineSink>(const std::string&)>& open_one);
 
 }  // namespace digiteyes

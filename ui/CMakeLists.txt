@@ -1,7 +1,8 @@
 # ui: the GLFW window, GL resources, overlays and mouse interaction (the live
 # view). OpenGL 3.3 core through libepoxy; shaders embedded by shaders/.
 # May include core (the tracker library) only: never capture, never app; it
-# changes no tracker state itself (the app turns its input into commands).
+# changes no tracker state itself (app/live_view turns its input into the
+# commands of core/session's LiveSession, applied on the tracker thread).
 find_package(glfw3 3.3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(EPOXY REQUIRED IMPORTED_TARGET epoxy)

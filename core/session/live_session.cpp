@@ -114,8 +114,7 @@ void LiveSession::setUp(const Frame& frame) {
   model_ = std::make_shared<const HandModel>(std::move(model));
   set_up_ = true;
   align_at_start_ = cfg_.detector && cfg_.init_path.empty();
-  if (!cfg_.out_path.empty())
-    out_ = cfg_.open_out ? cfg_.open_out(cfg_.out_path) : std::make_unique<JsonLinesWriter>(cfg_.out_path);
+  out_ = openLineSinks(cfg_.out, cfg_.open_out);  // nullptr without --out
   {
     std::lock_guard<std::mutex> lock(notices_mutex_);
     notices_ = notes;

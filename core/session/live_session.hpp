@@ -142,8 +142,8 @@ struct LiveSessionConfig {
   bool camera_from_folder = false;  // camera_path was found beside the frames, not given
   bool live_source = false;
   double settle_s = 0.5;   // live: show frames this long before freezing (auto exposure)
-  std::string out_path;    // --out: a path or a URI
-  std::function<std::unique_ptr<LineSink>(const std::string&)> open_out;  // empty: a JsonLinesWriter
+  std::vector<std::string> out;  // --out, each a path or a URI
+  std::function<std::unique_ptr<LineSink>(const std::string&)> open_out;  // one --out; empty: a JsonLinesWriter
   std::string record_dir;  // --record
   std::shared_ptr<const TrackerConfig> tracker;  // required
   // Completes the tracker's settings once the model is final (the visibility

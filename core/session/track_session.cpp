@@ -58,7 +58,7 @@ void TrackSession::prepare() {
   }
   if (init_from_detector_ && !o_.templates_in.empty())
     throw InputError("--templates-in needs the pose they were captured at: pass --init FILE");
-  if (!o_.out.empty()) writer_ = o_.open_out ? o_.open_out(o_.out) : std::make_unique<JsonLinesWriter>(o_.out);
+  writer_ = openLineSinks(o_.out, o_.open_out);  // nullptr without --out
   if (!o_.overlay_dir.empty()) makeOutputFolder(o_.overlay_dir, "--overlay-dir");
 }
 
@@ -128,10 +128,15 @@ bool TrackSession::sink(const TrackStep& step, double latency_ms, uint64_t drops
   return false;
 }
 
-void TrackSession::flush() {
+void TrackSession::flush(bool failed) {
   evidence_.stop();
+  if (o_.overlay_video) {
+    if (failed)
+      o_.overlay_video->discard();
+    else
+      o_.overlay_video->close();
+  }
   if (writer_) writer_->close();
-  if (o_.overlay_video) o_.overlay_video->close();
 }
 
 std::string TrackSession::summary(const RunFigures& ps) const {

@@ -37,7 +37,7 @@
 
 namespace digiteyes::session {
 
-// Opens --out: a path or a URI (app binds capture's openLineSink; empty = a file).
+// Opens one --out: a path or a URI (app binds capture's openLineSink; empty = a file).
 using LineSinkFactory = std::function<std::unique_ptr<LineSink>(const std::string& spec)>;
 
 struct TrackSessionConfig {
@@ -57,8 +57,8 @@ struct TrackSessionConfig {
   bool fit_shape = false;
   bool quiet = false;
   std::string templates_in, templates_out;
-  std::string out;                    // --out ("" = none)
-  LineSinkFactory open_out;           // empty: a JsonLinesWriter
+  std::vector<std::string> out;       // --out, each a file or a URI (none = no lines written)
+  LineSinkFactory open_out;           // one --out; empty: a JsonLinesWriter
   std::string overlay_dir;            // --overlay-dir ("" = none)
   std::unique_ptr<ImageSink> overlay_video;  // --overlay-video (nullptr = none)
   int max_frames = 0;
@@ -102,8 +102,9 @@ class TrackSession {
   // --max-frames lines are written (the caller stops the pipeline).
   bool sink(const TrackStep& step, double latency_ms, uint64_t drops);
   // Main thread, after the tracker thread has ended: the detector thread
-  // stops (its last detection is dropped), then the outputs close.
-  void flush();
+  // stops (its last detection is dropped), then the outputs close. After a
+  // failure (`failed`) the JSON lines written are kept, the video is discarded.
+  void flush(bool failed = false);
   int64_t count() const { return count_; }
   bool started() const { return guided_ && guided_->started(); }
   const std::string& waitingWhy() const { return waiting_why_; }
