@@ -33,7 +33,8 @@ void resolve(const UdpTarget& t, const std::string& uri, const std::string& opti
   const std::string port = std::to_string(t.port);
   const int rc = getaddrinfo(t.host.c_str(), port.c_str(), &hints, &out.p);
   if (rc != 0 || !out.p)
-    throw InputError(option + " " + uri + ": unknown host '" + t.host + "' (" + gai_strerror(rc) + ")");
+    throw InputError(option + " " + uri + ": unknown host '" + t.host + "' (" + gai_strerror(rc) +
+                     ")");
 }
 
 }  // namespace
@@ -55,19 +56,22 @@ UdpTarget parseUdpUri(const std::string& uri, const std::string& option) {
     port = rest.substr(close + 2);
   } else {
     const auto colon = rest.rfind(':');
-    if (colon == std::string::npos) throw InputError(who + "missing port: expected udp://HOST:PORT");
+    if (colon == std::string::npos)
+      throw InputError(who + "missing port: expected udp://HOST:PORT");
     t.host = rest.substr(0, colon);
     port = rest.substr(colon + 1);
     if (t.host.find(':') != std::string::npos)
       throw InputError(who + "an IPv6 address goes in brackets: udp://[ADDRESS]:PORT");
   }
   if (t.host.empty()) throw InputError(who + "missing host: expected udp://HOST:PORT");
-  if (t.host.find('/') != std::string::npos) throw InputError(who + "expected udp://HOST:PORT without a path");
+  if (t.host.find('/') != std::string::npos)
+    throw InputError(who + "expected udp://HOST:PORT without a path");
   if (port.empty()) throw InputError(who + "missing port: expected udp://HOST:PORT");
   if (port.size() > 5 || port.find_first_not_of("0123456789") != std::string::npos)
     throw InputError(who + "the port must be a number in 1..65535, got '" + port + "'");
   t.port = std::stoi(port);
-  if (t.port < 1 || t.port > 65535) throw InputError(who + "the port must be in 1..65535, got " + port);
+  if (t.port < 1 || t.port > 65535)
+    throw InputError(who + "the port must be in 1..65535, got " + port);
   return t;
 }
 
@@ -77,7 +81,8 @@ UdpLineSink::UdpLineSink(const std::string& uri, const std::string& option) : ur
   resolve(t, uri, option, ai);
   int err = 0;
   for (addrinfo* a = ai.p; a; a = a->ai_next) {
-    const int fd = ::socket(a->ai_family, a->ai_socktype | SOCK_NONBLOCK | SOCK_CLOEXEC, a->ai_protocol);
+    const int fd =
+        ::socket(a->ai_family, a->ai_socktype | SOCK_NONBLOCK | SOCK_CLOEXEC, a->ai_protocol);
     if (fd < 0) {
       err = errno;
       continue;
@@ -91,7 +96,9 @@ UdpLineSink::UdpLineSink(const std::string& uri, const std::string& option) : ur
     err = errno;
     ::close(fd);
   }
-  if (fd_ < 0) throw InputError(option + " " + uri + ": cannot open a UDP socket to it: " + std::strerror(err));
+  if (fd_ < 0)
+    throw InputError(option + " " + uri +
+                     ": cannot open a UDP socket to it: " + std::strerror(err));
 }
 
 UdpLineSink::~UdpLineSink() {
@@ -134,12 +141,13 @@ void UdpLineSink::close() {
 
 std::string UdpLineSink::report() const {
   char buf[400];
-  std::snprintf(buf, sizeof buf,
-                "%s: %lld of %lld lines sent as datagrams (UDP confirms no delivery); dropped: %lld too big "
-                "(> %zu bytes), %lld refused (no receiver), %lld socket buffer full, %lld other",
-                uri_.c_str(), static_cast<long long>(sent_), static_cast<long long>(lines_),
-                static_cast<long long>(too_big_), kMaxDatagram, static_cast<long long>(refused_),
-                static_cast<long long>(buffer_full_), static_cast<long long>(other_));
+  std::snprintf(
+      buf, sizeof buf,
+      "%s: %lld of %lld lines sent as datagrams (UDP confirms no delivery); dropped: %lld too big "
+      "(> %zu bytes), %lld refused (no receiver), %lld socket buffer full, %lld other",
+      uri_.c_str(), static_cast<long long>(sent_), static_cast<long long>(lines_),
+      static_cast<long long>(too_big_), kMaxDatagram, static_cast<long long>(refused_),
+      static_cast<long long>(buffer_full_), static_cast<long long>(other_));
   std::string s = buf;
   if (last_errno_) s += std::string(" (last: ") + std::strerror(last_errno_) + ")";
   return s;

@@ -66,7 +66,8 @@ class UdpLineSink : public LineSink {
 };
 
 // `--out SPEC`: a UdpLineSink for udp://, else a JsonLinesWriter on the path.
-std::unique_ptr<LineSink> openLineSink(const std::string& spec, const std::string& option = "--out");
+std::unique_ptr<LineSink> openLineSink(const std::string& spec,
+                                       const std::string& option = "--out");
 // Before any work: each udp:// spec parses and its host resolves, no spec is
 // given twice (InputError otherwise); paths are left to their writers.
 void checkLineSinkSpecs(const std::vector<std::string>& specs, const std::string& option = "--out");

@@ -16,7 +16,8 @@ namespace {
 
 std::string lowerExtension(const std::string& path) {
   std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
   return ext;
 }
 
@@ -26,14 +27,16 @@ OverlayVideo::OverlayVideo(const std::string& path, double fps, const std::strin
     : path_(path), option_(option), fps_(fps) {
   const std::string who = option_ + " " + path_ + ": ";
   if (path_.empty()) throw InputError(option_ + ": empty file name");
-  if (!(fps_ > 0 && fps_ <= 1000)) throw InputError(who + "the frame rate must be in (0, 1000], got " + std::to_string(fps_));
+  if (!(fps_ > 0 && fps_ <= 1000))
+    throw InputError(who + "the frame rate must be in (0, 1000], got " + std::to_string(fps_));
   const std::string ext = lowerExtension(path_);
   if (ext == ".mp4")
     fourcc_ = cv::VideoWriter::fourcc('m', 'p', '4', 'v');
   else if (ext == ".avi")
     fourcc_ = cv::VideoWriter::fourcc('M', 'J', 'P', 'G');
   else
-    throw InputError(who + "cannot write a video of type '" + (ext.empty() ? std::string("(none)") : ext) +
+    throw InputError(who + "cannot write a video of type '" +
+                     (ext.empty() ? std::string("(none)") : ext) +
                      "': use .mp4 (mp4v) or .avi (MJPG)");
   try {
     file_ = std::make_unique<OutputFile>(path_);  // a folder, or a missing folder: InputError
@@ -42,7 +45,8 @@ OverlayVideo::OverlayVideo(const std::string& path, double fps, const std::strin
   }
   const std::string dir = std::filesystem::path(file_->path()).parent_path().string();
   if (::access(dir.empty() ? "." : dir.c_str(), W_OK | X_OK) != 0)
-    throw InputError(who + "cannot write into the folder " + (dir.empty() ? std::string(".") : dir));
+    throw InputError(who + "cannot write into the folder " +
+                     (dir.empty() ? std::string(".") : dir));
   // The codec and container open here (a small probe, removed): a missing
   // encoder is an error before any frame, not after the first.
   openWriter(cv::Size(64, 48));
@@ -63,12 +67,15 @@ void OverlayVideo::openWriter(const cv::Size& size) {
   } catch (const cv::Exception&) {
     ok = false;
   }
-  if (!ok) throw InputError(option_ + " " + path_ + ": OpenCV cannot open a video writer for it here (FFmpeg)");
+  if (!ok)
+    throw InputError(option_ + " " + path_ +
+                     ": OpenCV cannot open a video writer for it here (FFmpeg)");
 }
 
 void OverlayVideo::write(const cv::Mat& bgr) {
   if (closed_) throw InputError(option_ + " " + path_ + ": written after close");
-  if (bgr.empty() || bgr.type() != CV_8UC3) throw InputError(option_ + " " + path_ + ": expected a colour frame");
+  if (bgr.empty() || bgr.type() != CV_8UC3)
+    throw InputError(option_ + " " + path_ + ": expected a colour frame");
   if (frames_ == 0) {
     size_ = bgr.size();
     openWriter(size_);
@@ -99,7 +106,8 @@ void OverlayVideo::discard() {
 std::string OverlayVideo::report() const {
   char buf[300];
   std::snprintf(buf, sizeof buf, "%s: %lld frames at %.3g frames/s%s", path_.c_str(),
-                static_cast<long long>(frames_), fps_, closed_ && frames_ > 0 ? "" : " (not completed)");
+                static_cast<long long>(frames_), fps_,
+                closed_ && frames_ > 0 ? "" : " (not completed)");
   return buf;
 }
 

@@ -20,15 +20,16 @@ void BoundedSample::add(double v) {
   rng_ ^= rng_ << 25;
   rng_ ^= rng_ >> 27;
   const uint64_t r = rng_ * 0x2545F4914F6CDD1DULL;
-  const auto k = static_cast<int64_t>(r % static_cast<uint64_t>(n_));  // 0..n-1 (modulo bias < 2^-40)
+  const auto k =
+      static_cast<int64_t>(r % static_cast<uint64_t>(n_));  // 0..n-1 (modulo bias < 2^-40)
   if (k < static_cast<int64_t>(kSize)) v_[static_cast<std::size_t>(k)] = static_cast<float>(v);
 }
 
 double BoundedSample::quantile(double q) const {
   if (v_.empty()) return 0;
   std::vector<float> v = v_;
-  const std::size_t i =
-      std::min(v.size() - 1, static_cast<std::size_t>(std::max(0.0, q) * static_cast<double>(v.size())));
+  const std::size_t i = std::min(
+      v.size() - 1, static_cast<std::size_t>(std::max(0.0, q) * static_cast<double>(v.size())));
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(i), v.end());
   return v[i];
 }

@@ -123,7 +123,7 @@ target_link_libraries(test_detect_cli PRIVATE nlohmann_json::nlohmann_json)
 digiteyes_test(test_keypoint_term test_keypoint_term.cpp)
 # Issue 20 items 3-4: --out udp://HOST:PORT against a loopback receiver and a dead port, --overlay-video.
 digiteyes_test(test_streams test_streams.cpp)
-target_link_libraries(test_streams PRIVATE opencv_videoio)
+target_link_libraries(test_streams PRIVATE digiteyes_capture opencv_videoio)
 # Issue 20 item 5: the README's UDP example, run as written there (so it cannot drift).
 add_test(NAME readme_udp_example COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/readme_udp_example.sh ${PROJECT_SOURCE_DIR}
   $<TARGET_FILE_DIR:digiteyes>)

@@ -1,4 +1,4 @@
-// The app pipeline (app/pipeline.hpp): every file frame processed in order with
+// The pipeline (capture/pipeline.hpp): every file frame processed in order with
 // latency measured, the latest-value slot, the shutdown order (flush after the
 // last sink call), SIGINT stopping a live run with complete output lines, a
 // failing processing callback, a source error surfacing in the summary, and

@@ -23,6 +23,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "capture/line_sinks.hpp"
+#include "core/error.hpp"
 #include "tests/test_util.hpp"
 
 using digiteyes::test::bin;
@@ -36,7 +38,10 @@ std::string synthFolder(int frames) {
   const std::string d = testing::TempDir() + "/streams_synth_" + std::to_string(frames);
   if (!fs::exists(d + "/truth.jsonl")) {
     std::string out;
-    EXPECT_EQ(run(bin() + " synth --scenario seed-curl --frames " + std::to_string(frames) + " --out " + d, &out), 0)
+    EXPECT_EQ(run(bin() + " synth --scenario seed-curl --frames " + std::to_string(frames) +
+                      " --out " + d,
+                  &out),
+              0)
         << out;
   }
   return d;
@@ -122,40 +127,42 @@ void expectNoHiddenFiles(const std::string& dir) {
 void expectExit2(const std::string& cmd, const std::vector<std::string>& needles) {
   std::string out;
   EXPECT_EQ(run(cmd, &out), 2) << cmd << "\n" << out;
-  for (const auto& n : needles) EXPECT_NE(out.find(n), std::string::npos) << "missing '" << n << "' in: " << out;
+  for (const auto& n : needles)
+    EXPECT_NE(out.find(n), std::string::npos) << "missing '" << n << "' in: " << out;
 }
 
 double psnr(const cv::Mat& a, const cv::Mat& b) { return cv::PSNR(a, b); }
 
 }  // namespace
 
-TEST(UdpOut, LoopbackReceiverGetsEveryLineInOrderAsTheFile) {
-  const std::string seq = synthFolder(40);
-  const std::string file = testing::TempDir() + "/udp_same_run.jsonl";
+namespace {
+// `cmd --out FILE --out udp://127.0.0.1:PORT` with a receiver on PORT: it got
+// `n` datagrams, each the file's line (with its newline), in order.
+void expectStreamIsTheFile(const std::string& cmd, const std::string& file, size_t n) {
   fs::remove(file);
   Receiver rx;
   const std::string uri = "udp://127.0.0.1:" + std::to_string(rx.port());
   std::string out;
-  ASSERT_EQ(run(bin() + " track --source " + seq + " --detector off --out " + file + " --out " + uri, &out), 0)
-      << out;
+  ASSERT_EQ(run(cmd + " --out " + file + " --out " + uri, &out), 0) << out;
   rx.stop();
   const auto want = lines(file);
-  ASSERT_EQ(want.size(), 40u);
+  ASSERT_EQ(want.size(), n);
   ASSERT_EQ(rx.datagrams.size(), want.size()) << out;
-  for (size_t i = 0; i < want.size(); ++i) EXPECT_EQ(rx.datagrams[i], want[i] + "\n") << "datagram " << i;
-  EXPECT_NE(out.find(uri + ": 40 of 40 lines sent"), std::string::npos) << out;
-  // `detect` shares the writer path: the same for its lines.
-  const std::string dfile = testing::TempDir() + "/udp_detect_same_run.jsonl";
-  fs::remove(dfile);
-  Receiver rx2;
-  const std::string uri2 = "udp://127.0.0.1:" + std::to_string(rx2.port());
-  ASSERT_EQ(run(bin() + " detect --source " + seq + " --max-frames 6 --out " + uri2 + " --out " + dfile, &out), 0)
+  for (size_t i = 0; i < want.size(); ++i)
+    EXPECT_EQ(rx.datagrams[i], want[i] + "\n") << "datagram " << i;
+  EXPECT_NE(out.find(uri + ": " + std::to_string(n) + " of " + std::to_string(n) + " lines sent"),
+            std::string::npos)
       << out;
-  rx2.stop();
-  const auto dwant = lines(dfile);
-  ASSERT_EQ(dwant.size(), 6u);
-  ASSERT_EQ(rx2.datagrams.size(), 6u) << out;
-  for (size_t i = 0; i < dwant.size(); ++i) EXPECT_EQ(rx2.datagrams[i], dwant[i] + "\n");
+}
+}  // namespace
+
+TEST(UdpOut, LoopbackReceiverGetsEveryLineInOrderAsTheFile) {
+  const std::string seq = synthFolder(40);
+  expectStreamIsTheFile(bin() + " track --source " + seq + " --detector off",
+                        testing::TempDir() + "/udp_same_run.jsonl", 40);
+  // `detect` shares the writer path: the same for its lines.
+  expectStreamIsTheFile(bin() + " detect --source " + seq + " --max-frames 6",
+                        testing::TempDir() + "/udp_detect_same_run.jsonl", 6);
 }
 
 TEST(UdpOut, NoReceiverNeitherStopsNorSlowsTheTracker) {
@@ -180,8 +187,10 @@ TEST(UdpOut, NoReceiverNeitherStopsNorSlowsTheTracker) {
   // The refusals are counted, not fatal; and the run is not slowed (loosely:
   // a shared machine's noise, never a stall of the send path).
   EXPECT_NE(out_with.find("refused (no receiver)"), std::string::npos) << out_with;
-  EXPECT_EQ(out_with.find(" 0 refused"), std::string::npos) << "no ECONNREFUSED seen on loopback: " << out_with;
-  EXPECT_LT(t_with, 1.5 * t_without + 2.0) << "with a dead port " << t_with << " s, without " << t_without << " s";
+  EXPECT_EQ(out_with.find(" 0 refused"), std::string::npos)
+      << "no ECONNREFUSED seen on loopback: " << out_with;
+  EXPECT_LT(t_with, 1.5 * t_without + 2.0)
+      << "with a dead port " << t_with << " s, without " << t_without << " s";
   std::cerr << "track of 40 frames: " << t_without << " s without the stream, " << t_with
             << " s with a dead port\n";
 }
@@ -190,15 +199,18 @@ TEST(UdpOut, BadUrisExit2BeforeAnyWork) {
   const std::string seq = synthFolder(40);
   const std::string out_file = testing::TempDir() + "/udp_bad_never.jsonl";
   fs::remove(out_file);
-  for (const std::string& cmd : {"track --source " + seq, "detect --source " + seq, "live --source " + seq}) {
+  for (const std::string& cmd :
+       {"track --source " + seq, "detect --source " + seq, "live --source " + seq}) {
     const std::string c = bin() + " " + cmd + " --out " + out_file;
     expectExit2(c + " --out udp://127.0.0.1", {"udp://127.0.0.1", "missing port"});
     expectExit2(c + " --out udp://127.0.0.1:0", {"the port must be in 1..65535, got 0"});
     expectExit2(c + " --out udp://127.0.0.1:65536", {"the port must be in 1..65535, got 65536"});
     expectExit2(c + " --out udp://127.0.0.1:50x", {"the port must be a number"});
-    expectExit2(c + " --out udp://no-such-host.invalid:5005", {"unknown host 'no-such-host.invalid'"});
+    expectExit2(c + " --out udp://no-such-host.invalid:5005",
+                {"unknown host 'no-such-host.invalid'"});
     expectExit2(c + " --out udp://:5005", {"missing host"});
-    EXPECT_FALSE(fs::exists(out_file)) << cmd << ": the other --out was written before the URI was checked";
+    EXPECT_FALSE(fs::exists(out_file))
+        << cmd << ": the other --out was written before the URI was checked";
   }
 }
 
@@ -212,8 +224,8 @@ TEST(OverlayVideo, FrameCountSizeAndPicturesOfTheRun) {
     fs::create_directories(vdir);
     const std::string video = vdir + "/track" + ext;
     std::string out;
-    ASSERT_EQ(run(bin() + " track --source " + seq + " --detector off --overlay-dir " + dir + " --overlay-video " +
-                      video + " --overlay-fps 25",
+    ASSERT_EQ(run(bin() + " track --source " + seq + " --detector off --overlay-dir " + dir +
+                      " --overlay-video " + video + " --overlay-fps 25",
                   &out),
               0)
         << out;
@@ -230,11 +242,13 @@ TEST(OverlayVideo, FrameCountSizeAndPicturesOfTheRun) {
       const cv::Mat png = cv::imread(dir + name);
       ASSERT_FALSE(png.empty()) << dir + name;
       ASSERT_EQ(f.size(), png.size());
-      // Frame N is overlay PNG N (lossy codecs: a PSNR bound; another frame's picture is far lower).
+      // Frame N is overlay PNG N (lossy codecs: a PSNR bound; another frame's picture is far
+      // lower).
       EXPECT_GT(psnr(f, png), 28) << ext << " frame " << n;
       if (n > 0) {
         std::snprintf(name, sizeof name, "/%06d.png", n - 1);
-        EXPECT_GT(psnr(f, png), psnr(f, cv::imread(dir + name))) << ext << " frame " << n << " is not frame " << n - 1;
+        EXPECT_GT(psnr(f, png), psnr(f, cv::imread(dir + name)))
+            << ext << " frame " << n << " is not frame " << n - 1;
       }
     }
     EXPECT_EQ(n, 12) << ext;
@@ -243,7 +257,9 @@ TEST(OverlayVideo, FrameCountSizeAndPicturesOfTheRun) {
   const std::string dvideo = testing::TempDir() + "/overlay_video_detect.avi";
   fs::remove(dvideo);
   std::string out;
-  ASSERT_EQ(run(bin() + " detect --source " + seq + " --max-frames 5 --overlay-video " + dvideo, &out), 0) << out;
+  ASSERT_EQ(
+      run(bin() + " detect --source " + seq + " --max-frames 5 --overlay-video " + dvideo, &out), 0)
+      << out;
   cv::VideoCapture cap(dvideo);
   ASSERT_TRUE(cap.isOpened());
   int n = 0;
@@ -256,9 +272,11 @@ TEST(OverlayVideo, BadPathsExit2AndFailedRunsLeaveNoVideo) {
   const std::string d = testing::TempDir() + "/overlay_video_bad";
   fs::remove_all(d);
   fs::create_directories(d + "/afolder");
-  for (const std::string& cmd : {"track --source " + seq + " --detector off", "detect --source " + seq}) {
+  for (const std::string& cmd :
+       {"track --source " + seq + " --detector off", "detect --source " + seq}) {
     const std::string c = bin() + " " + cmd;
-    expectExit2(c + " --overlay-video " + d + "/v.mkv", {"cannot write a video of type '.mkv'", ".mp4", ".avi"});
+    expectExit2(c + " --overlay-video " + d + "/v.mkv",
+                {"cannot write a video of type '.mkv'", ".mp4", ".avi"});
     expectExit2(c + " --overlay-video " + d + "/noext", {"cannot write a video of type '(none)'"});
     expectExit2(c + " --overlay-video /no/such/dir/v.mp4", {"/no/such/dir", "does not exist"});
     expectExit2(c + " --overlay-video " + d + "/afolder", {"afolder"});
@@ -269,13 +287,73 @@ TEST(OverlayVideo, BadPathsExit2AndFailedRunsLeaveNoVideo) {
   // A run that fails part-way (frame 6 has another size) leaves no video, nor a temporary.
   const std::string broken = d + "/broken";
   fs::create_directories(broken);
-  for (const auto& e : fs::directory_iterator(seq)) fs::copy(e.path(), broken / e.path().filename());
+  for (const auto& e : fs::directory_iterator(seq))
+    fs::copy(e.path(), broken / e.path().filename());
   cv::imwrite(broken + "/000006.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar(0, 0, 0)));
   const std::string vdir = d + "/out";
   fs::create_directories(vdir);
   std::string out;
-  EXPECT_EQ(run(bin() + " track --source " + broken + " --detector off --overlay-video " + vdir + "/v.mp4", &out), 2)
+  EXPECT_EQ(run(bin() + " track --source " + broken + " --detector off --overlay-video " + vdir +
+                    "/v.mp4",
+                &out),
+            2)
       << out;
   EXPECT_NE(out.find("every frame must have the camera's size"), std::string::npos) << out;
   EXPECT_TRUE(fs::is_empty(vdir)) << "a failed run left " << fs::directory_iterator(vdir)->path();
+}
+
+// The sink itself: a line too long for one datagram is dropped whole and
+// counted (never split or cut), and the next line still arrives.
+TEST(UdpLineSink, OverlongLineDroppedWholeTheNextArrives) {
+  Receiver rx;
+  digiteyes::UdpLineSink sink("udp://127.0.0.1:" + std::to_string(rx.port()));
+  sink.writeRaw("{\"frame\":0}");
+  sink.writeRaw("{\"frame\":1,\"pad\":\"" + std::string(digiteyes::UdpLineSink::kMaxDatagram, 'x') + "\"}");
+  sink.writeRaw("{\"frame\":2}");
+  sink.close();
+  rx.stop();
+  EXPECT_EQ(sink.lines(), 3);
+  EXPECT_EQ(sink.sent(), 2);
+  EXPECT_EQ(sink.tooBig(), 1);
+  ASSERT_EQ(rx.datagrams.size(), 2u);
+  EXPECT_EQ(rx.datagrams[0], "{\"frame\":0}\n");
+  EXPECT_EQ(rx.datagrams[1], "{\"frame\":2}\n");
+  EXPECT_NE(sink.report().find("1 too big"), std::string::npos) << sink.report();
+}
+
+// A receiver that never reads (its buffer fills) or is not there: writes
+// never block; what is not taken is counted.
+TEST(UdpLineSink, NeverBlocksOnAFullOrMissingReceiver) {
+  const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
+  int small = 4096;
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  socklen_t len = sizeof a;
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  const std::string line(4000, 'x');
+  for (const int port : {static_cast<int>(ntohs(a.sin_port)), deadPort()}) {
+    digiteyes::UdpLineSink sink("udp://127.0.0.1:" + std::to_string(port));
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < 5000; ++i) sink.writeRaw(line);
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_LT(s, 2.0) << "5000 sends took " << s << " s";
+    EXPECT_EQ(sink.lines(), 5000);
+    EXPECT_EQ(sink.sent() + sink.refused() + sink.bufferFull() + sink.otherErrors(), 5000)
+        << sink.report();
+    std::cerr << sink.report() << " in " << s << " s\n";
+  }
+  ::close(fd);
+}
+
+TEST(UdpLineSink, UriRules) {
+  EXPECT_EQ(digiteyes::parseUdpUri("udp://[::1]:9").host, "::1");
+  EXPECT_EQ(digiteyes::parseUdpUri("udp://localhost:65535").port, 65535);
+  EXPECT_THROW(digiteyes::parseUdpUri("udp://localhost:65535/x"), digiteyes::InputError);
+  EXPECT_THROW(digiteyes::parseUdpUri("udp://[::1:9"), digiteyes::InputError);
+  EXPECT_THROW(digiteyes::parseUdpUri("udp://h:-1"), digiteyes::InputError);
+  EXPECT_THROW(digiteyes::checkLineSinkSpecs({"a.jsonl", "a.jsonl"}), digiteyes::InputError);
+  EXPECT_NO_THROW(digiteyes::checkLineSinkSpecs({"a.jsonl", "udp://127.0.0.1:9"}));
 }

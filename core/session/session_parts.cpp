@@ -21,8 +21,8 @@ FrameRecord skippedFrameRecord(const Tracker& tracker, const Frame& frame) {
   return rec;
 }
 
-IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec, bool try_both_hands,
-                       const IkOptions& ik, const std::string& path) {
+IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec,
+                       bool try_both_hands, const IkOptions& ik, const std::string& path) {
   IkResult r = initialState(model, camera, spec, try_both_hands, ik);
   if (!r.ok) throw InputError(path + ": the model could not be fitted to the keypoints");
   return r;
@@ -35,17 +35,20 @@ void EvidenceFeed::prepare(int every, int wait_ms, const detect::DetectorConfig&
   every_ = every;
   wait_ms_ = wait_ms;
   if (every_ > 0)
-    worker_ = std::make_unique<detect::DetectorWorker>(std::make_unique<detect::HandDetector>(detector));
+    worker_ =
+        std::make_unique<detect::DetectorWorker>(std::make_unique<detect::HandDetector>(detector));
 }
 
-TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& image, int64_t index) {
+TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& image,
+                                int64_t index) {
   TrackOutput out;
   if (worker_) {
     if (tracked_ % every_ == 0) worker_->submit(index, image, guided.nextRegion());
     auto r = worker_->resultFor(index, std::chrono::milliseconds(wait_ms_));
     if (!r) r = worker_->newest();
     if (r && index - r->frame > 4) r.reset();  // too old to move
-    out = guided.trackFrame(image, index, r ? std::optional(r->detection) : std::nullopt, r ? r->frame : -1);
+    out = guided.trackFrame(image, index, r ? std::optional(r->detection) : std::nullopt,
+                            r ? r->frame : -1);
   } else {
     out = guided.track(image);
   }

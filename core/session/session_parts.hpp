@@ -35,8 +35,8 @@ FrameRecord skippedFrameRecord(const Tracker& tracker, const Frame& frame);
 // The model and state an init file's spec gives (a state, or the model fitted
 // to its keypoints); InputError "PATH: the model could not be fitted to the
 // keypoints" when the fit fails.
-IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec, bool try_both_hands,
-                       const IkOptions& ik, const std::string& path);
+IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec,
+                       bool try_both_hands, const IkOptions& ik, const std::string& path);
 
 // Keypoint evidence from a detector thread of its own (a second detector; the
 // guided tracker's own starts and re-acquires on the tracker thread). On every
