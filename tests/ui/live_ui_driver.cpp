@@ -27,14 +27,18 @@
 // check is SKIP with the reason.
 //
 // Usage: live_ui_driver DIGITEYES DATA_DIR WORK_DIR RESULTS_DIR
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
 #include <poll.h>
+#include <sys/socket.h>
 #include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -1287,14 +1291,55 @@ double hudTrackFps(const json& hud) {
   return -1;
 }
 
+// A loopback UDP receiver on a free port (live --out udp://...): reads every
+// datagram on a thread of its own until stop().
+struct UdpReceiver {
+  int fd = -1, port = 0;
+  std::atomic<bool> stopping{false};
+  std::thread thread;
+  std::vector<std::string> datagrams;  // read after stop()
+  UdpReceiver() {
+    fd = ::socket(AF_INET, SOCK_DGRAM, 0);
+    int buf = 8 << 20;
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &buf, sizeof buf);
+    timeval tv{0, 100000};
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) return;
+    socklen_t len = sizeof a;
+    ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+    port = ntohs(a.sin_port);
+    thread = std::thread([this] {
+      std::vector<char> b(70000);
+      while (!stopping.load()) {
+        const ssize_t n = ::recv(fd, b.data(), b.size(), 0);
+        if (n > 0) datagrams.emplace_back(b.data(), static_cast<size_t>(n));
+      }
+    });
+  }
+  void stop() {
+    if (!thread.joinable()) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the last datagrams
+    stopping.store(true);
+    thread.join();
+  }
+  ~UdpReceiver() {
+    stop();
+    if (fd >= 0) ::close(fd);
+  }
+};
+
 // The fourth launch: `live --source synth:seed-curl` (the renderer played live,
 // the docs' example) from the truth of frame 0: it holds still while
-// initialising, then tracks every frame from there; --out and --record are
-// written; `eval` of the recording matches `track` on the same sequence.
+// initialising, then tracks every frame from there; --out (a file and a
+// udp:// stream) and --record are written; `eval` of the recording matches
+// `track` on the same sequence.
 void synthSession(const std::string& bin, const std::string& data, const std::string& work) {
   const std::vector<std::string> mine = {"ui_synth_frozen", "ui_synth_track_end",
                                          "ui_synth_eval_vs_track", "ui_synth_summary",
-                                         "ui_hud_track_fps"};
+                                         "ui_hud_track_fps", "ui_live_udp_out"};
   std::map<std::string, bool> done;
   auto report = [&](const std::string& check, bool ok, const std::string& detail) {
     result(check, ok ? "PASS" : "FAIL", detail);
@@ -1311,10 +1356,12 @@ void synthSession(const std::string& bin, const std::string& data, const std::st
   writeStart(work + "/synth-start.json",
              std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()));
   const std::string out = work + "/synth-live.jsonl", rec = work + "/synth-rec";
+  UdpReceiver udp;
+  const std::string udp_uri = "udp://127.0.0.1:" + std::to_string(udp.port);
   Live live;
   live.child = Child::spawn({bin, "live", "--source", "synth:seed-curl", "--model", model_path,
-                             "--init", work + "/synth-start.json", "--out", out, "--record", rec,
-                             "--test-mode", "--window-pos", "0", "0"},
+                             "--init", work + "/synth-start.json", "--out", out, "--out", udp_uri,
+                             "--record", rec, "--test-mode", "--window-pos", "0", "0"},
                             work + "/synth-live.stderr");
   struct KillLive {
     Child* c;
@@ -1381,6 +1428,22 @@ void synthSession(const std::string& bin, const std::string& data, const std::st
                std::to_string(truth.size() - 1) + " in order), --record " +
                std::to_string(recorded.size()) + " lines and " + std::to_string(pngs) +
                " frames of " + std::to_string(truth.size()));
+  }
+  // ---- the udp:// stream: every line of the --out file, in order, one datagram each ----
+  {
+    udp.stop();
+    std::vector<std::string> lines;
+    {
+      std::ifstream f(out);
+      for (std::string l; std::getline(f, l);) lines.push_back(l + "\n");
+    }
+    size_t same = 0;
+    while (same < lines.size() && same < udp.datagrams.size() && lines[same] == udp.datagrams[same]) ++same;
+    const bool ok = udp.port > 0 && !lines.empty() && udp.datagrams.size() == lines.size() && same == lines.size();
+    report("ui_live_udp_out", ok,
+           udp_uri + ": " + std::to_string(udp.datagrams.size()) + " datagrams, --out file " +
+               std::to_string(lines.size()) + " lines, the first " + std::to_string(same) +
+               " identical and in order");
   }
   // ---- eval of the recording against eval of `track` on the same frames ----
   {
