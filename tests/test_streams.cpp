@@ -26,6 +26,7 @@
 #include "capture/line_sinks.hpp"
 #include "core/error.hpp"
 #include "tests/test_util.hpp"
+#include "tests/udp_receiver.hpp"
 
 using digiteyes::test::bin;
 using digiteyes::test::run;
@@ -54,63 +55,8 @@ std::vector<std::string> lines(const std::string& path) {
   return v;
 }
 
-// A bound loopback UDP socket on a free port, reading on a thread of its own
-// into `datagrams` until stop().
-class Receiver {
- public:
-  Receiver() {
-    fd_ = ::socket(AF_INET, SOCK_DGRAM, 0);
-    int buf = 8 << 20;  // keeps up: room for every line of a run
-    ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &buf, sizeof buf);
-    timeval tv{0, 100000};
-    ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    a.sin_port = 0;
-    EXPECT_EQ(::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
-    socklen_t len = sizeof a;
-    ::getsockname(fd_, reinterpret_cast<sockaddr*>(&a), &len);
-    port_ = ntohs(a.sin_port);
-    thread_ = std::thread([this] {
-      std::vector<char> b(70000);
-      while (!stop_.load()) {
-        const ssize_t n = ::recv(fd_, b.data(), b.size(), 0);
-        if (n > 0) datagrams.emplace_back(b.data(), static_cast<size_t>(n));
-      }
-    });
-  }
-  ~Receiver() { stop(); }
-  void stop() {
-    if (thread_.joinable()) {
-      // Whatever is still in the socket's buffer is read before the thread ends.
-      std::this_thread::sleep_for(std::chrono::milliseconds(300));
-      stop_.store(true);
-      thread_.join();
-      ::close(fd_);
-    }
-  }
-  int port() const { return port_; }
-  std::vector<std::string> datagrams;  // read after stop()
-
- private:
-  int fd_ = -1, port_ = 0;
-  std::atomic<bool> stop_{false};
-  std::thread thread_;
-};
-
-// A loopback port nothing listens on: bound once for its number, then closed.
-int deadPort() {
-  const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t len = sizeof a;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
+using Receiver = digiteyes::test::UdpReceiver;
+int deadPort() { return digiteyes::test::deadUdpPort(); }
 
 double secondsOf(const std::string& cmd, std::string* out) {
   const auto t0 = std::chrono::steady_clock::now();

@@ -27,18 +27,14 @@
 // check is SKIP with the reason.
 //
 // Usage: live_ui_driver DIGITEYES DATA_DIR WORK_DIR RESULTS_DIR
-#include <arpa/inet.h>
 #include <fcntl.h>
-#include <netinet/in.h>
 #include <poll.h>
-#include <sys/socket.h>
 #include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -67,6 +63,7 @@
 #include "core/record.hpp"
 #include "core/state.hpp"
 #include "core/templates.hpp"
+#include "tests/udp_receiver.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -1291,46 +1288,6 @@ double hudTrackFps(const json& hud) {
   return -1;
 }
 
-// A loopback UDP receiver on a free port (live --out udp://...): reads every
-// datagram on a thread of its own until stop().
-struct UdpReceiver {
-  int fd = -1, port = 0;
-  std::atomic<bool> stopping{false};
-  std::thread thread;
-  std::vector<std::string> datagrams;  // read after stop()
-  UdpReceiver() {
-    fd = ::socket(AF_INET, SOCK_DGRAM, 0);
-    int buf = 8 << 20;
-    ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &buf, sizeof buf);
-    timeval tv{0, 100000};
-    ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) return;
-    socklen_t len = sizeof a;
-    ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-    port = ntohs(a.sin_port);
-    thread = std::thread([this] {
-      std::vector<char> b(70000);
-      while (!stopping.load()) {
-        const ssize_t n = ::recv(fd, b.data(), b.size(), 0);
-        if (n > 0) datagrams.emplace_back(b.data(), static_cast<size_t>(n));
-      }
-    });
-  }
-  void stop() {
-    if (!thread.joinable()) return;
-    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the last datagrams
-    stopping.store(true);
-    thread.join();
-  }
-  ~UdpReceiver() {
-    stop();
-    if (fd >= 0) ::close(fd);
-  }
-};
-
 // The fourth launch: `live --source synth:seed-curl` (the renderer played live,
 // the docs' example) from the truth of frame 0: it holds still while
 // initialising, then tracks every frame from there; --out (a file and a
@@ -1356,8 +1313,8 @@ void synthSession(const std::string& bin, const std::string& data, const std::st
   writeStart(work + "/synth-start.json",
              std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()));
   const std::string out = work + "/synth-live.jsonl", rec = work + "/synth-rec";
-  UdpReceiver udp;
-  const std::string udp_uri = "udp://127.0.0.1:" + std::to_string(udp.port);
+  digiteyes::test::UdpReceiver udp;  // --out udp://: a real loopback socket
+  const std::string udp_uri = "udp://127.0.0.1:" + std::to_string(udp.port());
   Live live;
   live.child = Child::spawn({bin, "live", "--source", "synth:seed-curl", "--model", model_path,
                              "--init", work + "/synth-start.json", "--out", out, "--out", udp_uri,
@@ -1439,7 +1396,7 @@ void synthSession(const std::string& bin, const std::string& data, const std::st
     }
     size_t same = 0;
     while (same < lines.size() && same < udp.datagrams.size() && lines[same] == udp.datagrams[same]) ++same;
-    const bool ok = udp.port > 0 && !lines.empty() && udp.datagrams.size() == lines.size() && same == lines.size();
+    const bool ok = udp.port() > 0 && !lines.empty() && udp.datagrams.size() == lines.size() && same == lines.size();
     report("ui_live_udp_out", ok,
            udp_uri + ": " + std::to_string(udp.datagrams.size()) + " datagrams, --out file " +
                std::to_string(lines.size()) + " lines, the first " + std::to_string(same) +
