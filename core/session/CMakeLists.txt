@@ -2,12 +2,14 @@
 # parses options and wires parts: the `track` session (set-up from an init
 # file, a synth folder's truth or the detector; per-frame tracking with the
 # detector thread's evidence; records, overlays, summary), the `live` session
-# (its state machine driven by the ui's commands), and what the two share
-# (session_parts). May include core and core/detect; never capture, ui or app
+# (its state machine driven by the ui's commands), the `detect` session (the
+# detector alone, the model fitted to it, records, overlays), and what they
+# share (session_parts). May include core and core/detect; never capture, ui or app
 # (the pipeline and the sinks that do network or video I/O are given to it as
 # callbacks and interfaces: LineSink, ImageSink).
 add_library(digiteyes_session STATIC
   live_session.cpp
+  detect_session.cpp
   session_parts.cpp
   track_session.cpp
 )

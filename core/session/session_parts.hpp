@@ -1,11 +1,12 @@
-// core/session: what the `track` session (track_session.hpp) and the `live`
-// session (live_session.hpp) share, written once: the line of a frame the
+// core/session: what the `track` session (track_session.hpp), the `live`
+// session (live_session.hpp) and the `detect` session share, written once: the line of a frame the
 // source could not decode, the start pose from an init file, and the hand-over
 // of frames to the detector thread for keypoint evidence (--detect-every).
 // Runs on the pipeline's tracker thread (EvidenceFeed::prepare on main).
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -27,6 +28,9 @@ struct DetectorConfig;
 }  // namespace digiteyes::detect
 
 namespace digiteyes::session {
+
+// Opens one --out: a path or a URI (app binds capture's openLineSink; empty = a file).
+using LineSinkFactory = std::function<std::unique_ptr<LineSink>(const std::string& spec)>;
 
 // A frame the source could not decode: its line holds the tracker's state,
 // marked skipped, without visibility (nothing was segmented).

@@ -37,9 +37,6 @@
 
 namespace digiteyes::session {
 
-// Opens one --out: a path or a URI (app binds capture's openLineSink; empty = a file).
-using LineSinkFactory = std::function<std::unique_ptr<LineSink>(const std::string& spec)>;
-
 struct TrackSessionConfig {
   std::string source;                 // the source as given, for messages
   bool live = false;                  // a camera or synth: source (lines carry `dropped`)
