@@ -61,18 +61,12 @@ int runDetect(const DetectOpts& o) {
   if (synth) sc.synth_camera = synth->camera();
   sc.fov = o.fov;
   sc.fit = !o.no_fit;
-  // A synth folder names its model (model.yaml beside the frames).
-  const std::string folder_model = folderFile(o.source, "model.yaml");
-  sc.model_path = !o.model.empty()         ? o.model
-                  : synth                  ? synth->modelPath()
-                  : !folder_model.empty()  ? folder_model
-                                           : defaultModelPath();
+  sc.model_path = modelPathFor(o.model, synth.get(), o.source);  // a synth folder names its model
   sc.hand = o.hand;
   sc.out = o.out;
   sc.open_out = [](const std::string& spec) { return openLineSink(spec); };  // a file or udp://
   sc.overlay_dir = o.overlay_dir;
-  if (!o.overlay_video.empty())
-    sc.overlay_video = std::make_unique<OverlayVideo>(o.overlay_video, overlayFps(o.overlay_fps, *source));
+  sc.overlay_video = overlayVideoFor(o.overlay_video, o.overlay_fps, *source);
   sc.max_frames = o.max_frames;
   session::DetectSession session(std::move(sc));
   session.prepare();

@@ -111,13 +111,7 @@ int runTrack(const TrackOpts& o) {
   sc.source = o.source;
   sc.live = live;
   if (std::filesystem::is_directory(o.source)) sc.folder_files = listImageFolder(o.source);
-  // --model, else the synth: scenario's, else the model.yaml of a synth
-  // folder (the model its truth is in), else the full hand.
-  const std::string folder_model = folderFile(o.source, "model.yaml");
-  sc.model_path = !o.model.empty()          ? o.model
-                  : synth                   ? synth->modelPath()
-                  : !folder_model.empty()   ? folder_model
-                                            : defaultModelPath();
+  sc.model_path = modelPathFor(o.model, synth.get(), o.source);
   sc.hand = o.hand;
   sc.camera_path = o.camera.empty() ? folderFile(o.source, "camera.yaml") : o.camera;
   if (synth) {
@@ -135,8 +129,7 @@ int runTrack(const TrackOpts& o) {
   sc.out = o.out;
   sc.open_out = [](const std::string& spec) { return openLineSink(spec); };  // a file or udp://
   sc.overlay_dir = o.overlay_dir;
-  if (!o.overlay_video.empty())
-    sc.overlay_video = std::make_unique<OverlayVideo>(o.overlay_video, overlayFps(o.overlay_fps, *source));
+  sc.overlay_video = overlayVideoFor(o.overlay_video, o.overlay_fps, *source);
   sc.max_frames = o.max_frames;
   sc.tracker = o.tracking.config();  // InputError on bad values
   sc.configure = [&o](TrackerConfig& tc, const HandModel& m) { o.tracking.applyOrder(tc, m); };

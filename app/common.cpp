@@ -8,6 +8,7 @@
 #include "capture/overlay_video.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
+#include "core/synth/scenarios.hpp"
 
 namespace digiteyes::app {
 
@@ -92,6 +93,18 @@ double overlayFps(double given, const FrameSource& source) {
   if (given > 0) return given;
   const double f = source.frameRate();
   return f > 0 && f <= 1000 ? f : OverlayVideo::kDefaultFps;
+}
+
+std::unique_ptr<ImageSink> overlayVideoFor(const std::string& path, double overlay_fps, const FrameSource& source) {
+  if (path.empty()) return nullptr;
+  return std::make_unique<OverlayVideo>(path, overlayFps(overlay_fps, source));
+}
+
+std::string modelPathFor(const std::string& given, const SyntheticSequence* synth, const std::string& source) {
+  if (!given.empty()) return given;
+  if (synth) return synth->modelPath();
+  const std::string folder_model = folderFile(source, "model.yaml");
+  return folder_model.empty() ? defaultModelPath() : folder_model;
 }
 
 std::string defaultModelPath() { return dataPath("models/full-hand.yaml"); }

@@ -3,6 +3,7 @@
 // core/model.hpp loadModelForHand, core/camera.hpp cameraFromOptions.)
 #pragma once
 
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -15,6 +16,8 @@
 
 namespace digiteyes {
 class FrameSource;
+class ImageSink;
+class SyntheticSequence;
 }  // namespace digiteyes
 
 namespace digiteyes::app {
@@ -41,6 +44,11 @@ CLI::Validator fovDegrees();
 // --overlay-video's frame rate: --overlay-fps when given (> 0), else the
 // source's when it knows one, else OverlayVideo::kDefaultFps.
 double overlayFps(double given, const FrameSource& source);
+// --overlay-video PATH at that rate (nullptr when PATH is ""); InputError on a bad path.
+std::unique_ptr<ImageSink> overlayVideoFor(const std::string& path, double overlay_fps, const FrameSource& source);
+// The model a command uses: --model, else a synth: source's, else the
+// model.yaml of a synth folder (the model its truth is in), else the full hand.
+std::string modelPathFor(const std::string& given, const SyntheticSequence* synth, const std::string& source);
 
 // `name` inside the folder `source` when the source is a folder that has it
 // (camera.yaml, model.yaml, truth.jsonl of a synth folder), else "".

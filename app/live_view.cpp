@@ -258,8 +258,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
 
   LiveSessionConfig sc;
   // --model, else a synth: source's, else a synth folder's model.yaml (as track).
-  sc.model_path = !o.model.empty() ? o.model : synth ? synth->modelPath() : folderFile(uri, "model.yaml");
-  if (sc.model_path.empty()) sc.model_path = defaultModelPath();
+  sc.model_path = modelPathFor(o.model, synth.get(), uri);
   if (synth) sc.camera = synth->camera();
   sc.hand = o.hand;
   sc.init_path = o.init;

@@ -104,15 +104,11 @@ bool DetectSession::sink(const DetectStep& step) {
   }
   return false;
 }
+
 void DetectSession::flush(bool failed) {
-  if (o_.overlay_video) {
-    if (failed)
-      o_.overlay_video->discard();
-    else
-      o_.overlay_video->close();
-  }
-  if (writer_) writer_->close();
+  closeOutputs(writer_.get(), o_.overlay_video.get(), failed);
 }
+
 std::string DetectSession::summary() const {
   char buf[400];
   std::snprintf(
@@ -122,19 +118,11 @@ std::string DetectSession::summary() const {
       static_cast<long long>(count_), static_cast<long long>(found_),
       static_cast<long long>(skipped_), static_cast<long long>(ignored_), ms_.mean(),
       ms_.quantile(0.5), cv::getNumThreads());
-  std::string s = buf;
-  if (writer_ && !writer_->report().empty()) s += "digiteyes: --out " + writer_->report() + "\n";
-  if (o_.overlay_video && !o_.overlay_video->report().empty())
-    s += "digiteyes: --overlay-video " + o_.overlay_video->report() + "\n";
-  return s;
+  return buf + outputsReport(writer_.get(), o_.overlay_video.get());
 }
 
 void DetectSession::writeOverlay(const Frame& frame, const detect::HandDetection& d, bool ok) {
-  cv::Mat ov;
-  if (frame.image.channels() == 3)
-    ov = frame.image.clone();
-  else
-    cv::cvtColor(frame.image, ov, cv::COLOR_GRAY2BGR);
+  cv::Mat ov = overlayCanvas(frame.image);
   char status[200];
   std::snprintf(status, sizeof status, "frame %lld  %s  presence %.2f  %s %.2f  %.1f ms%s",
                 static_cast<long long>(frame.index), ok ? "hand" : "no hand", d.presence,
@@ -142,12 +130,7 @@ void DetectSession::writeOverlay(const Frame& frame, const detect::HandDetection
   detect::HandDetection shown = d;
   shown.found = ok;
   detect::drawDetection(ov, shown, status);
-  if (!o_.overlay_dir.empty()) {
-    char name[64];
-    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
-    writeImageFile(o_.overlay_dir + name, ov);
-  }
-  if (o_.overlay_video) o_.overlay_video->write(ov);
+  writeOverlayOut(ov, frame.index, o_.overlay_dir, o_.overlay_video.get());
 }
 
 }  // namespace digiteyes::session

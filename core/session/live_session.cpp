@@ -424,11 +424,7 @@ std::string LiveSession::summary() const {
                   static_cast<long long>(latency_ms_.count()));
     s += buf;
   }
-  if (out_) {
-    const std::string r = out_->report();
-    if (!r.empty()) s += "digiteyes: --out " + r + "\n";
-  }
-  return s;
+  return s + outputsReport(out_.get(), nullptr);
 }
 
 LiveResult LiveSession::process(const Frame& frame) {

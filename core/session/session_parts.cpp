@@ -2,7 +2,10 @@
 #include "core/session/session_parts.hpp"
 
 #include <chrono>
+#include <cstdio>
 #include <optional>
+
+#include <opencv2/imgproc.hpp>
 
 #include "core/detect/detector_worker.hpp"
 #include "core/detect/guided_tracker.hpp"
@@ -19,6 +22,41 @@ FrameRecord skippedFrameRecord(const Tracker& tracker, const Frame& frame) {
   rec.links.clear();
   rec.keypoints_visible.clear();
   return rec;
+}
+
+cv::Mat overlayCanvas(const cv::Mat& frame) {
+  cv::Mat ov;
+  if (frame.channels() == 3)
+    ov = frame.clone();
+  else
+    cv::cvtColor(frame, ov, cv::COLOR_GRAY2BGR);
+  return ov;
+}
+
+void writeOverlayOut(const cv::Mat& overlay, int64_t index, const std::string& dir, ImageSink* video) {
+  if (!dir.empty()) {
+    char name[64];
+    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(index));
+    writeImageFile(dir + name, overlay);
+  }
+  if (video) video->write(overlay);
+}
+
+void closeOutputs(LineSink* lines, ImageSink* video, bool failed) {
+  if (video) {
+    if (failed)
+      video->discard();
+    else
+      video->close();
+  }
+  if (lines) lines->close();
+}
+
+std::string outputsReport(const LineSink* lines, const ImageSink* video) {
+  std::string s;
+  if (lines && !lines->report().empty()) s += "digiteyes: --out " + lines->report() + "\n";
+  if (video && !video->report().empty()) s += "digiteyes: --overlay-video " + video->report() + "\n";
+  return s;
 }
 
 IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec,

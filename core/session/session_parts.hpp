@@ -17,6 +17,7 @@
 #include "core/ik.hpp"
 #include "core/init.hpp"
 #include "core/model.hpp"
+#include "core/output_file.hpp"
 #include "core/record.hpp"
 #include "core/state.hpp"
 #include "core/tracker.hpp"
@@ -35,6 +36,19 @@ using LineSinkFactory = std::function<std::unique_ptr<LineSink>(const std::strin
 // A frame the source could not decode: its line holds the tracker's state,
 // marked skipped, without visibility (nothing was segmented).
 FrameRecord skippedFrameRecord(const Tracker& tracker, const Frame& frame);
+
+// The picture an overlay is drawn on: a copy of the frame, in colour.
+cv::Mat overlayCanvas(const cv::Mat& frame);
+// An overlay picture out: DIR/NNNNNN.png (frame index) when `dir` is given,
+// and the next frame of `video` when there is one.
+void writeOverlayOut(const cv::Mat& overlay, int64_t index, const std::string& dir, ImageSink* video);
+
+// The end of a run's outputs: the video completed (or, after a failure,
+// discarded: none is left), then the lines closed (kept either way).
+void closeOutputs(LineSink* lines, ImageSink* video, bool failed);
+// Their lines for the summary ("digiteyes: --out ...", "--overlay-video
+// ..."), each newline-terminated; "" when they have nothing to say.
+std::string outputsReport(const LineSink* lines, const ImageSink* video);
 
 // The model and state an init file's spec gives (a state, or the model fitted
 // to its keypoints); InputError "PATH: the model could not be fitted to the

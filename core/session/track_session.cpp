@@ -130,13 +130,7 @@ bool TrackSession::sink(const TrackStep& step, double latency_ms, uint64_t drops
 
 void TrackSession::flush(bool failed) {
   evidence_.stop();
-  if (o_.overlay_video) {
-    if (failed)
-      o_.overlay_video->discard();
-    else
-      o_.overlay_video->close();
-  }
-  if (writer_) writer_->close();
+  closeOutputs(writer_.get(), o_.overlay_video.get(), failed);
 }
 
 std::string TrackSession::summary(const RunFigures& ps) const {
@@ -180,15 +174,7 @@ std::string TrackSession::summary(const RunFigures& ps) const {
                   ps.read_ms / static_cast<double>(ps.captured));
     s += buf;
   }
-  if (writer_) {
-    const std::string r = writer_->report();
-    if (!r.empty()) s += "digiteyes: --out " + r + "\n";
-  }
-  if (o_.overlay_video) {
-    const std::string r = o_.overlay_video->report();
-    if (!r.empty()) s += "digiteyes: --overlay-video " + r + "\n";
-  }
-  return s;
+  return s + outputsReport(writer_.get(), o_.overlay_video.get());
 }
 
 double TrackSession::elapsed() const {
@@ -269,19 +255,13 @@ void TrackSession::startFromDetector(const Frame& frame) {
 }
 
 void TrackSession::writeOverlay(const Frame& frame, const TrackOutput& out) {
-  cv::Mat ov = frame.image.channels() == 3 ? frame.image.clone() : cv::Mat();
-  if (ov.empty()) cv::cvtColor(frame.image, ov, cv::COLOR_GRAY2BGR);
+  cv::Mat ov = overlayCanvas(frame.image);
   char status_line[160];
   std::snprintf(status_line, sizeof status_line, "frame %lld  %s  residual %.2f  conf %.2f  %d it  %.1f ms",
                 static_cast<long long>(frame.index), out.lost ? "LOST" : "tracking", out.residual, out.confidence,
                 out.iterations, out.timings.total_ms);
   drawTrackOverlay(ov, model_, cam_, out.state, out.order, out.lost, status_line);
-  if (!o_.overlay_dir.empty()) {
-    char name[64];
-    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(frame.index));
-    writeImageFile(o_.overlay_dir + name, ov);
-  }
-  if (o_.overlay_video) o_.overlay_video->write(ov);
+  writeOverlayOut(ov, frame.index, o_.overlay_dir, o_.overlay_video.get());
 }
 
 }  // namespace digiteyes::session
