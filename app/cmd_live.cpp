@@ -1,6 +1,6 @@
 // digiteyes live: registers the command; the run loop is app/live_view.cpp.
-// (Separate files because the tracker's options need core/tracker.hpp and the
-// loop needs app/pipeline.hpp, which cannot meet in one file; see live_session.hpp.)
+// (Separate files: the tracker's options need core/tracker.hpp, the loop the
+// window and GL headers.)
 #include <memory>
 
 #include "app/commands.hpp"
@@ -40,7 +40,8 @@ void addLiveCommand(CLI::App& app, Run& run) {
       "default: the hand detector's fit to the first frame (a: again), else the model's pose");
   c->add_option(
       "--out", o->out,
-      "JSON lines, one per tracked frame and one per initialisation step (\"phase\": \"init\")");
+      "JSON lines, one per tracked frame and one per initialisation step (\"phase\": \"init\"): a file, "
+      "or udp://HOST:PORT (one line per datagram); may be given more than once");
   c->add_option("--record", o->record,
                 "Record the tracked frames, camera.yaml, init.json and live.jsonl into DIR "
                 "(replay: digiteyes track "
@@ -60,6 +61,14 @@ void addLiveCommand(CLI::App& app, Run& run) {
     run = [all]() {
       all->view.detector = all->tracking.detectorOn();  // InputError unless on|off
       all->view.detector_models = all->tracking.detector_models;
+      if (all->view.detector) {
+        all->view.detect_every = all->tracking.detectEvery();  // InputError outside 0..1000
+        all->view.detector_wait_ms = all->tracking.detectorWaitMs(true);  // the view never waits
+        all->view.guide.pose_start_trust = all->tracking.poseStartTrust();  // InputError unless auto|on|judge
+        all->view.guide.trust_frames = all->tracking.trust_frames;
+        all->view.guide.shape_rate = all->tracking.shape_rate;
+        all->view.guide.shape_fingers = all->tracking.shape_fingers;
+      }
       auto cfg = std::make_shared<const TrackerConfig>(
           all->tracking.config());  // InputError on bad values
       return runLiveView(all->view, cfg, [all](TrackerConfig& tc, const HandModel& m) {

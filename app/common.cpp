@@ -5,7 +5,10 @@
 #include <cstdlib>
 #include <filesystem>
 
+#include "capture/overlay_video.hpp"
+#include "capture/source.hpp"
 #include "core/error.hpp"
+#include "core/synth/scenarios.hpp"
 
 namespace digiteyes::app {
 
@@ -69,7 +72,7 @@ CLI::Validator fovDegrees() {
 }
 
 detect::DetectorConfig detectorConfig(const std::string& folder) {
-  return folder.empty() ? detect::defaultDetectorConfig(dataPath("")) : detect::detectorConfigIn(folder);
+  return detect::detectorConfigFor(folder, dataPath(""));
 }
 
 std::string folderFile(const std::string& source, const std::string& name) {
@@ -79,19 +82,23 @@ std::string folderFile(const std::string& source, const std::string& name) {
   return "";
 }
 
-HandModel loadModelForHand(const std::string& path, const std::string& hand) {
-  HandModel m = loadModel(path);
-  if (hand.empty()) return m;
-  if (hand != "left" && hand != "right")
-    throw InputError("--hand: expected 'left' or 'right', got '" + hand + "'");
-  Side want = hand == "left" ? Side::Left : Side::Right;
-  return want == m.side ? m : m.mirrored();
+double overlayFps(double given, const FrameSource& source) {
+  if (given > 0) return given;
+  const double f = source.frameRate();
+  return f > 0 && f <= 1000 ? f : OverlayVideo::kDefaultFps;
 }
 
-Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height) {
-  if (!camera_path.empty()) return loadCamera(camera_path);
-  if (!(fov_deg > 1 && fov_deg < 179)) throw InputError("--fov: expected degrees in (1, 179)");
-  return Camera::fromFov(fov_deg, width, height);
+std::unique_ptr<ImageSink> overlayVideoFor(const std::string& path, double overlay_fps, const FrameSource& source) {
+  if (path.empty()) return nullptr;
+  return std::make_unique<OverlayVideo>(path, overlayFps(overlay_fps, source));
 }
+
+std::string modelPathFor(const std::string& given, const SyntheticSequence* synth, const std::string& source) {
+  if (!given.empty()) return given;
+  if (synth) return synth->modelPath();
+  const std::string folder_model = folderFile(source, "model.yaml");
+  return folder_model.empty() ? defaultModelPath() : folder_model;
+}
+
 
 }  // namespace digiteyes::app

@@ -1,7 +1,9 @@
-// Shared option handling for the subcommands: model and camera loading with
-// --hand and --fov, data-folder defaults.
+// Shared option handling for the subcommands: data-folder defaults, output
+// checks, number validators. (Model and camera loading with --hand and --fov:
+// core/model.hpp loadModelForHand, core/camera.hpp cameraFromOptions.)
 #pragma once
 
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -13,13 +15,17 @@
 #include "core/detect/hand_detector.hpp"
 #include "core/model.hpp"
 
+namespace digiteyes {
+class FrameSource;
+class ImageSink;
+class SyntheticSequence;
+}  // namespace digiteyes
+
 namespace digiteyes::app {
 
-// dataPath(relative) and defaultModelPath(): core/data_dir.hpp (the shipped data folder).
-// Loads the model and mirrors it when `hand` names the other side ("" = as in file).
-HandModel loadModelForHand(const std::string& path, const std::string& hand);
 // The hand detector's settings with the model files in `folder`
-// (--detector-models), or the shipped ones when it is "".
+// (--detector-models), or the shipped ones when it is "" (the app's data
+// folder bound to detect::detectorConfigFor).
 detect::DetectorConfig detectorConfig(const std::string& folder);
 // Outputs never destroy inputs: throws InputError when `output` (a file or a
 // folder, named by `option`) is one of `inputs`, lies inside an input folder,
@@ -34,11 +40,17 @@ CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whol
 // The field of view in degrees, (1, 179), as --fov takes it.
 CLI::Validator fovDegrees();
 
+// --overlay-video's frame rate: --overlay-fps when given (> 0), else the
+// source's when it knows one, else OverlayVideo::kDefaultFps.
+double overlayFps(double given, const FrameSource& source);
+// --overlay-video PATH at that rate (nullptr when PATH is ""); InputError on a bad path.
+std::unique_ptr<ImageSink> overlayVideoFor(const std::string& path, double overlay_fps, const FrameSource& source);
+// The model a command uses: --model, else a synth: source's, else the
+// model.yaml of a synth folder (the model its truth is in), else the full hand.
+std::string modelPathFor(const std::string& given, const SyntheticSequence* synth, const std::string& source);
+
 // `name` inside the folder `source` when the source is a folder that has it
 // (camera.yaml, model.yaml, truth.jsonl of a synth folder), else "".
 std::string folderFile(const std::string& source, const std::string& name);
-
-// From --camera, or from --fov and an image size when no file is given.
-Camera cameraFromOptions(const std::string& camera_path, double fov_deg, int width, int height);
 
 }  // namespace digiteyes::app

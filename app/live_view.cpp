@@ -33,18 +33,20 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "app/common.hpp"
-#include "app/live_session.hpp"
 #include "app/live_view.hpp"
-#include "app/pipeline.hpp"
+#include "capture/pipeline.hpp"
 #include "app/source_schemes.hpp"
+#include "capture/line_sinks.hpp"
 #include "capture/source.hpp"
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
+#include "core/session/live_session.hpp"
 #include "ui/init_editor.hpp"
 #include "ui/text.hpp"
 #include "ui/view.hpp"
 
 namespace digiteyes::app {
+using namespace digiteyes::session;  // LiveSession and its commands, results
 
 namespace {
 
@@ -231,10 +233,11 @@ const std::vector<const char*> kTrackHelp = {
 int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> tracker_cfg,
                 std::function<void(TrackerConfig&, const HandModel&)> configure) {
   if (!(o.fov > 1 && o.fov < 179)) throw InputError("--fov: expected degrees in (1, 179)");
+  checkLineSinkSpecs(o.out);  // a bad udp:// URI or host before the window opens
   const std::string uri = o.source.empty() ? firstCamera() : o.source;
   // Outputs never destroy inputs (as in track): refused before the window opens.
   const std::vector<std::string> inputs = {uri, o.camera, o.model, o.init};
-  refuseOverwritingInputs("--out", o.out, inputs);
+  for (const auto& out : o.out) refuseOverwritingInputs("--out", out, inputs);
   refuseOverwritingInputs("--record", o.record, inputs);
   refuseOverwritingInputs("--save-dir", o.save_dir, inputs);
   SourceOptions so;
@@ -255,19 +258,23 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
 
   LiveSessionConfig sc;
   // --model, else a synth: source's, else a synth folder's model.yaml (as track).
-  sc.model_path = !o.model.empty() ? o.model : synth ? synth->modelPath() : folderFile(uri, "model.yaml");
+  sc.model_path = modelPathFor(o.model, synth.get(), uri);
   if (synth) sc.camera = synth->camera();
   sc.hand = o.hand;
   sc.init_path = o.init;
   sc.camera_path = o.camera.empty() ? folderFile(uri, "camera.yaml") : o.camera;
   sc.fov_deg = o.fov;
   sc.live_source = live;
-  sc.out_path = o.out;
+  sc.out = o.out;
+  sc.open_out = [](const std::string& spec) { return openLineSink(spec); };  // a file or udp://
   sc.record_dir = o.record;
   sc.tracker = std::move(tracker_cfg);
   sc.configure = std::move(configure);
   sc.detector = o.detector;
-  sc.detector_models = o.detector_models;
+  if (o.detector) sc.detector_config = detectorConfig(o.detector_models);
+  sc.detect_every = o.detect_every;
+  sc.detector_wait_ms = o.detector_wait_ms;
+  sc.guide = o.guide;
   if (o.save_dir.empty()) throw InputError("--save-dir: empty folder name");
   if (o.save_dir_given) prepareSaveFolder(o.save_dir);
   const bool record_made = !o.record.empty() && prepareRecordFolder(o.record);

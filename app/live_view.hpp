@@ -1,4 +1,4 @@
-// The live view's run loop (app/live_view.cpp): source, pipeline, LiveSession
+// The live view's run loop (app/live_view.cpp): source, pipeline, LiveSession (core/session)
 // and the GLFW window, wired together. Called by `digiteyes live` on the main
 // thread; returns the exit status (4 in test mode when GL reported errors).
 #pragma once
@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "app/source_cli.hpp"
+#include "core/detect/guided_tracker.hpp"
 
 namespace digiteyes {
 struct TrackerConfig;
@@ -18,13 +19,16 @@ class HandModel;
 namespace digiteyes::app {
 
 struct LiveViewOptions {
-  std::string source, camera, model, hand, init, out, record, save_dir = "out/live";
+  std::string source, camera, model, hand, init, record, save_dir = "out/live";
+  std::vector<std::string> out;  // --out, each a file or udp://HOST:PORT
   bool save_dir_given = false;  // --save-dir on the command line: checked at the start
   double fov = 60;
   bool test_mode = false;
   bool exit_at_end = false;
   bool detector = true;  // --detector on: auto-alignment (a, and at the start) and re-acquisition
   std::string detector_models;  // --detector-models ("" = the shipped networks)
+  int detect_every = 0, detector_wait_ms = 0;  // --detect-every, --detector-wait (as `track`)
+  detect::GuideConfig guide;                   // --evidence, --trust-frames, --shape-rate (as `track`)
   std::vector<int> window_pos;
   SourceCliOptions source_options;  // --fps, --loop (as `track`)
 };

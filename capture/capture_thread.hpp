@@ -33,12 +33,6 @@ struct CapturedFrame {
 };
 using FrameRing = SpscRing<CapturedFrame>;
 
-// The steady clock (CLOCK_MONOTONIC on Linux) in nanoseconds.
-inline int64_t steadyNowNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
-
 struct CaptureThreadConfig {
   std::chrono::milliseconds poll{100};  // longest wait inside the source; bounds stop() latency
   double stall_timeout_s = 5;           // live: no frame for this long ends the stream with an error

@@ -3,7 +3,9 @@
 // recycled, so copying into `image` reuses its buffer when the size matches.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
+#include <string>
 
 #include <opencv2/core.hpp>
 
@@ -18,5 +20,12 @@ struct Frame {
   bool skipped = false;   // the source could not decode this frame (message in `note`)
   std::string note;
 };
+
+// The steady clock (CLOCK_MONOTONIC on Linux) in nanoseconds: the clock of
+// frame arrival times and latencies.
+inline int64_t steadyNowNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
 
 }  // namespace digiteyes

@@ -35,7 +35,7 @@ digiteyes_test(test_tracking test_tracking.cpp)
 digiteyes_test(test_regressions test_regressions.cpp fuzz/fuzz_targets.cpp)
 target_compile_definitions(test_regressions PRIVATE DIGITEYES_FUZZ_DIR="${CMAKE_CURRENT_SOURCE_DIR}/fuzz")
 digiteyes_test(test_guards test_guards.cpp)
-digiteyes_test(test_faults test_faults.cpp ../app/pipeline.cpp)
+digiteyes_test(test_faults test_faults.cpp)
 target_link_libraries(test_faults PRIVATE digiteyes_capture opencv_videoio)
 # Visibility ordering (Eq. 5, 6, Fig. 7, App. A) against a template depth render and the scenarios.
 digiteyes_test(test_visibility test_visibility.cpp)
@@ -54,7 +54,7 @@ add_test(NAME test_ring_tsan COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tsan_ring.sh ${
 set_tests_properties(test_ring_tsan PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)
 digiteyes_test(test_sources test_sources.cpp)
 target_link_libraries(test_sources PRIVATE digiteyes_capture opencv_videoio)
-digiteyes_test(test_pipeline test_pipeline.cpp ../app/pipeline.cpp ../app/source_schemes.cpp)
+digiteyes_test(test_pipeline test_pipeline.cpp ../app/source_schemes.cpp)
 target_link_libraries(test_pipeline PRIVATE digiteyes_capture)
 if(DIGITEYES_BUILD_BENCH)
   find_package(benchmark REQUIRED)
@@ -80,7 +80,7 @@ endif()
 # Real drivers (vivid, vimc) in a QEMU guest: one boot runs every check
 # (tests/vm/run_vm_checks.sh); each check is its own ctest test that reads the
 # boot's result and reports SKIPPED (exit 77) with the reason when no VM could run.
-add_executable(capture_probe vm/capture_probe.cpp ../app/pipeline.cpp)
+add_executable(capture_probe vm/capture_probe.cpp)
 target_link_libraries(capture_probe PRIVATE digiteyes_capture digiteyes_core CLI11::CLI11)
 digiteyes_warnings(capture_probe)
 set(DIGITEYES_VM_RESULTS "${CMAKE_BINARY_DIR}/vm-results")
@@ -114,7 +114,7 @@ set_tests_properties(bad_input_table_current PROPERTIES TIMEOUT 300)
 add_test(NAME track_digests COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/track_digests.sh $<TARGET_FILE:digiteyes>)
 set_tests_properties(track_digests PROPERTIES TIMEOUT 600)
 # Issue 19: the tracker library links no renderer, scenario, evaluation or plotting code.
-add_test(NAME core_link_check COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/core_link_check.sh $<TARGET_FILE:digiteyes_core>)
+add_test(NAME core_link_check COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/core_link_check.sh $<TARGET_FILE:digiteyes_core> ${PROJECT_SOURCE_DIR})
 # Issue 21: scripts/test runs every step after a failure and its summary says which failed (stub steps, real ctest).
 add_test(NAME scripts_test_runs_every_step COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts_test_runs_every_step.sh ${PROJECT_SOURCE_DIR})
 digiteyes_test(test_detect_cli test_detect_cli.cpp)
@@ -133,3 +133,10 @@ if(TARGET digiteyes_python)
   set_tests_properties(python_module PROPERTIES TIMEOUT 600 ENVIRONMENT
     "PYTHONPATH=$<TARGET_FILE_DIR:digiteyes_python>;PYTHONDONTWRITEBYTECODE=1;DIGITEYES_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endif()
+# Issue 20 items 3-4: --out udp://HOST:PORT against a loopback receiver and a dead port, --overlay-video.
+digiteyes_test(test_streams test_streams.cpp)
+target_link_libraries(test_streams PRIVATE digiteyes_capture opencv_videoio)
+# Issue 20 item 5: the README's UDP example, run as written there (so it cannot drift).
+add_test(NAME readme_udp_example COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/readme_udp_example.sh ${PROJECT_SOURCE_DIR}
+  $<TARGET_FILE_DIR:digiteyes>)
+set_tests_properties(readme_udp_example PROPERTIES TIMEOUT 300)

@@ -2,9 +2,20 @@
 # The tracker library (digiteyes_core) holds no ground truth and no evaluation
 # (issue 19): none of core/synth's or core/eval's objects is a member, and no
 # symbol of theirs is defined in it or needed by it.
-#   tests/core_link_check.sh LIBDIGITEYES_CORE.a
+# And no file under core/ includes a header of capture/, ui/ or app/ (the
+# layers: core is below them all).
+#   tests/core_link_check.sh LIBDIGITEYES_CORE.a [SOURCE_DIR]
 set -euo pipefail
 lib=$1
+src=${2:-}
+if [[ -n $src ]]; then
+  up=$(grep -rnE '^\s*#\s*include\s+"(capture|ui|app)/' "$src/core" || true)
+  if [[ -n $up ]]; then
+    echo "core/ includes headers of the layers above it:" >&2
+    printf '%s\n' "$up" >&2
+    exit 1
+  fi
+fi
 members=$(ar t "$lib")
 bad=$(printf '%s\n' "$members" | grep -E '^(render|scenarios|board_render|eval|plot)\.cpp\.o$' || true)
 if [[ -n $bad ]]; then

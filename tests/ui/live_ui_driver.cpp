@@ -63,6 +63,7 @@
 #include "core/record.hpp"
 #include "core/state.hpp"
 #include "core/templates.hpp"
+#include "tests/udp_receiver.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -1289,12 +1290,13 @@ double hudTrackFps(const json& hud) {
 
 // The fourth launch: `live --source synth:seed-curl` (the renderer played live,
 // the docs' example) from the truth of frame 0: it holds still while
-// initialising, then tracks every frame from there; --out and --record are
-// written; `eval` of the recording matches `track` on the same sequence.
+// initialising, then tracks every frame from there; --out (a file and a
+// udp:// stream) and --record are written; `eval` of the recording matches
+// `track` on the same sequence.
 void synthSession(const std::string& bin, const std::string& data, const std::string& work) {
   const std::vector<std::string> mine = {"ui_synth_frozen", "ui_synth_track_end",
                                          "ui_synth_eval_vs_track", "ui_synth_summary",
-                                         "ui_hud_track_fps"};
+                                         "ui_hud_track_fps", "ui_live_udp_out"};
   std::map<std::string, bool> done;
   auto report = [&](const std::string& check, bool ok, const std::string& detail) {
     result(check, ok ? "PASS" : "FAIL", detail);
@@ -1311,10 +1313,12 @@ void synthSession(const std::string& bin, const std::string& data, const std::st
   writeStart(work + "/synth-start.json",
              std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()));
   const std::string out = work + "/synth-live.jsonl", rec = work + "/synth-rec";
+  digiteyes::test::UdpReceiver udp;  // --out udp://: a real loopback socket
+  const std::string udp_uri = "udp://127.0.0.1:" + std::to_string(udp.port());
   Live live;
   live.child = Child::spawn({bin, "live", "--source", "synth:seed-curl", "--model", model_path,
-                             "--init", work + "/synth-start.json", "--out", out, "--record", rec,
-                             "--test-mode", "--window-pos", "0", "0"},
+                             "--init", work + "/synth-start.json", "--out", out, "--out", udp_uri,
+                             "--record", rec, "--test-mode", "--window-pos", "0", "0"},
                             work + "/synth-live.stderr");
   struct KillLive {
     Child* c;
@@ -1381,6 +1385,22 @@ void synthSession(const std::string& bin, const std::string& data, const std::st
                std::to_string(truth.size() - 1) + " in order), --record " +
                std::to_string(recorded.size()) + " lines and " + std::to_string(pngs) +
                " frames of " + std::to_string(truth.size()));
+  }
+  // ---- the udp:// stream: every line of the --out file, in order, one datagram each ----
+  {
+    udp.stop();
+    std::vector<std::string> lines;
+    {
+      std::ifstream f(out);
+      for (std::string l; std::getline(f, l);) lines.push_back(l + "\n");
+    }
+    size_t same = 0;
+    while (same < lines.size() && same < udp.datagrams.size() && lines[same] == udp.datagrams[same]) ++same;
+    const bool ok = udp.port() > 0 && !lines.empty() && udp.datagrams.size() == lines.size() && same == lines.size();
+    report("ui_live_udp_out", ok,
+           udp_uri + ": " + std::to_string(udp.datagrams.size()) + " datagrams, --out file " +
+               std::to_string(lines.size()) + " lines, the first " + std::to_string(same) +
+               " identical and in order");
   }
   // ---- eval of the recording against eval of `track` on the same frames ----
   {

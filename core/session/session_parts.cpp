@@ -1,0 +1,109 @@
+// What the track and live sessions share; see session_parts.hpp.
+#include "core/session/session_parts.hpp"
+
+#include <chrono>
+#include <cstdio>
+#include <optional>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/detect/detector_worker.hpp"
+#include "core/detect/guided_tracker.hpp"
+#include "core/detect/hand_detector.hpp"
+#include "core/error.hpp"
+
+namespace digiteyes::session {
+
+FrameRecord skippedFrameRecord(const Tracker& tracker, const Frame& frame) {
+  TrackOutput held;
+  held.state = tracker.state();
+  FrameRecord rec = tracker.record(held, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
+  rec.skipped = true;
+  rec.links.clear();
+  rec.keypoints_visible.clear();
+  return rec;
+}
+
+cv::Mat overlayCanvas(const cv::Mat& frame) {
+  cv::Mat ov;
+  if (frame.channels() == 3)
+    ov = frame.clone();
+  else
+    cv::cvtColor(frame, ov, cv::COLOR_GRAY2BGR);
+  return ov;
+}
+
+void writeOverlayOut(const cv::Mat& overlay, int64_t index, const std::string& dir, ImageSink* video) {
+  if (!dir.empty()) {
+    char name[64];
+    std::snprintf(name, sizeof name, "/%06lld.png", static_cast<long long>(index));
+    writeImageFile(dir + name, overlay);
+  }
+  if (video) video->write(overlay);
+}
+
+void closeOutputs(LineSink* lines, ImageSink* video, bool failed) {
+  if (video) {
+    if (failed)
+      video->discard();
+    else
+      video->close();
+  }
+  if (lines) lines->close();
+}
+
+std::string outputsReport(const LineSink* lines, const ImageSink* video) {
+  std::string s;
+  if (lines && !lines->report().empty()) s += "digiteyes: --out " + lines->report() + "\n";
+  if (video && !video->report().empty()) s += "digiteyes: --overlay-video " + video->report() + "\n";
+  return s;
+}
+
+IkResult startFromInit(const HandModel& model, const Camera& camera, const InitSpec& spec,
+                       bool try_both_hands, const IkOptions& ik, const std::string& path) {
+  IkResult r = initialState(model, camera, spec, try_both_hands, ik);
+  if (!r.ok) throw InputError(path + ": the model could not be fitted to the keypoints");
+  return r;
+}
+
+EvidenceFeed::EvidenceFeed() = default;
+EvidenceFeed::~EvidenceFeed() = default;
+
+void EvidenceFeed::prepare(int every, int wait_ms, const detect::DetectorConfig& detector) {
+  every_ = every;
+  wait_ms_ = wait_ms;
+  if (every_ > 0)
+    worker_ =
+        std::make_unique<detect::DetectorWorker>(std::make_unique<detect::HandDetector>(detector));
+}
+
+TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& image,
+                                int64_t index) {
+  TrackOutput out;
+  if (worker_) {
+    // Not trusted as evidence (after a given pose, --evidence auto): the
+    // detector thread idles; the guided tracker's own detector re-acquires.
+    const bool wanted = guided.trust() != 0;
+    const bool turn = tracked_ % every_ == 0;
+    if (wanted && turn) worker_->submit(index, image, guided.nextRegion());
+    // While the detector's trust is undecided (--evidence judge), the
+    // detection of this very frame is what it is judged on: waited for.
+    const int wait_ms = guided.wantsFreshDetection() && turn ? std::max(wait_ms_, 1000) : wait_ms_;
+    std::optional<detect::DetectorResult> r;
+    if (wanted) r = worker_->resultFor(index, std::chrono::milliseconds(wait_ms));
+    if (!r && wanted) r = worker_->newest();
+    if (r && index - r->frame > 4) r.reset();  // too old to move
+    out = guided.trackFrame(image, index, r ? std::optional(r->detection) : std::nullopt,
+                            r ? r->frame : -1);
+  } else {
+    out = guided.track(image);
+  }
+  ++tracked_;
+  return out;
+}
+
+void EvidenceFeed::stop() {
+  if (worker_) worker_->stop();
+}
+
+}  // namespace digiteyes::session
