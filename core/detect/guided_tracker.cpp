@@ -180,9 +180,10 @@ void GuidedTracker::resetBias() {
   bias_n_.fill(0);
 }
 
-void GuidedTracker::start(const cv::Mat& image, const HandState& state) {
+void GuidedTracker::start(const cv::Mat& image, const HandState& state, bool detector_pose) {
   resetBias();
   resetTrust();
+  if (detector_pose) trust_ = 1;
   makeTracker(model_);
   tracker_->initialise(image, state);
   side_fixed_ = true;

@@ -89,7 +89,10 @@ class GuidedTracker {
   bool started() const { return tracker_ != nullptr && tracker_->initialised(); }
 
   // Starts at `state`: templates from `image` (or, with `templates`, those).
-  void start(const cv::Mat& image, const HandState& state);
+  // `detector_pose`: the state is the detector's reading of this frame, taken
+  // as it is (the live view's auto-alignment, not moved by the user): its
+  // keypoints are then trusted as after startFromDetector.
+  void start(const cv::Mat& image, const HandState& state, bool detector_pose = false);
   void startWithTemplates(TemplateSet templates, const HandState& state);
   // Starts from the detector on `image`: returns "" when started, else why
   // not (no hand, the fit failed). `detection` (optional) receives what the

@@ -236,7 +236,11 @@ void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const
     guided_ = std::make_unique<detect::GuidedTracker>(*model_, camera_, std::move(tcfg),
                                                       std::move(detector_), guide);
   }
-  guided_->start(image, s);
+  // The detector's alignment taken as it was (no drag since): a start from the
+  // detector, as `track --init detect` (its keypoints are then evidence).
+  bool detector_pose = align_.ok && align_.pose.joints_rad.size() == s.joints_rad.size();
+  if (detector_pose) detector_pose = stateDifference(*model_, align_.pose, s).cwiseAbs().maxCoeff() < 1e-6;
+  guided_->start(image, s, detector_pose);
   templates_ = std::make_shared<const TemplateSet>(guided_->tracker().templates());
   ++captures_;
   if (capture_start_ns_ < 0) capture_start_ns_ = steadyNowNs();

@@ -1055,7 +1055,10 @@ void detectorSession(const std::string& bin, const std::string& work) {
   const std::string out = work + "/detector-live.jsonl";
   Live live;
   live.child = Child::spawn(
-      {bin, "live", "--source", seq, "--out", out, "--test-mode", "--window-pos", "0", "0"},
+      // --detector-wait as a file's `track` waits: each frame's own detection
+      // (the view never waits by default), so that the two can be compared.
+      {bin, "live", "--source", seq, "--out", out, "--detector-wait", "1000", "--test-mode", "--window-pos", "0",
+       "0"},
       work + "/detector-live.stderr");
   struct KillLive {
     Child* c;
