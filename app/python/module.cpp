@@ -140,7 +140,7 @@ class PyTracker {
  public:
   PyTracker(const py::object& camera, const py::object& fov, const py::object& size,
             const py::object& model, const py::object& init, bool detector,
-            const py::object& detector_models, int threads) {
+            const py::object& detector_models, int threads, int detect_every) {
     if (!camera.is_none() && !fov.is_none()) throw InputError("camera and fov: give one of them");
     if (py::isinstance<py::str>(camera))
       cam_ = loadCamera(camera.cast<std::string>());
@@ -158,6 +158,8 @@ class PyTracker {
           "no camera: pass camera=PATH (OpenCV calibration YAML; `digiteyes calibrate` makes "
           "one), a digiteyes.Camera, or fov=DEG with size=(WIDTH, HEIGHT)");
     }
+    if (detect_every < 0 || detect_every > 1000)
+      throw InputError("detect_every: expected 0..1000 frames, got " + std::to_string(detect_every));
     if (threads < 1 || threads > 64)
       throw InputError("threads: expected 1..64, got " + std::to_string(threads));
     HandModel m = loadModel(model.is_none() ? defaultModelPath()
@@ -185,10 +187,18 @@ class PyTracker {
           "pass init=PATH or a dict of state values");
     TrackerConfig cfg;
     cfg.threads = threads;
+    // As `track`'s defaults (--evidence auto): the detector's keypoints are
+    // evidence on every `detect_every`-th frame when it started the track,
+    // none after a given pose (here on the calling thread: the same record
+    // for the same frames on every run).
+    detect::GuideConfig guide;
+    guide.detect_every = detect_every;
+    guide.pose_start_trust = 0;
     guided_ = std::make_unique<detect::GuidedTracker>(
         std::move(m), cam_, cfg,
         detector ? std::make_unique<detect::HandDetector>(detectorConfig(detector_models))
-                 : nullptr);
+                 : nullptr,
+        guide);
   }
 
   py::object track(const py::handle& frame, const py::object& t) {
@@ -312,13 +322,15 @@ PYBIND11_MODULE(digiteyes, m) {
       "in degrees with size=(W, H)); model: a hand model YAML (default: the full hand); init: "
       "a path to an init JSON (state or keypoints), a dict of state values, or None / "
       "\"detect\" to start from the hand detector (which also re-acquires a lost track unless "
-      "detector=False).")
+      "detector=False; when it started the track, its keypoints are evidence on every "
+      "detect_every-th frame, as `digiteyes track`'s defaults; 0: never).")
       .def(py::init<py::object, py::object, py::object, py::object, py::object, bool, py::object,
-                    int>(),
+                    int, int>(),
            py::arg("camera") = py::none(), py::kw_only(), py::arg("fov") = py::none(),
            py::arg("size") = py::none(), py::arg("model") = py::none(),
            py::arg("init") = py::none(), py::arg("detector") = true,
-           py::arg("detector_models") = py::none(), py::arg("threads") = 1)
+           py::arg("detector_models") = py::none(), py::arg("threads") = 1,
+           py::arg("detect_every") = 2)
       .def("track", &PyTracker::track, py::arg("frame"), py::arg("t") = py::none(),
            "Tracks one frame; returns its record (the JSON line's fields: frame, t, state, "
            "keypoints2d, keypoints3d, keypoints_visible, links, visibility_order, residual, "

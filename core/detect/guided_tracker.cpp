@@ -258,7 +258,9 @@ bool projectedKeypoints(const HandModel& m, const Camera& cam, const HandState& 
 
 TrackOutput GuidedTracker::track(const cv::Mat& image) {
   if (!started()) throw InputError("tracker: track() before start");
-  const bool evidence = detector_ && guide_.detect_every > 0 && frames_ % guide_.detect_every == 0;
+  // Not while the detector is not trusted as evidence (it then only re-acquires).
+  const bool evidence =
+      detector_ && guide_.detect_every > 0 && trust_ != 0 && frames_ % guide_.detect_every == 0;
   std::optional<HandDetection> d;
   if (evidence) {
     if (!detector_->region()) {

@@ -104,6 +104,22 @@ def test_starts_from_the_detector(full_hand):
         assert np.median(keypoint_errors(r, truth)) < 40.0
 
 
+def test_evidence_only_when_the_detector_started_the_track(full_hand):
+    # As `digiteyes track`'s defaults: from the detector, its keypoints are
+    # evidence on every 2nd frame; after a given pose, none (it only re-acquires).
+    seq, frames = full_hand
+    auto = digiteyes.Tracker(seq.camera)
+    given = digiteyes.Tracker(seq.camera, init=frames[0][1]["state"])
+    a = [auto.track(image) for image, _ in frames[:6]]
+    g = [given.track(image) for image, _ in frames[:6]]
+    assert [r.get("evidence_keypoints", 0) > 0 for r in a[:5]] == [True, False, True, False, True]
+    assert not any("evidence_keypoints" in r for r in g)
+    never = digiteyes.Tracker(seq.camera, detect_every=0)
+    assert not any("evidence_keypoints" in never.track(image) for image, _ in frames[:4])
+    with pytest.raises(digiteyes.Error, match="detect_every"):
+        digiteyes.Tracker(seq.camera, detect_every=-1)
+
+
 def test_waits_for_a_hand():
     table = digiteyes.imread(str(SOURCE / "data/images/table.jpg"))
     tracker = digiteyes.Tracker(fov=60, size=(table.shape[1], table.shape[0]))
