@@ -75,6 +75,11 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
       throw at("only one YAML document is supported (unexpected '" + std::string(line.substr(0, 3)) + "')");
     }
     if (!content && first != 0) throw at("the top-level mapping must start at column 0");
+    // tests/fuzz/regressions/camera/tagged-top-level-after-marker.yaml: a tag
+    // at the start of a top-level line after "---" ("---\n!a t:d\n20\n-")
+    // sends OpenCV 4.6's parser into an endless loop. Tags belong to values
+    // ("camera_matrix: !!opencv-matrix"), never to a top-level line.
+    if (first == 0 && line[0] == '!') throw at("a tag at the start of a top-level line (tags go after a key)");
     if (flow_root_closed) throw at("text after the top-level collection");
     if (!content) flow_root_open = line[0] == '{' || line[0] == '[';
     content = true;
