@@ -68,6 +68,7 @@ void addLiveCommand(CLI::App& app, Run& run) {
         all->view.guide.trust_frames = all->tracking.trust_frames;
         all->view.guide.shape_rate = all->tracking.shape_rate;
         all->view.guide.shape_fingers = all->tracking.shape_fingers;
+        all->view.guide.finger_disagreement = all->tracking.finger_disagreement;
       }
       auto cfg = std::make_shared<const TrackerConfig>(
           all->tracking.config());  // InputError on bad values

@@ -147,6 +147,7 @@ int runTrack(const TrackOpts& o) {
   sc.guide.trust_frames = o.tracking.trust_frames;
   sc.guide.shape_rate = o.tracking.shape_rate;
   sc.guide.shape_fingers = o.tracking.shape_fingers;
+  sc.guide.finger_disagreement = o.tracking.finger_disagreement;
   if (!o.quiet) sc.progress = [&o](int64_t n, double fps) { progress(n, o.max_frames, fps); };
   session::TrackSession session(std::move(sc));
   session.prepare();

@@ -77,6 +77,12 @@ void TrackingOptions::add(CLI::App& c) {
       ->capture_default_str()
       ->check(numberIn(0, 1, "a rate in 0..1", false));
   c.add_flag("--shape-fingers", shape_fingers, "With --shape-rate: the fingers' keypoints too (experiment)");
+  c.add_option("--finger-disagreement", finger_disagreement,
+               "With a trusted detector: a finger farther than this (hand sizes, median of its keypoints) from "
+               "the frame's detection is re-fitted to it, or reported (links' detector_agrees); the palm that far "
+               "off makes the frame lost (0: off)")
+      ->capture_default_str()
+      ->check(numberIn(0, 10, "0..10 hand sizes", false));
   c.add_option("--detector-models", detector_models,
                "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
                "data/models/mediapipe-hands)");

@@ -60,6 +60,7 @@ std::string toJsonLine(const FrameRecord& r) {
   for (const auto& [n, v] : r.links) {
     links[n] = {{"visible", num(v.visible)}, {"occluded_by", v.occluded_by}};
     if (v.match && std::isfinite(*v.match)) links[n]["match"] = num(*v.match);
+    if (v.detector_agrees) links[n]["detector_agrees"] = *v.detector_agrees;
   }
   j["links"] = links;
   json kv = json::object();
@@ -142,6 +143,11 @@ FrameRecord parseJsonLine(const std::string& line, const std::string& origin) {
         for (auto& x : v["occluded_by"])
           if (x.is_string()) lv.occluded_by.push_back(x.get<std::string>());
       if (v.contains("match")) lv.match = getNum(v["match"], o + "links." + n + ".match");
+      if (v.contains("detector_agrees")) {
+        if (!v["detector_agrees"].is_boolean())
+          throw InputError(o + "links." + n + ".detector_agrees: expected true or false");
+        lv.detector_agrees = v["detector_agrees"].get<bool>();
+      }
       r.links.emplace_back(n, lv);
     }
   }

@@ -22,6 +22,10 @@ struct LinkVisibility {
   // Normalised correlation of the image and the link's template over its
   // visible pixels (-1..1); absent where too little of the link is visible.
   std::optional<double> match;
+  // With a trusted hand detector on the frame: false where the link's finger
+  // lies farther from the detector's keypoints than the guided tracker
+  // accepts (GuideConfig::finger_disagreement); absent otherwise.
+  std::optional<bool> detector_agrees;
 };
 
 struct FrameRecord {

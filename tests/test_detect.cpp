@@ -10,6 +10,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <numbers>
 #include <random>
 
@@ -521,6 +522,98 @@ TEST(GuidedTracking, PalmKeypointsMoveToWhereATrustedDetectorPutsThem) {
   const Pose now = forwardKinematics(gt.tracker().model(), seq.frame(n).state);
   EXPECT_LT((rest.camera_T_link[static_cast<size_t>(ml)] * mp - now.camera_T_link[static_cast<size_t>(ml2)] * mp2).norm(), 1.5);
   EXPECT_FALSE(out.lost);
+}
+
+// Honest loss with a trusted detector (GuideConfig::finger_disagreement): a
+// finger put a radian off while the detector sees it where it is is re-fitted
+// to the detector on the next frame (and stays off without the check); a
+// finger the detector puts where the model cannot reach is reported (its
+// links' detector_agrees false, the confidence scaled); a palm the detector
+// sees elsewhere makes the frame lost, and re-acquired.
+TEST(GuidedTracking, FingersThatDisagreeWithATrustedDetectorAreReFittedOrReported) {
+  const int n = 12;
+  const SyntheticSequence seq("full-hand", {640, 480}, n + 2, DIGITEYES_DATA_DIR);
+  const HandModel& m = seq.model();
+  const int mcp = m.jointIndex("index_mcp"), pip = m.jointIndex("index_pip");
+  ASSERT_GE(mcp, 0);
+  ASSERT_GE(pip, 0);
+  auto run = [&](double check, const std::function<detect::HandDetection(int)>& det, bool bend = true) {
+    detect::GuideConfig guide;
+    guide.pose_start_trust = 1;
+    guide.finger_disagreement = check;
+    TrackerConfig cfg;
+    if (!bend) cfg.keypoint_weight = 0;  // the templates alone hold the hand where the image has it
+    detect::GuidedTracker gt(m, seq.camera(), cfg, nullptr, guide);
+    gt.start(seq.render(0).image, seq.frame(0).state);
+    for (int f = 1; f <= n; ++f) gt.trackWith(seq.render(f).image, truthDetection(seq, f));
+    // The index bent a radian further (joint limits permitting) than the image shows.
+    if (bend) {
+      HandState off = gt.tracker().state();
+      off.joints_rad[mcp] += 1.0;
+      off.joints_rad[pip] += 0.6;
+      gt.tracker().setState(off);
+    }
+    const int f = n + 1;
+    const TrackOutput out = gt.trackWith(seq.render(f).image, det(f));
+    const FrameRecord rec = gt.record(out, f, 0);
+    return std::make_tuple(out, rec, gt.fingerRefits(), gt.fingersDisagreeing());
+  };
+  auto truth = [&](int f) { return truthDetection(seq, f); };
+  {
+    const auto [out, rec, refits, still] = run(0.12, truth);
+    const double e = std::abs(out.state.joints_rad[mcp] - seq.frame(n + 1).state.joints_rad[mcp]);
+    EXPECT_LT(e, 0.15) << "index MCP off by " << e;
+    EXPECT_EQ(refits, 1);
+    EXPECT_EQ(still, 0);
+    EXPECT_FALSE(out.lost);
+    bool said = false;
+    for (const auto& ev : out.events) said = said || ev.rfind("re-fitted to the detector: index", 0) == 0;
+    EXPECT_TRUE(said);
+    for (const auto& [name, v] : rec.links) {
+      ASSERT_TRUE(v.detector_agrees.has_value()) << name;
+      EXPECT_TRUE(*v.detector_agrees) << name;
+    }
+  }
+  {
+    // Without the check the frame reads as tracked, the finger still off.
+    const auto [out, rec, refits, still] = run(0, truth);
+    const double e = std::abs(out.state.joints_rad[mcp] - seq.frame(n + 1).state.joints_rad[mcp]);
+    EXPECT_GT(e, 0.3);
+    EXPECT_EQ(refits, 0);
+    for (const auto& [name, v] : rec.links) EXPECT_FALSE(v.detector_agrees.has_value()) << name;
+  }
+  {
+    // The detector's index tip, DIP and PIP 120 px beside the hand: out of
+    // the finger's reach, so it stays reported.
+    auto aside = [&](int f) {
+      detect::HandDetection d = truthDetection(seq, f);
+      const auto& conv = keypointConvention();
+      for (size_t i = 0; i < conv.size(); ++i)
+        if (conv[i] == "index_finger_pip" || conv[i] == "index_finger_dip" || conv[i] == "index_finger_tip")
+          d.keypoints2d[i] += Eigen::Vector2d(120, 120);
+      return d;
+    };
+    const auto [out, rec, refits, still] = run(0.12, aside);
+    EXPECT_GE(still, 1);
+    for (const auto& [name, v] : rec.links) {
+      ASSERT_TRUE(v.detector_agrees.has_value()) << name;
+      EXPECT_EQ(*v.detector_agrees, name.rfind("index", 0) != 0) << name;
+    }
+  }
+  {
+    // The whole detection 0.2 hand sizes aside (no pull: the templates keep the hand where it is): the palm disagrees, the frame is lost and re-acquired.
+    const auto t = seq.render(n + 1).truth;
+    const double size = (*t.keypoint2d("wrist") - *t.keypoint2d("middle_finger_mcp")).norm();
+    auto shifted = [&](int f) { return truthDetection(seq, f, Eigen::Vector2d(0.2 * size, 0)); };
+    const auto [out, rec, refits, still] = run(0.12, shifted, false);
+    bool palm = false, reacquired = false;
+    for (const auto& ev : out.events) {
+      palm = palm || ev.rfind("lost: the palm is", 0) == 0;
+      reacquired = reacquired || ev.rfind("re-acquired from the detector", 0) == 0;
+    }
+    EXPECT_TRUE(palm);
+    EXPECT_TRUE(reacquired);
+  }
 }
 
 TEST(GuidedTracking, SetKeypointPointRefusesUnknownNamesAndLinks) {

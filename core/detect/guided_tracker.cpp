@@ -61,7 +61,8 @@ void GuidedTracker::resetTrust() {
   trust_samples_.clear();
 }
 
-double GuidedTracker::agreement(const HandDetection& d, const HandState& s) const {
+std::vector<std::pair<size_t, double>> GuidedTracker::keypointDistances(const HandDetection& d,
+                                                                        const HandState& s) const {
   const HandModel& m = tracker_->model();
   const auto names = m.keypointNames();
   const auto kp = keypoints3d(m, forwardKinematics(m, s));
@@ -77,16 +78,124 @@ double GuidedTracker::agreement(const HandDetection& d, const HandState& s) cons
     size_px = (*w - *mcp).norm() * camera_.fx * 2 / (w->z() + mcp->z());
   else if (d.rect.valid())
     size_px = 0.5 * d.rect.width;  // about the palm's extent
-  if (!(size_px > 1)) return -1;
-  std::vector<double> e;
+  std::vector<std::pair<size_t, double>> e;
+  if (!(size_px > 1)) return e;
   for (size_t i = 0; i < conv.size(); ++i) {
     const Eigen::Vector3d* p = at(conv[i]);
     if (!p || p->z() <= 1 || !d.keypoints2d[i].allFinite()) continue;
-    e.push_back((camera_.project(*p) - d.keypoints2d[i]).norm() / size_px);
+    e.emplace_back(i, (camera_.project(*p) - d.keypoints2d[i]).norm() / size_px);
   }
+  return e;
+}
+
+double GuidedTracker::agreement(const HandDetection& d, const HandState& s) const {
+  std::vector<double> e;
+  for (const auto& [i, v] : keypointDistances(d, s)) e.push_back(v);
   if (e.empty()) return -1;
   std::nth_element(e.begin(), e.begin() + static_cast<long>(e.size() / 2), e.end());
   return e[e.size() / 2];
+}
+
+std::map<std::string, double> GuidedTracker::chainDisagreement(const HandDetection& d, const HandState& s) const {
+  const HandModel& m = tracker_->model();
+  const auto& conv = keypointConvention();
+  std::map<std::string, std::vector<double>> by;
+  for (const auto& [i, v] : keypointDistances(d, s)) {
+    // The palm's own keypoints (the wrist, the thumb CMC, the MCPs: at the
+    // palm's joints) say where the palm is; the rest, where its finger is.
+    const std::string& n = conv[i];
+    const bool mcp = n.size() > 4 && n.compare(n.size() - 4, 4, "_mcp") == 0 && n != "thumb_mcp";
+    const bool palm = n == "wrist" || n == "thumb_cmc" || mcp;
+    const int link = m.keypoint(n).first;
+    if (link < 0) continue;
+    by[palm ? std::string("palm") : m.links[static_cast<size_t>(link)].chain].push_back(v);
+  }
+  std::map<std::string, double> out;
+  for (auto& [c, v] : by) {
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+    out[c] = v[v.size() / 2];
+  }
+  return out;
+}
+
+TrackOutput GuidedTracker::checkFingers(const cv::Mat& image, const HandDetection& d, TrackOutput out) {
+  const double thr = guide_.finger_disagreement;
+  auto dis = chainDisagreement(d, out.state);
+  auto disagreeing = [&](const std::map<std::string, double>& m) {
+    std::vector<std::string> v;
+    for (const auto& [c, x] : m)
+      if (c != "palm" && x > thr) v.push_back(c);
+    return v;
+  };
+  std::vector<std::string> bad = disagreeing(dis);
+  if (dis.count("palm") && dis["palm"] > thr) {
+    // The palm is not where the detector sees it: the fit is wrong; lost, and re-acquired.
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "lost: the palm is %.2f hand sizes from the detector's", dis["palm"]);
+    out.events.push_back(buf);
+    out.lost = true;
+    disagreeing_ = bad;
+    return out;
+  }
+  if (!bad.empty()) {
+    // The disagreeing fingers' joints from the detector's fit (from the tracked state).
+    IkOptions opt = guide_.ik;
+    opt.fit_palm = false;
+    opt.iterations = 20;
+    const IkResult fit = fitDetection(model_, camera_, d, &out.state, opt);
+    if (fit.ok && fit.state.allFinite()) {
+      HandState merged = out.state;
+      for (size_t k = 0; k < model_.joints.size(); ++k) {
+        const std::string& c = model_.links[static_cast<size_t>(model_.joints[k].link)].chain;
+        if (std::find(bad.begin(), bad.end(), c) != bad.end())
+          merged.joints_rad[static_cast<Eigen::Index>(k)] = fit.state.joints_rad[static_cast<Eigen::Index>(k)];
+      }
+      tracker_->setState(merged);
+      KeypointEvidence e = correctedEvidence(d);
+      for (auto& w : e.weight) w *= trust_;
+      tracker_->setEvidence(e);
+      TrackOutput again = tracker_->track(image);
+      const auto dis2 = chainDisagreement(d, again.state);
+      double before = 0, after = 0;
+      for (const auto& c : bad) {
+        before += dis.count(c) ? dis.at(c) : 0;
+        after += dis2.count(c) ? dis2.at(c) : 0;
+      }
+      if (!again.lost && after < before) {
+        std::string names;
+        for (const auto& c : bad) names += (names.empty() ? "" : ", ") + c;
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "re-fitted to the detector: %s (%.2f -> %.2f hand sizes)", names.c_str(),
+                      before / static_cast<double>(bad.size()), after / static_cast<double>(bad.size()));
+        again.events.insert(again.events.begin(), out.events.begin(), out.events.end());
+        again.events.push_back(buf);
+        again.timings.total_ms += out.timings.total_ms;
+        finger_refits_ += static_cast<int>(bad.size());
+        out = std::move(again);
+        dis = dis2;
+        bad = disagreeing(dis);
+      } else {
+        // Not better: back to the frame's own fit (no velocity from this frame).
+        tracker_->setState(out.state);
+      }
+    }
+  }
+  disagreeing_ = bad;
+  fingers_disagreeing_ += static_cast<int>(bad.size());
+  if (!bad.empty()) {
+    // Honest confidence: the share of the fingers that agree.
+    int fingers = 0;
+    for (const auto& [c, x] : dis) fingers += c != "palm";
+    out.confidence *= fingers > 0 ? static_cast<double>(fingers - static_cast<int>(bad.size())) / fingers : 1.0;
+    std::string names;
+    for (const auto& c : bad) {
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "%s%s %.2f", names.empty() ? "" : ", ", c.c_str(), dis[c]);
+      names += buf;
+    }
+    out.events.push_back("disagrees with the detector (hand sizes): " + names);
+  }
+  return out;
 }
 
 std::string GuidedTracker::sampleTrust(const HandDetection& d, const HandState& s) {
@@ -275,6 +384,15 @@ TrackOutput GuidedTracker::track(const cv::Mat& image) {
 
 FrameRecord GuidedTracker::record(const TrackOutput& out, int64_t frame, double t_s) const {
   FrameRecord rec = tracker_->record(out, frame, t_s);
+  if (checked_) {
+    // Which links the trusted detector's keypoints agree with (their finger's).
+    for (auto& [name, v] : rec.links) {
+      const int l = model_.linkIndex(name);
+      if (l < 0) continue;
+      const std::string& c = model_.links[static_cast<size_t>(l)].chain;
+      v.detector_agrees = std::find(disagreeing_.begin(), disagreeing_.end(), c) == disagreeing_.end();
+    }
+  }
   if (last_det_) {
     rec.extra["presence"] = last_det_->presence;
     rec.extra["detector_ms"] = last_det_->ms;
@@ -362,6 +480,13 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   TrackOutput out = tracker_->track(image);
   if (!ignored_why.empty()) out.events.push_back("detection ignored: " + ignored_why);
+  disagreeing_.clear();
+  checked_ = false;
+  if (guide_.finger_disagreement > 0 && trust_ >= 1 && fresh_ && last_det_ && ignored_why.empty() &&
+      last_det_->found && !out.lost) {
+    out = checkFingers(image, *last_det_, std::move(out));
+    checked_ = true;
+  }
   // What a detection of this very frame says about the detector (an older
   // frame's has moved since): its trust while undecided, then the hand's shape.
   if (last_det_ && ignored_why.empty() && last_det_->found && !out.lost && fresh_) {

@@ -9,6 +9,8 @@
 // pipeline's tracker thread).
 #pragma once
 
+#include <map>
+
 #include <deque>
 #include <memory>
 #include <optional>
@@ -70,6 +72,18 @@ struct GuideConfig {
   double shape_rate = 0.05;
   double shape_max_mm = 12;
   bool shape_fingers = false;  // the fingers' keypoints too, each in its own link's frame
+  // With a trusted detector (trust 1) and this very frame's detection: a
+  // finger whose keypoints lie a median of more than this many hand sizes
+  // from the detector's disagrees with it. Measured on asl-hand
+  // (docs/detection.md "Fingers the detector disagrees with"): at 0.12, 133
+  // of 140 fingers over 25 px off the reference and 1 of 500 within 10 px.
+  // Such a finger is re-fitted: its joints from the detector's fit, the frame
+  // tracked again from there, kept where the finger then agrees better; one
+  // that still disagrees is reported (its links' `detector_agrees` false,
+  // the frame's confidence scaled by the agreeing share of the fingers). When
+  // the palm itself (wrist, thumb CMC, MCPs) disagrees the frame is lost, and
+  // re-acquired. 0 = off.
+  double finger_disagreement = 0.12;
   bool keep_side = false;  // the user chose the hand (--hand): never mirror the model
   IkOptions ik;            // the fit to the detector's keypoints
   // Starting from the detector: also fit the person's palm (the wrist point
@@ -144,6 +158,12 @@ class GuidedTracker {
   const Camera& camera() const { return camera_; }
   HandDetector* detector() { return detector_.get(); }
   int reacquisitions() const { return reacquisitions_; }
+  // Fingers re-fitted to a trusted detector that disagreed (finger_disagreement),
+  // and finger-frames that still disagreed after it.
+  int fingerRefits() const { return finger_refits_; }
+  int fingersDisagreeing() const { return fingers_disagreeing_; }
+  // The chains that disagreed with the detector on the last frame (after any re-fit).
+  const std::vector<std::string>& disagreeingChains() const { return disagreeing_; }
   // The detector's trust as evidence (GuideConfig::pose_start_trust): -1
   // while undecided, else 0..1; and the median agreement it was judged on
   // (hand sizes; -1 when it was not judged).
@@ -166,6 +186,9 @@ class GuidedTracker {
   std::unique_ptr<Tracker> tracker_;
   bool side_fixed_ = false;  // after the first start, the hand's side stays
   int reacquisitions_ = 0;
+  int finger_refits_ = 0, fingers_disagreeing_ = 0;
+  std::vector<std::string> disagreeing_;
+  bool checked_ = false;  // the last frame was checked against a trusted detection
   int ignored_ = 0;
   int64_t frames_ = 0;
   // The learnt offsets (crop frame, crop sizes) and how many updates each had.
@@ -180,6 +203,15 @@ class GuidedTracker {
   std::vector<double> trust_samples_;
   void resetTrust();
   double agreement(const HandDetection& d, const HandState& s) const;  // median distance / hand size, -1 if none
+  // Per keypoint of the convention present in the model: {convention index,
+  // distance / hand size}; empty when the hand's size is unknown.
+  std::vector<std::pair<size_t, double>> keypointDistances(const HandDetection& d, const HandState& s) const;
+  // Per finger chain ("thumb", "index", ...; "palm" for the wrist, thumb CMC
+  // and the MCPs): the median keypoint distance in hand sizes.
+  std::map<std::string, double> chainDisagreement(const HandDetection& d, const HandState& s) const;
+  // GuideConfig::finger_disagreement on a tracked frame (see there).
+  TrackOutput checkFingers(const cv::Mat& image, const HandDetection& d, TrackOutput out);
+  std::vector<std::string> kp_chain_;  // per convention keypoint: its chain in model_ ("" if absent)
   std::string sampleTrust(const HandDetection& d, const HandState& s);  // returns an event when decided
   struct PalmPoint {
     int conv = -1;            // keypointConvention index

@@ -93,6 +93,11 @@ TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& im
     if (wanted) r = worker_->resultFor(index, std::chrono::milliseconds(wait_ms));
     if (!r && wanted) r = worker_->newest();
     if (r && index - r->frame > 4) r.reset();  // too old to move
+    if (r && r->frame != last_used_frame_) {
+      last_used_frame_ = r->frame;
+      ++used_;
+      used_ms_ += r->detection.ms;
+    }
     out = guided.trackFrame(image, index, r ? std::optional(r->detection) : std::nullopt,
                             r ? r->frame : -1);
   } else {

@@ -76,11 +76,17 @@ class EvidenceFeed {
   // After the tracker thread has ended: the detector thread stops (a
   // detection in hand is finished and dropped).
   void stop();
+  // Detections the tracker took as evidence (each counted once, however many
+  // frames used it through the motion model) and their mean wall time.
+  int64_t detectionsUsed() const { return used_; }
+  double detectionMeanMs() const { return used_ > 0 ? used_ms_ / static_cast<double>(used_) : 0.0; }
 
  private:
   std::unique_ptr<detect::DetectorWorker> worker_;
   int every_ = 0, wait_ms_ = 0;
   int64_t tracked_ = 0;
+  int64_t last_used_frame_ = -1, used_ = 0;
+  double used_ms_ = 0;
 };
 
 }  // namespace digiteyes::session

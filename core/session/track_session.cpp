@@ -97,7 +97,6 @@ TrackStep TrackSession::process(const Frame& frame) {
   try {
     const TrackOutput out = evidence_.track(*guided_, frame.image, frame.index);
     step.rec = guided_->record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
-    if (const auto& d = guided_->lastDetection()) detector_ms_.add(d->ms);
     tracker_ms_.add(out.timings.total_ms);
     if (out.lost) ++lost_;
     if (!o_.overlay_dir.empty() || o_.overlay_video) writeOverlay(frame, out);
@@ -147,13 +146,15 @@ std::string TrackSession::summary(const RunFigures& ps) const {
                   : evidence_.threaded() ? "started the tracker; evidence (detector thread)"
                                          : "started the tracker",
                   guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
-                  static_cast<long long>(detector_ms_.count()), detector_ms_.mean());
+                  static_cast<long long>(evidence_.detectionsUsed()), evidence_.detectionMeanMs());
     s += buf;
     if (guided_ && guided_->started() && evidence_.threaded()) {
       const double t = guided_->trust();
       std::snprintf(buf, sizeof buf,
-                    "digiteyes: evidence: detector trust %.2f%s; palm keypoints moved up to %.1f mm to this hand\n",
-                    std::max(t, 0.0), t < 0 ? " (undecided)" : "", guided_->shapeOffsetMaxMm());
+                    "digiteyes: evidence: detector trust %.2f%s; palm keypoints moved up to %.1f mm to this hand; "
+                    "%d fingers re-fitted where they disagreed with it, %d finger-frames still disagreeing\n",
+                    std::max(t, 0.0), t < 0 ? " (undecided)" : "", guided_->shapeOffsetMaxMm(),
+                    guided_->fingerRefits(), guided_->fingersDisagreeing());
       s += buf;
     }
   }

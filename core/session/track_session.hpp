@@ -133,7 +133,7 @@ class TrackSession {
   bool stopping_ = false;
   int64_t count_ = 0;
   int lost_ = 0, skipped_ = 0;
-  BoundedSample tracker_ms_, latency_ms_, detector_ms_;  // bounded: flat memory on endless runs
+  BoundedSample tracker_ms_, latency_ms_;  // bounded: flat memory on endless runs
   std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();  // set-up done
   double setup_ms_ = 0;     // the tracker's set-up on the first frame (templates)
   double last_line_s_ = 0;  // t0_ -> the last line written
