@@ -69,6 +69,8 @@ void addLiveCommand(CLI::App& app, Run& run) {
         all->view.guide.shape_rate = all->tracking.shape_rate;
         all->view.guide.shape_fingers = all->tracking.shape_fingers;
         all->view.guide.finger_disagreement = all->tracking.finger_disagreement;
+        all->view.guide.refresh_agreement = all->tracking.refresh_agreement;
+        all->view.guide.refresh_match = all->tracking.refresh_match;
       }
       auto cfg = std::make_shared<const TrackerConfig>(
           all->tracking.config());  // InputError on bad values

@@ -148,6 +148,8 @@ int runTrack(const TrackOpts& o) {
   sc.guide.shape_rate = o.tracking.shape_rate;
   sc.guide.shape_fingers = o.tracking.shape_fingers;
   sc.guide.finger_disagreement = o.tracking.finger_disagreement;
+  sc.guide.refresh_agreement = o.tracking.refresh_agreement;
+  sc.guide.refresh_match = o.tracking.refresh_match;
   if (!o.quiet) sc.progress = [&o](int64_t n, double fps) { progress(n, o.max_frames, fps); };
   session::TrackSession session(std::move(sc));
   session.prepare();

@@ -83,6 +83,14 @@ void TrackingOptions::add(CLI::App& c) {
                "off makes the frame lost (0: off)")
       ->capture_default_str()
       ->check(numberIn(0, 10, "0..10 hand sizes", false));
+  c.add_option("--refresh-agreement", refresh_agreement,
+               "With a trusted detector: a palm or finger within this many hand sizes of its keypoints whose "
+               "templates match below --refresh-match gets its templates recaptured (0: never)")
+      ->capture_default_str()
+      ->check(numberIn(0, 1, "0..1 hand sizes", false));
+  c.add_option("--refresh-match", refresh_match, "See --refresh-agreement: the template match below which")
+      ->capture_default_str()
+      ->check(numberIn(-1, 1, "a correlation in -1..1", false));
   c.add_option("--detector-models", detector_models,
                "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
                "data/models/mediapipe-hands)");

@@ -57,6 +57,8 @@ struct TrackingOptions {
   double shape_rate = detect::GuideConfig{}.shape_rate;
   bool shape_fingers = false;   // detect::GuideConfig::shape_rate
   double finger_disagreement = detect::GuideConfig{}.finger_disagreement;
+  double refresh_agreement = detect::GuideConfig{}.refresh_agreement;
+  double refresh_match = detect::GuideConfig{}.refresh_match;
   int detectEvery() const;      // throws InputError outside 0..1000
   // --detector-wait, or when not given: 0 for live sources (the tracker keeps
   // the camera's rate), 1000 ms for files (each frame's own detection: the same

@@ -616,6 +616,44 @@ TEST(GuidedTracking, FingersThatDisagreeWithATrustedDetectorAreReFittedOrReporte
   }
 }
 
+// Template refresh gated by the trusted detector (GuideConfig::refresh_agreement):
+// the index finger's templates spoilt (negated) while the track and the
+// detector agree on where the finger is: they are recaptured and match the
+// image again; without the refresh they stay spoilt.
+TEST(GuidedTracking, TemplatesThatStopMatchingAreRefreshedWhereTheDetectorAgrees) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 4, DIGITEYES_DATA_DIR);
+  const HandModel& m = seq.model();
+  auto run = [&](double refresh) {
+    detect::GuideConfig guide;
+    guide.pose_start_trust = 1;
+    guide.refresh_agreement = refresh;
+    guide.refresh_match = 0.3;
+    detect::GuidedTracker gt(m, seq.camera(), TrackerConfig{}, nullptr, guide);
+    gt.start(seq.render(0).image, seq.frame(0).state);
+    TemplateSet t = gt.tracker().templates();
+    for (auto& level : t.levels)
+      for (size_t j = 0; j < m.links.size(); ++j)
+        if (m.links[j].chain == "index")
+          for (auto& v : level.views[j]) v.value = -v.value;
+    gt.tracker().setTemplates(t);
+    double worst = 1;
+    for (int f = 1; f <= 3; ++f) {
+      const TrackOutput out = gt.trackWith(seq.render(f).image, truthDetection(seq, f));
+      if (f < 3) continue;
+      const FrameRecord rec = gt.record(out, f, 0);
+      for (const auto& [name, v] : rec.links)
+        if (name.rfind("index", 0) == 0 && v.match) worst = std::min(worst, *v.match);
+    }
+    return std::make_pair(worst, gt.templateRefreshes());
+  };
+  const auto [with, refreshes] = run(0.1);
+  const auto [without, none] = run(0);
+  EXPECT_GE(refreshes, 1);
+  EXPECT_EQ(none, 0);
+  EXPECT_GT(with, 0.5);
+  EXPECT_LT(without, 0.3);
+}
+
 TEST(GuidedTracking, SetKeypointPointRefusesUnknownNamesAndLinks) {
   const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
   Tracker t(seq.model(), seq.camera(), TrackerConfig{});

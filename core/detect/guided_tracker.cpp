@@ -118,6 +118,46 @@ std::map<std::string, double> GuidedTracker::chainDisagreement(const HandDetecti
   return out;
 }
 
+void GuidedTracker::refreshTemplates(const cv::Mat& image, const HandDetection& d, TrackOutput& out) {
+  const auto dis = chainDisagreement(d, out.state);
+  // Pooled template match per chain (the palm's chain is the palm link).
+  std::map<std::string, std::pair<double, double>> pool;
+  for (size_t j = 0; j < model_.links.size(); ++j) {
+    if (j >= out.seg.link_ii.size() || out.seg.visible[j] < 20) continue;
+    const double v = out.seg.visible[j];
+    auto& p = pool[model_.links[j].chain];
+    p.first += v * out.seg.linkConfidence(static_cast<int>(j));
+    p.second += v;
+  }
+  std::vector<std::string> chains;
+  for (const auto& [c, p] : pool) {
+    if (p.second <= 0) continue;
+    const double match = p.first / p.second;
+    const auto it = dis.find(c);
+    if (it == dis.end() || it->second > guide_.refresh_agreement || match >= guide_.refresh_match) continue;
+    const auto at = refreshed_at_.find(c);
+    if (at != refreshed_at_.end() && frames_ - at->second < guide_.refresh_every) continue;
+    chains.push_back(c);
+  }
+  if (chains.empty()) return;
+  // A fresh set at the tracked state; only those chains' links are taken from it.
+  TemplateSet old = tracker_->templates();
+  tracker_->initialise(image, out.state);
+  TemplateSet fresh = tracker_->templates();
+  for (size_t l = 0; l < old.levels.size() && l < fresh.levels.size(); ++l)
+    for (size_t j = 0; j < model_.links.size() && j < old.levels[l].views.size(); ++j)
+      if (std::find(chains.begin(), chains.end(), model_.links[j].chain) != chains.end())
+        old.levels[l].views[j] = fresh.levels[l].views[j];
+  tracker_->setTemplates(std::move(old));
+  std::string names;
+  for (const auto& c : chains) {
+    names += (names.empty() ? "" : ", ") + c;
+    refreshed_at_[c] = frames_;
+  }
+  template_refreshes_ += static_cast<int>(chains.size());
+  out.events.push_back("templates refreshed where they stopped matching and the detector agrees: " + names);
+}
+
 TrackOutput GuidedTracker::checkFingers(const cv::Mat& image, const HandDetection& d, TrackOutput out) {
   const double thr = guide_.finger_disagreement;
   auto dis = chainDisagreement(d, out.state);
@@ -486,6 +526,7 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
       last_det_->found && !out.lost) {
     out = checkFingers(image, *last_det_, std::move(out));
     checked_ = true;
+    if (guide_.refresh_agreement > 0 && !out.lost) refreshTemplates(image, *last_det_, out);
   }
   // What a detection of this very frame says about the detector (an older
   // frame's has moved since): its trust while undecided, then the hand's shape.

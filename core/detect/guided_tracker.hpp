@@ -84,6 +84,15 @@ struct GuideConfig {
   // the palm itself (wrist, thumb CMC, MCPs) disagrees the frame is lost, and
   // re-acquired. 0 = off.
   double finger_disagreement = 0.12;
+  // Template refresh (item 4), with a trusted detector and this frame's
+  // detection: a chain (the palm, a finger) whose keypoints agree with the
+  // detector's within refresh_agreement hand sizes while its links' template
+  // match (pooled by visible area) is below refresh_match gets those links'
+  // templates recaptured at the tracked state (at most once per
+  // refresh_every frames per chain). 0 = off.
+  double refresh_agreement = 0;
+  double refresh_match = 0.3;
+  int refresh_every = 5;
   bool keep_side = false;  // the user chose the hand (--hand): never mirror the model
   IkOptions ik;            // the fit to the detector's keypoints
   // Starting from the detector: also fit the person's palm (the wrist point
@@ -162,6 +171,7 @@ class GuidedTracker {
   // and finger-frames that still disagreed after it.
   int fingerRefits() const { return finger_refits_; }
   int fingersDisagreeing() const { return fingers_disagreeing_; }
+  int templateRefreshes() const { return template_refreshes_; }
   // The chains that disagreed with the detector on the last frame (after any re-fit).
   const std::vector<std::string>& disagreeingChains() const { return disagreeing_; }
   // The detector's trust as evidence (GuideConfig::pose_start_trust): -1
@@ -186,7 +196,9 @@ class GuidedTracker {
   std::unique_ptr<Tracker> tracker_;
   bool side_fixed_ = false;  // after the first start, the hand's side stays
   int reacquisitions_ = 0;
-  int finger_refits_ = 0, fingers_disagreeing_ = 0;
+  int finger_refits_ = 0, fingers_disagreeing_ = 0, template_refreshes_ = 0;
+  std::map<std::string, int64_t> refreshed_at_;  // chain -> frames_ when last refreshed
+  void refreshTemplates(const cv::Mat& image, const HandDetection& d, TrackOutput& out);
   std::vector<std::string> disagreeing_;
   bool checked_ = false;  // the last frame was checked against a trusted detection
   int ignored_ = 0;

@@ -152,9 +152,10 @@ std::string TrackSession::summary(const RunFigures& ps) const {
       const double t = guided_->trust();
       std::snprintf(buf, sizeof buf,
                     "digiteyes: evidence: detector trust %.2f%s; palm keypoints moved up to %.1f mm to this hand; "
-                    "%d fingers re-fitted where they disagreed with it, %d finger-frames still disagreeing\n",
+                    "%d fingers re-fitted where they disagreed with it, %d finger-frames still disagreeing; "
+                    "%d template refreshes\n",
                     std::max(t, 0.0), t < 0 ? " (undecided)" : "", guided_->shapeOffsetMaxMm(),
-                    guided_->fingerRefits(), guided_->fingersDisagreeing());
+                    guided_->fingerRefits(), guided_->fingersDisagreeing(), guided_->templateRefreshes());
       s += buf;
     }
   }
