@@ -64,13 +64,7 @@ void addLiveCommand(CLI::App& app, Run& run) {
       if (all->view.detector) {
         all->view.detect_every = all->tracking.detectEvery();  // InputError outside 0..1000
         all->view.detector_wait_ms = all->tracking.detectorWaitMs(true);  // the view never waits
-        all->view.guide.pose_start_trust = all->tracking.poseStartTrust();  // InputError unless auto|on|judge
-        all->view.guide.trust_frames = all->tracking.trust_frames;
-        all->view.guide.shape_rate = all->tracking.shape_rate;
-        all->view.guide.shape_fingers = all->tracking.shape_fingers;
-        all->view.guide.finger_disagreement = all->tracking.finger_disagreement;
-        all->view.guide.refresh_agreement = all->tracking.refresh_agreement;
-        all->view.guide.refresh_match = all->tracking.refresh_match;
+        all->tracking.applyGuide(all->view.guide);  // InputError on a bad --evidence
       }
       auto cfg = std::make_shared<const TrackerConfig>(
           all->tracking.config());  // InputError on bad values

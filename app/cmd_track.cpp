@@ -139,17 +139,7 @@ int runTrack(const TrackOpts& o) {
     sc.detect_every = o.tracking.detectEvery();  // InputError outside 0..1000
     sc.detector_wait_ms = o.tracking.detectorWaitMs(live);  // files wait for each frame's own detection
   }
-  sc.guide.tolerance = o.tracking.evidence_tolerance;
-  sc.guide.bias_rate = o.tracking.evidence_bias_rate;
-  sc.guide.fit_palm_at_start = o.tracking.fit_palm;
-  sc.guide.propose = o.tracking.propose;
-  sc.guide.pose_start_trust = o.tracking.poseStartTrust();  // InputError unless auto|on|judge
-  sc.guide.trust_frames = o.tracking.trust_frames;
-  sc.guide.shape_rate = o.tracking.shape_rate;
-  sc.guide.shape_fingers = o.tracking.shape_fingers;
-  sc.guide.finger_disagreement = o.tracking.finger_disagreement;
-  sc.guide.refresh_agreement = o.tracking.refresh_agreement;
-  sc.guide.refresh_match = o.tracking.refresh_match;
+  o.tracking.applyGuide(sc.guide);
   if (!o.quiet) sc.progress = [&o](int64_t n, double fps) { progress(n, o.max_frames, fps); };
   session::TrackSession session(std::move(sc));
   session.prepare();

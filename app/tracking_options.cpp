@@ -31,6 +31,20 @@ double TrackingOptions::poseStartTrust() const {
   throw InputError("--evidence: expected auto, on or judge, got '" + evidence + "'");
 }
 
+void TrackingOptions::applyGuide(detect::GuideConfig& g) const {
+  g.tolerance = evidence_tolerance;
+  g.bias_rate = evidence_bias_rate;
+  g.fit_palm_at_start = fit_palm;
+  g.propose = propose;
+  g.pose_start_trust = poseStartTrust();  // InputError unless auto|on|judge
+  g.trust_frames = trust_frames;
+  g.shape_rate = shape_rate;
+  g.shape_fingers = shape_fingers;
+  g.finger_disagreement = finger_disagreement;
+  g.refresh_agreement = refresh_agreement;
+  g.refresh_match = refresh_match;
+}
+
 void TrackingOptions::add(CLI::App& c) {
   c.add_option("--detector", detector,
                "on: the hand detector starts the tracker when no pose is given and restarts it when it is lost; "

@@ -67,6 +67,10 @@ struct TrackingOptions {
 
   bool detectorOn() const;  // throws InputError unless on|off
   double poseStartTrust() const;  // --evidence as detect::GuideConfig::pose_start_trust; InputError otherwise
+  // The guided tracker's options (evidence, trust, shape, disagreement,
+  // refresh) into `g`, as track, detect and live all use them; InputError on
+  // a bad --evidence.
+  void applyGuide(detect::GuideConfig& g) const;
 
   void add(CLI::App& c);
   TrackerConfig config() const;  // throws InputError on bad values
