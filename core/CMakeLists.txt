@@ -9,6 +9,7 @@
 #   core/calib   chessboard camera calibration (OpenCV calib3d), digiteyes_calib
 #   core/session the track and live sessions (core/detect too), digiteyes_session
 add_library(digiteyes_core STATIC
+  align_refine.cpp
   bounded_sample.cpp
   camera.cpp
   capture_templates.cpp

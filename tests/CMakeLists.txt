@@ -31,6 +31,8 @@ digiteyes_test(test_pass_jacobian test_pass_jacobian.cpp)
 digiteyes_test(test_onepass test_onepass.cpp)
 digiteyes_test(test_filter test_filter.cpp)
 digiteyes_test(test_tracking test_tracking.cpp)
+# The rough alignment snapped onto the hand from the image (core/align_refine).
+digiteyes_test(test_align_refine test_align_refine.cpp)
 # Reliability (docs/reliability.md): fuzz-found inputs replayed with the fuzz targets' code.
 digiteyes_test(test_regressions test_regressions.cpp fuzz/fuzz_targets.cpp)
 target_compile_definitions(test_regressions PRIVATE DIGITEYES_FUZZ_DIR="${CMAKE_CURRENT_SOURCE_DIR}/fuzz")
