@@ -22,7 +22,8 @@ constexpr double kPi = 3.14159265358979323846;
 constexpr float kLogRatioClip = 3.0f;  // a pixel's colour evidence, nats, either way
 constexpr int kBinShift = 4;           // 16 bins per channel
 constexpr int kBins = 256 >> kBinShift;
-constexpr double kChamferTruncPx = 8;  // an outline pixel farther than this from an edge costs the most
+constexpr double kChamferTruncPx =
+    8;  // an outline pixel farther than this from an edge costs the most
 
 // The palm's move in the image: its centre's pixel offset (full-resolution
 // px), a turn about the viewing ray through it (rad) and log of the image
@@ -43,7 +44,8 @@ Eigen::Vector3d palmCentreLink(const HandModel& model) {
   return {c.x(), c.y(), 0};
 }
 
-HandState movePalm(const HandModel& model, const Camera& cam, const HandState& rough, const PalmMove& m) {
+HandState movePalm(const HandModel& model, const Camera& cam, const HandState& rough,
+                   const PalmMove& m) {
   const Eigen::Vector3d c_link = palmCentreLink(model);
   const Eigen::Matrix3d R0 = rough.camera_R_palm.toRotationMatrix();
   const Eigen::Vector3d P0 = R0 * c_link + rough.camera_t_palm_mm;
@@ -61,8 +63,8 @@ HandState movePalm(const HandModel& model, const Camera& cam, const HandState& r
 // edge distances, and the silhouette of a pose rasterised into it.
 class Scorer {
  public:
-  Scorer(const HandModel& model, const Camera& camera, const cv::Mat& bgr, cv::Rect roi, double scale,
-         double edge_weight)
+  Scorer(const HandModel& model, const Camera& camera, const cv::Mat& bgr, cv::Rect roi,
+         double scale, double edge_weight)
       : model_(model), camera_(camera), roi_(roi), scale_(scale), edge_weight_(edge_weight) {
     pinhole_ = camera;
     pinhole_.k1 = pinhole_.k2 = pinhole_.p1 = pinhole_.p2 = pinhole_.k3 = 0;
@@ -108,15 +110,18 @@ class Scorer {
         if (camera_.hasDistortion())  // the frame is raw: the outline where the lens puts it
           q = camera_.project(Eigen::Vector3d((v.x() - pinhole_.cx) / pinhole_.fx,
                                               (v.y() - pinhole_.cy) / pinhole_.fy, 1.0));
-        const Eigen::Vector2d w_px = ((q - Eigen::Vector2d(roi_.x, roi_.y)).array() + 0.5) * scale_ - 0.5;
+        const Eigen::Vector2d w_px =
+            ((q - Eigen::Vector2d(roi_.x, roi_.y)).array() + 0.5) * scale_ - 0.5;
         if (!w_px.allFinite() || std::abs(w_px.x()) > 1e5 || std::abs(w_px.y()) > 1e5) {
           p.clear();
           break;
         }
-        p.emplace_back(int(std::lround(w_px.x() * (1 << kShift))), int(std::lround(w_px.y() * (1 << kShift))));
+        p.emplace_back(int(std::lround(w_px.x() * (1 << kShift))),
+                       int(std::lround(w_px.y() * (1 << kShift))));
       }
       if (p.size() < 3) continue;
-      cv::fillPoly(mask, std::vector<std::vector<cv::Point>>{p}, cv::Scalar(255), cv::LINE_8, kShift);
+      cv::fillPoly(mask, std::vector<std::vector<cv::Point>>{p}, cv::Scalar(255), cv::LINE_8,
+                   kShift);
       cv::Rect b = cv::boundingRect(p);
       b = cv::Rect(b.x >> kShift, b.y >> kShift, (b.width >> kShift) + 2, (b.height >> kShift) + 2);
       box = box.area() == 0 ? b : (box | b);
@@ -136,7 +141,8 @@ class Scorer {
     const Eigen::Isometry3d T = Eigen::Translation3d(s.camera_t_palm_mm) * s.camera_R_palm;
     const Link& palm = model_.links[0];
     const double half_w = 0.5 * std::max(palm.width_base_mm, 10.0);
-    const Eigen::Vector3d w3 = T * Eigen::Vector3d(0, 0, 0), top3 = T * Eigen::Vector3d(0, palm.length_mm, 0),
+    const Eigen::Vector3d w3 = T * Eigen::Vector3d(0, 0, 0),
+                          top3 = T * Eigen::Vector3d(0, palm.length_mm, 0),
                           side3 = T * Eigen::Vector3d(half_w, 0, 0);
     if (w3.z() <= 1 || top3.z() <= 1 || side3.z() <= 1) return;
     auto toWork = [&](const Eigen::Vector2d& q) {
@@ -155,7 +161,9 @@ class Scorer {
       const Eigen::Vector2d a = w + dir * (k * seg), b = w + dir * ((k + 1) * seg);
       const Eigen::Vector2d q[4] = {a - nrm * half, a + nrm * half, b + nrm * half, b - nrm * half};
       std::vector<cv::Point> p;
-      for (const auto& v : q) p.emplace_back(int(std::lround(v.x() * (1 << kShift))), int(std::lround(v.y() * (1 << kShift))));
+      for (const auto& v : q)
+        p.emplace_back(int(std::lround(v.x() * (1 << kShift))),
+                       int(std::lround(v.y() * (1 << kShift))));
       cv::fillConvexPoly(arm, p, cv::Scalar(k + 1), cv::LINE_8, kShift);
     }
   }
@@ -169,9 +177,15 @@ class Scorer {
     const int erode_px = std::max(1, int(std::lround(0.03 * std::sqrt(double(std::max(area, 1))))));
     const int band_px = std::max(4, int(std::lround(0.18 * std::sqrt(double(std::max(area, 1))))));
     cv::Mat fg, near, far;
-    cv::erode(mask, fg, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * erode_px + 1, 2 * erode_px + 1)));
-    cv::dilate(mask, near, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * erode_px + 1, 2 * erode_px + 1)));
-    cv::dilate(mask, far, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * band_px + 1, 2 * band_px + 1)));
+    cv::erode(
+        mask, fg,
+        cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * erode_px + 1, 2 * erode_px + 1)));
+    cv::dilate(
+        mask, near,
+        cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * erode_px + 1, 2 * erode_px + 1)));
+    cv::dilate(
+        mask, far,
+        cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * band_px + 1, 2 * band_px + 1)));
     cv::Mat band = far & ~near & (arm_ == 0);
     std::vector<double> hf(kBins * kBins * kBins, 0.0), hb(hf.size(), 0.0);
     double nf = 0, nb = 0;
@@ -246,7 +260,8 @@ class Scorer {
         const float* d = edge_dist_.ptr<float>(y);
         const uint8_t* a = arm_.ptr<uint8_t>(y);
         for (int x = grown.x; x < grown.x + grown.width; ++x)
-          if (m[x] && !e[x] && !a[x] && !(x > 0 && a[x - 1]) && !(x + 1 < arm_.cols && a[x + 1])) edge += std::min<double>(d[x], kChamferTruncPx) / kChamferTruncPx;
+          if (m[x] && !e[x] && !a[x] && !(x > 0 && a[x - 1]) && !(x + 1 < arm_.cols && a[x + 1]))
+            edge += std::min<double>(d[x], kChamferTruncPx) / kChamferTruncPx;
       }
     }
     return region - edge_weight_ * kLogRatioClip * edge;
@@ -263,9 +278,13 @@ class Scorer {
     const int band_px = std::max(4, int(std::lround(0.18 * std::sqrt(double(area)))));
     const int gap = std::max(1, int(std::lround(0.03 * std::sqrt(double(area)))));
     cv::Mat inner, near, far;
-    cv::erode(mask, inner, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * gap + 1, 2 * gap + 1)));
-    cv::dilate(mask, near, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * gap + 1, 2 * gap + 1)));
-    cv::dilate(mask, far, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * band_px + 1, 2 * band_px + 1)));
+    cv::erode(mask, inner,
+              cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * gap + 1, 2 * gap + 1)));
+    cv::dilate(mask, near,
+               cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * gap + 1, 2 * gap + 1)));
+    cv::dilate(
+        mask, far,
+        cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * band_px + 1, 2 * band_px + 1)));
     cv::Mat band = far & ~near & (arm_ == 0);
     double pin = 0, pout = 0;
     int nin = 0, nout = 0;
@@ -321,9 +340,9 @@ class Scorer {
 
 // Coordinate search, coarse to fine: each coordinate tried one step either
 // way, a gain taken at once; the steps halve when nothing gains.
-void coordinateSearch(std::vector<double>& x, std::vector<double> step, const std::vector<double>& lo,
-                      const std::vector<double>& hi, int levels, double& best,
-                      const std::function<double(const std::vector<double>&)>& f) {
+void coordinateSearch(std::vector<double>& x, std::vector<double> step,
+                      const std::vector<double>& lo, const std::vector<double>& hi, int levels,
+                      double& best, const std::function<double(const std::vector<double>&)>& f) {
   for (int level = 0; level < levels; ++level) {
     for (int sweep = 0; sweep < 12; ++sweep) {
       bool gained = false;
@@ -347,7 +366,8 @@ void coordinateSearch(std::vector<double>& x, std::vector<double> step, const st
   }
 }
 
-std::vector<Eigen::Vector2d> keypointPixels(const HandModel& model, const Camera& cam, const HandState& s) {
+std::vector<Eigen::Vector2d> keypointPixels(const HandModel& model, const Camera& cam,
+                                            const HandState& s) {
   std::vector<Eigen::Vector2d> out;
   for (const auto& p : keypoints3d(model, forwardKinematics(model, s)))
     out.push_back(p.z() > 1 ? cam.project(p) : Eigen::Vector2d(-1e6, -1e6));
@@ -360,8 +380,8 @@ std::string RefineReport::summary() const {
   char buf[256];
   if (accepted)
     std::snprintf(buf, sizeof buf,
-                  "refined: moved %.1f px, turned %.1f deg, scale %.2f, score %.2f -> %.2f", moved_px,
-                  rotated_deg, scale, score_before, score_after);
+                  "refined: moved %.1f px, turned %.1f deg, scale %.2f, score %.2f -> %.2f",
+                  moved_px, rotated_deg, scale, score_before, score_after);
   else
     std::snprintf(buf, sizeof buf, "not refined (%s)", reason.c_str());
   return buf;
@@ -373,14 +393,16 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
   if (bgr.empty()) throw InputError("align refinement: the image is empty");
   if (bgr.type() != CV_8UC3 && bgr.type() != CV_8UC1)
     throw InputError("align refinement: the image must be 8-bit BGR or grey, not depth " +
-                     std::to_string(bgr.depth()) + " with " + std::to_string(bgr.channels()) + " channels");
+                     std::to_string(bgr.depth()) + " with " + std::to_string(bgr.channels()) +
+                     " channels");
   if (bgr.cols != camera.width || bgr.rows != camera.height)
     throw InputError("align refinement: the image is " + std::to_string(bgr.cols) + "x" +
-                     std::to_string(bgr.rows) + " but the camera is " + std::to_string(camera.width) + "x" +
-                     std::to_string(camera.height));
+                     std::to_string(bgr.rows) + " but the camera is " +
+                     std::to_string(camera.width) + "x" + std::to_string(camera.height));
   if (rough.joints_rad.size() != int(model.joints.size()))
     throw InputError("align refinement: the state has " + std::to_string(rough.joints_rad.size()) +
-                     " joints but the model " + model.name + " has " + std::to_string(model.joints.size()));
+                     " joints but the model " + model.name + " has " +
+                     std::to_string(model.joints.size()));
   if (!rough.allFinite() || rough.camera_R_palm.norm() < 1e-9)
     throw InputError("align refinement: the rough state is not finite");
   if (model.links.empty()) throw InputError("align refinement: the model has no links");
@@ -395,7 +417,8 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
     rep.reason = why;
     rep.accepted = why.empty();
     if (rep.accepted) res.state = res.candidate;
-    rep.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    rep.ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return res;
   };
   const Eigen::Vector3d c_link = palmCentreLink(model);
@@ -411,26 +434,30 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
       if (!w.valid) continue;
       for (const auto& v : w.poly) {
         if (!v.allFinite()) continue;
-        const cv::Rect p(int(std::floor(std::clamp(v.x(), -1e5, 1e5))), int(std::floor(std::clamp(v.y(), -1e5, 1e5))), 1, 1);
+        const cv::Rect p(int(std::floor(std::clamp(v.x(), -1e5, 1e5))),
+                         int(std::floor(std::clamp(v.y(), -1e5, 1e5))), 1, 1);
         box = box.area() == 0 ? p : (box | p);
       }
     }
   }
   const cv::Rect image_rect(0, 0, bgr.cols, bgr.rows);
   if ((box & image_rect).area() < 64) return finish("the model is outside the image");
-  const int grow = int(std::ceil(cfg.max_move_px + 0.5 * cfg.max_scale_change * std::max(box.width, box.height) +
-                                 0.25 * std::sqrt(double(box.area()))));
-  const cv::Rect roi = cv::Rect(box.x - grow, box.y - grow, box.width + 2 * grow, box.height + 2 * grow) & image_rect;
+  const int grow =
+      int(std::ceil(cfg.max_move_px + 0.5 * cfg.max_scale_change * std::max(box.width, box.height) +
+                    0.25 * std::sqrt(double(box.area()))));
+  const cv::Rect roi =
+      cv::Rect(box.x - grow, box.y - grow, box.width + 2 * grow, box.height + 2 * grow) &
+      image_rect;
 
   // Palm parameters: dx, dy (full-resolution px), rotation (rad), log scale.
   const double rot_max = cfg.max_rotation_deg * kPi / 180;
   const double ls_max = std::log(1 + cfg.max_scale_change);
   // The forearm's turn from the palm's axis in the image (rad), searched with the palm.
   constexpr double kArmMaxRad = 45 * kPi / 180;
-  const std::vector<double> palm_lo = {-1.2 * cfg.max_move_px, -1.2 * cfg.max_move_px, -1.2 * rot_max, -ls_max,
-                                       -kArmMaxRad};
-  const std::vector<double> palm_hi = {1.2 * cfg.max_move_px, 1.2 * cfg.max_move_px, 1.2 * rot_max, ls_max,
-                                       kArmMaxRad};
+  const std::vector<double> palm_lo = {-1.2 * cfg.max_move_px, -1.2 * cfg.max_move_px,
+                                       -1.2 * rot_max, -ls_max, -kArmMaxRad};
+  const std::vector<double> palm_hi = {1.2 * cfg.max_move_px, 1.2 * cfg.max_move_px, 1.2 * rot_max,
+                                       ls_max, kArmMaxRad};
   // The joints, by finger (chains in model order).
   std::vector<std::vector<int>> fingers;
   {
@@ -468,7 +495,8 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
   };
   std::vector<Stage> stages;
   stages.push_back({coarse_scale, 16, 8, 0.08, 5, 0.24, 4});
-  for (int r = 1; r < std::max(1, cfg.rounds); ++r) stages.push_back({coarse_scale, 4, 2, 0.02, 3, 0.06, 3});
+  for (int r = 1; r < std::max(1, cfg.rounds); ++r)
+    stages.push_back({coarse_scale, 4, 2, 0.02, 3, 0.06, 3});
   stages.push_back({1.0, 1, 0.5, 0.005, 2, 0.02, 2});
 
   double score_before = 0, score_after = 0, norm = 1;
@@ -485,14 +513,16 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
     // camera with little change of its silhouette, so a change of the joints
     // the image does not clearly ask for is not taken.
     const double prior = cfg.joint_prior * std::max(1, scorer.area(rough));
-    auto jointCost = [&](const Eigen::VectorXd& q) { return prior * (q - rough.joints_rad).squaredNorm(); };
+    auto jointCost = [&](const Eigen::VectorXd& q) {
+      return prior * (q - rough.joints_rad).squaredNorm();
+    };
     double best = scorer.score(here, palm[4]) - jointCost(joints);
     auto palm_f = [&](const std::vector<double>& p) {
       return scorer.score(compose(p, joints), p[4]) - jointCost(joints);
     };
     const double k = kPi / 180;
-    const std::vector<double> palm_steps = {st.palm_step_px, st.palm_step_px, st.rot_step_deg * k, st.scale_step,
-                                            2 * st.rot_step_deg * k};
+    const std::vector<double> palm_steps = {st.palm_step_px, st.palm_step_px, st.rot_step_deg * k,
+                                            st.scale_step, 2 * st.rot_step_deg * k};
     if (si == 0) {
       // The first search from the pose given and from it turned either way
       // (a turn of 15 degrees puts the fingers beside their image, where the
@@ -516,21 +546,25 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
         std::vector<double> x, lo, hi;
         for (int j : f) {
           x.push_back(joints[j]);
-          lo.push_back(std::max(model.joints[size_t(j)].min_rad, rough.joints_rad[j] - kJointReachRad));
-          hi.push_back(std::min(model.joints[size_t(j)].max_rad, rough.joints_rad[j] + kJointReachRad));
+          lo.push_back(
+              std::max(model.joints[size_t(j)].min_rad, rough.joints_rad[j] - kJointReachRad));
+          hi.push_back(
+              std::min(model.joints[size_t(j)].max_rad, rough.joints_rad[j] + kJointReachRad));
         }
         auto joint_f = [&](const std::vector<double>& y) {
           Eigen::VectorXd q = joints;
           for (size_t i = 0; i < f.size(); ++i) q[f[i]] = y[i];
           return scorer.score(compose(palm, q), palm[4]) - jointCost(q);
         };
-        coordinateSearch(x, std::vector<double>(f.size(), st.joint_step_rad), lo, hi, st.joint_levels, best, joint_f);
+        coordinateSearch(x, std::vector<double>(f.size(), st.joint_step_rad), lo, hi,
+                         st.joint_levels, best, joint_f);
         for (size_t i = 0; i < f.size(); ++i) joints[f[i]] = x[i];
       }
       // The palm once more, finely, with the fingers where they are now.
       const double d = std::pow(2.0, st.palm_levels - 2);
-      coordinateSearch(palm, {st.palm_step_px / d, st.palm_step_px / d, st.rot_step_deg / d * k, st.scale_step / d,
-                              2 * st.rot_step_deg / d * k},
+      coordinateSearch(palm,
+                       {st.palm_step_px / d, st.palm_step_px / d, st.rot_step_deg / d * k,
+                        st.scale_step / d, 2 * st.rot_step_deg / d * k},
                        palm_lo, palm_hi, 2, best, palm_f);
     }
     if (si + 1 == stages.size()) {
@@ -554,23 +588,26 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
   rep.rotated_deg = palm[2] * 180 / kPi;
   rep.scale = std::exp(palm[3]);
   {
-    const auto a = keypointPixels(model, camera, rough), b = keypointPixels(model, camera, res.candidate);
-    for (size_t k = 0; k < a.size(); ++k) rep.max_keypoint_px = std::max(rep.max_keypoint_px, (a[k] - b[k]).norm());
+    const auto a = keypointPixels(model, camera, rough),
+               b = keypointPixels(model, camera, res.candidate);
+    for (size_t k = 0; k < a.size(); ++k)
+      rep.max_keypoint_px = std::max(rep.max_keypoint_px, (a[k] - b[k]).norm());
   }
   if (!res.candidate.allFinite()) return finish("the search left the valid states");
   char buf[200];
   if (rep.contrast < cfg.min_contrast) {
-    std::snprintf(buf, sizeof buf, "no hand under the model: colour contrast %.2f < %.2f", rep.contrast,
-                  cfg.min_contrast);
+    std::snprintf(buf, sizeof buf, "no hand under the model: colour contrast %.2f < %.2f",
+                  rep.contrast, cfg.min_contrast);
     return finish(buf);
   }
   if (rep.moved_px > cfg.max_move_px) {
-    std::snprintf(buf, sizeof buf, "the fit moved %.0f px, more than %.0f", rep.moved_px, cfg.max_move_px);
+    std::snprintf(buf, sizeof buf, "the fit moved %.0f px, more than %.0f", rep.moved_px,
+                  cfg.max_move_px);
     return finish(buf);
   }
   if (std::abs(rep.rotated_deg) > cfg.max_rotation_deg) {
-    std::snprintf(buf, sizeof buf, "the fit turned %.0f deg, more than %.0f", std::abs(rep.rotated_deg),
-                  cfg.max_rotation_deg);
+    std::snprintf(buf, sizeof buf, "the fit turned %.0f deg, more than %.0f",
+                  std::abs(rep.rotated_deg), cfg.max_rotation_deg);
     return finish(buf);
   }
   if (score_after - score_before < cfg.min_gain) {

@@ -36,15 +36,15 @@
 namespace digiteyes {
 
 struct RefineConfig {
-  double max_move_px = 60;       // the palm centre's largest move in the image
-  double max_rotation_deg = 35;  // the largest turn about the viewing axis
+  double max_move_px = 60;         // the palm centre's largest move in the image
+  double max_rotation_deg = 35;    // the largest turn about the viewing axis
   double max_scale_change = 0.25;  // the palm's image size within 1 -+ this
-  bool joints = true;            // also the joints, finger by finger (else the palm only)
+  bool joints = true;              // also the joints, finger by finger (else the palm only)
   // The joints' prior: a change of d rad costs joint_prior * d^2 per pixel of
   // the rough silhouette (the score's unit).
   double joint_prior = 2.0;
-  int rounds = 2;                // colour model learnt again at the pose found, this many times in all
-  double edge_weight = 1.0;      // the chamfer term against the silhouette term (0: colours only)
+  int rounds = 2;            // colour model learnt again at the pose found, this many times in all
+  double edge_weight = 1.0;  // the chamfer term against the silhouette term (0: colours only)
   // Accepted when the score (per pixel of the rough silhouette) gains at least
   // this much and the colours under the model separate from those around it by
   // at least min_contrast (0..1).
@@ -54,13 +54,14 @@ struct RefineConfig {
 
 struct RefineReport {
   bool accepted = false;
-  std::string reason;           // why it was refused (empty when accepted)
-  double moved_px = 0;          // the palm centre's move in the image (candidate)
-  double max_keypoint_px = 0;   // the largest keypoint move (candidate)
-  double rotated_deg = 0;       // the turn about the viewing axis (candidate)
-  double scale = 1;             // the palm's image-size ratio (candidate)
-  double score_before = 0, score_after = 0;  // per pixel of the rough silhouette, the last colour model
-  double contrast = 0;          // how well the colours under the candidate separate (0..1)
+  std::string reason;          // why it was refused (empty when accepted)
+  double moved_px = 0;         // the palm centre's move in the image (candidate)
+  double max_keypoint_px = 0;  // the largest keypoint move (candidate)
+  double rotated_deg = 0;      // the turn about the viewing axis (candidate)
+  double scale = 1;            // the palm's image-size ratio (candidate)
+  double score_before = 0,
+         score_after = 0;  // per pixel of the rough silhouette, the last colour model
+  double contrast = 0;     // how well the colours under the candidate separate (0..1)
   int evaluations = 0;
   double ms = 0;
   // One line for a HUD or a log: what it did, or why not.

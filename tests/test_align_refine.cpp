@@ -26,10 +26,10 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-
 // The truth's palm centre (its template outline's mean) moved by (dx, dy)
 // px in the image and the hand turned by `deg` about the viewing ray through it.
-HandState perturb(const HandModel& m, const Camera& cam, const HandState& s, double dx, double dy, double deg) {
+HandState perturb(const HandModel& m, const Camera& cam, const HandState& s, double dx, double dy,
+                  double deg) {
   Eigen::Vector2d c(0, 0);
   for (const auto& p : m.links[0].boundary) c += p;
   c /= double(m.links[0].boundary.size());
@@ -37,7 +37,8 @@ HandState perturb(const HandModel& m, const Camera& cam, const HandState& s, dou
   const Eigen::Matrix3d R0 = s.camera_R_palm.toRotationMatrix();
   const Eigen::Vector3d P0 = R0 * c_link + s.camera_t_palm_mm;
   const Eigen::Vector3d P1 = cam.unproject(cam.project(P0) + Eigen::Vector2d(dx, dy)) * P0.z();
-  const Eigen::Matrix3d R1 = Eigen::AngleAxisd(deg * kPi / 180, P1.normalized()).toRotationMatrix() * R0;
+  const Eigen::Matrix3d R1 =
+      Eigen::AngleAxisd(deg * kPi / 180, P1.normalized()).toRotationMatrix() * R0;
   HandState out = s;
   out.camera_R_palm = Eigen::Quaterniond(R1);
   out.camera_t_palm_mm = P1 - R1 * c_link;
@@ -51,7 +52,8 @@ std::vector<Eigen::Vector2d> pixels(const HandModel& m, const Camera& cam, const
 }
 
 // Largest and median keypoint distance, px.
-std::pair<double, double> keypointError(const HandModel& m, const Camera& cam, const HandState& a, const HandState& b) {
+std::pair<double, double> keypointError(const HandModel& m, const Camera& cam, const HandState& a,
+                                        const HandState& b) {
   const auto pa = pixels(m, cam, a), pb = pixels(m, cam, b);
   std::vector<double> d;
   for (size_t k = 0; k < pa.size(); ++k) d.push_back((pa[k] - pb[k]).norm());
@@ -71,7 +73,9 @@ struct Sequence {
   RenderedFrame frame;
   HandState truth;
   explicit Sequence(const std::string& name)
-      : seq(name, {640, 480}, 1, DIGITEYES_DATA_DIR), frame(seq.render(0)), truth(seq.frame(0).state) {}
+      : seq(name, {640, 480}, 1, DIGITEYES_DATA_DIR),
+        frame(seq.render(0)),
+        truth(seq.frame(0).state) {}
 };
 
 const Sequence& seedCurl() {
@@ -97,16 +101,20 @@ TEST(AlignRefine, SeedCurlFromTwentyPixelsAndFifteenDegrees) {
     const auto [before_max, before_med] = keypointError(m, cam, rough, s.truth);
     const RefineResult r = refineAlignment(m, cam, s.frame.image, rough);
     const auto [after_max, after_med] = keypointError(m, cam, r.state, s.truth);
-    std::printf("seed-curl (%+.0f, %+.0f) px %+.0f deg: keypoints max %.2f median %.2f px -> max %.2f median "
-                "%.2f; %s; %d evaluations, %.0f ms\n",
-                p.dx, p.dy, p.deg, before_max, before_med, after_max, after_med, r.report.summary().c_str(),
-                r.report.evaluations, r.report.ms);
+    std::printf(
+        "seed-curl (%+.0f, %+.0f) px %+.0f deg: keypoints max %.2f median %.2f px -> max %.2f "
+        "median "
+        "%.2f; %s; %d evaluations, %.0f ms\n",
+        p.dx, p.dy, p.deg, before_max, before_med, after_max, after_med, r.report.summary().c_str(),
+        r.report.evaluations, r.report.ms);
     // Without the refinement the rough pose is far outside both bars.
     EXPECT_GT(before_med, 4 * kSeedCurlMedianBarPx);
     EXPECT_GT(before_max, 1.5 * kSeedCurlMaxBarPx);
     EXPECT_TRUE(r.report.accepted) << r.report.reason;
-    EXPECT_LE(after_med, kSeedCurlMedianBarPx) << "from (" << p.dx << ", " << p.dy << ") px, " << p.deg << " deg";
-    EXPECT_LE(after_max, kSeedCurlMaxBarPx) << "from (" << p.dx << ", " << p.dy << ") px, " << p.deg << " deg";
+    EXPECT_LE(after_med, kSeedCurlMedianBarPx)
+        << "from (" << p.dx << ", " << p.dy << ") px, " << p.deg << " deg";
+    EXPECT_LE(after_max, kSeedCurlMaxBarPx)
+        << "from (" << p.dx << ", " << p.dy << ") px, " << p.deg << " deg";
     EXPECT_NEAR(std::abs(r.report.rotated_deg), 15.0, 3.0);
   }
 }
@@ -118,8 +126,8 @@ TEST(AlignRefine, SeedCurlFromTheTruthStays) {
   const RefineResult r = refineAlignment(m, cam, s.frame.image, s.truth);
   const auto [state_max, state_med] = keypointError(m, cam, r.state, s.truth);
   const auto [cand_max, cand_med] = keypointError(m, cam, r.candidate, s.truth);
-  std::printf("seed-curl from the truth: candidate max %.2f median %.2f px; %s\n", cand_max, cand_med,
-              r.report.summary().c_str());
+  std::printf("seed-curl from the truth: candidate max %.2f median %.2f px; %s\n", cand_max,
+              cand_med, r.report.summary().c_str());
   // The gain is no clear one, so the pose is kept as given; the search's own
   // best stays within a few px (the outline's mismatch with the rendered
   // hand: measured median 2.45 px, largest 4.24 px).
@@ -138,7 +146,8 @@ TEST(AlignRefine, ModelOverEmptyBackgroundIsRefused) {
     const HandState off = perturb(m, cam, s.truth, dx, 0, 0);
     const RefineResult r = refineAlignment(m, cam, s.frame.image, off);
     std::printf("seed-curl, model %+.0f px beside the hand: %s (contrast %.2f, gain %.3f)\n", dx,
-                r.report.summary().c_str(), r.report.contrast, r.report.score_after - r.report.score_before);
+                r.report.summary().c_str(), r.report.contrast,
+                r.report.score_after - r.report.score_before);
     EXPECT_FALSE(r.report.accepted);
     EXPECT_FALSE(r.report.reason.empty());
     EXPECT_LE(keypointError(m, cam, r.state, off).first, 1e-9);  // the pose is kept
@@ -170,7 +179,8 @@ TEST(AlignRefine, BadInputIsAnErrorNamingWhatIsWrong) {
   short_state.joints_rad.resize(2);
   EXPECT_NE(message(s.frame.image, short_state).find("joints"), std::string::npos);
   // A black frame: no crash, no NaN, refused.
-  const RefineResult r = refineAlignment(m, cam, cv::Mat(480, 640, CV_8UC3, cv::Scalar(0, 0, 0)), s.truth);
+  const RefineResult r =
+      refineAlignment(m, cam, cv::Mat(480, 640, CV_8UC3, cv::Scalar(0, 0, 0)), s.truth);
   EXPECT_FALSE(r.report.accepted);
   EXPECT_TRUE(r.state.allFinite());
   EXPECT_TRUE(std::isfinite(r.report.score_before) && std::isfinite(r.report.score_after));
@@ -189,9 +199,11 @@ TEST(AlignRefine, FullHandScenarios) {
       const auto before = keypointError(m, cam, rough, s.truth);
       const RefineResult r = refineAlignment(m, cam, s.frame.image, rough);
       const auto after = keypointError(m, cam, r.state, s.truth);
-      std::printf("%s (%+.0f, %+.0f) px %+.0f deg: max %.2f median %.2f px -> max %.2f median %.2f; %s; %.0f ms\n",
-                  name, p.dx, p.dy, p.deg, before.first, before.second, after.first, after.second,
-                  r.report.summary().c_str(), r.report.ms);
+      std::printf(
+          "%s (%+.0f, %+.0f) px %+.0f deg: max %.2f median %.2f px -> max %.2f median %.2f; %s; "
+          "%.0f ms\n",
+          name, p.dx, p.dy, p.deg, before.first, before.second, after.first, after.second,
+          r.report.summary().c_str(), r.report.ms);
       worst = std::max(worst, after.second);
       worst_before = std::min(worst_before, before.second);
       EXPECT_TRUE(r.report.accepted) << name << ": " << r.report.reason;
