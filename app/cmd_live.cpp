@@ -15,6 +15,7 @@ namespace {
 struct LiveCommandOptions {
   LiveViewOptions view;
   TrackingOptions tracking;
+  bool no_refine = false;
 };
 }  // namespace
 
@@ -54,10 +55,14 @@ void addLiveCommand(CLI::App& app, Run& run) {
   c->add_flag("--exit-at-end", o->exit_at_end,
               "Quit when a file source ends (default: keep showing the last frame)");
   c->add_option("--window-pos", o->window_pos, "Window position X Y")->expected(2);
+  c->add_flag("--no-refine", all->no_refine,
+                                "A capture (space) takes the pose as aligned; default: a dragged or --init pose "
+                                "is first snapped onto the hand in the frame (docs/live-view.md)");
   o->source_options.add(*c);  // --fps, --loop: the options and code of `track`
   all->tracking.add(*c);
   c->callback([all, save_dir, &run] {
     all->view.save_dir_given = save_dir->count() > 0;
+    all->view.refine = !all->no_refine;
     run = [all]() {
       all->view.detector = all->tracking.detectorOn();  // InputError unless on|off
       all->view.detector_models = all->tracking.detector_models;

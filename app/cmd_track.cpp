@@ -51,6 +51,7 @@ struct TrackOpts {
   double stall_timeout_s = 5;  // live sources: no frame for this long ends the run
   int max_frames = 0;
   bool fit_shape = false;
+  bool refine_init = false;
   bool quiet = false;
   SourceCliOptions source_cli;  // --fps, --loop (shared with `live`)
   TrackingOptions tracking;
@@ -123,6 +124,7 @@ int runTrack(const TrackOpts& o) {
   sc.init = o.init;
   sc.truth_path = folderFile(o.source, "truth.jsonl");
   sc.fit_shape = o.fit_shape;
+  sc.refine_init = o.refine_init;
   sc.quiet = o.quiet;
   sc.templates_in = o.templates_in;
   sc.templates_out = o.templates_out;
@@ -221,6 +223,9 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_flag("--fit-shape", o->fit_shape,
               "With keypoints: fit the hand's shape too (3D: link lengths; 2D and 3D: the wrist point and the "
               "finger anchors in the palm)");
+  c->add_flag("--refine-init", o->refine_init,
+              "Take --init as rough: snap it onto the hand in the first frame before the templates are "
+              "captured (as `live` does after a drag; docs/live-view.md)");
   c->add_option("--out", o->out,
                  "JSON lines output, one per frame (with latency_ms: capture -> result): a file, or udp://HOST:PORT "
                  "(one line per datagram); may be given more than once");

@@ -275,6 +275,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.detect_every = o.detect_every;
   sc.detector_wait_ms = o.detector_wait_ms;
   sc.guide = o.guide;
+  sc.refine = o.refine;
   if (o.save_dir.empty()) throw InputError("--save-dir: empty folder name");
   if (o.save_dir_given) prepareSaveFolder(o.save_dir);
   const bool record_made = !o.record.empty() && prepareRecordFolder(o.record);
@@ -373,12 +374,12 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   {
     // The top bar holds the tracking HUD with the whole visibility order
     // wrapped (status, rates, residual, the order's lines, a message, the
-    // notices): nothing of it is cut off.
+    // capture's refinement, the notices): nothing of it is cut off.
     std::string order = "order:";
     for (const auto& l : model->links) order += " " + l.name;
     const float text_w = float(std::min(camera.width, vc.max_width)) - 12;
     const int order_lines = int(ui::wrapHudLines({{order, {}}}, text_w).size());
-    vc.top_bar_px = ui::hudBarPx(4 + order_lines + int(notices.size()));
+    vc.top_bar_px = ui::hudBarPx(5 + order_lines + int(notices.size()));
   }
   vc.image_width = camera.width;
   vc.image_height = camera.height;
@@ -684,6 +685,8 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
                     static_cast<unsigned long long>(snap->drops));
       hud.top.push_back({buf, white});
     }
+    if (phase == UiPhase::kTrack && !res.refine_message.empty())
+      hud.top.push_back({"capture: " + res.refine_message, res.refine_accepted ? green : yellow});
     if (phase == UiPhase::kInit && aligning())
       hud.top.push_back({"auto-align: running the hand detector...", yellow});
     else if (phase == UiPhase::kInit && align)

@@ -30,6 +30,7 @@ struct LiveViewOptions {
   int detect_every = 0, detector_wait_ms = 0;  // --detect-every, --detector-wait (as `track`)
   detect::GuideConfig guide;                   // --evidence, --trust-frames, --shape-rate (as `track`)
   std::vector<int> window_pos;
+  bool refine = true;  // --no-refine: a capture takes the pose as given (core/align_refine otherwise)
   SourceCliOptions source_options;  // --fps, --loop (as `track`)
 };
 

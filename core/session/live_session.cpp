@@ -6,9 +6,11 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/align_refine.hpp"
 #include "core/detect/detection_fit.hpp"
 #include "core/detect/guided_tracker.hpp"
 #include "core/detect/hand_detector.hpp"
@@ -225,7 +227,13 @@ void LiveSession::autoAlign(bool at_start) {
   publishAlign(buf);
 }
 
-void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s) {
+HandState LiveSession::asInitFile(const HandState& s) const {
+  return stateFromNamed(*model_, parseInit(stateJson(*model_, s), "capture").state, HandState::rest(*model_),
+                        "capture");
+}
+
+void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s,
+                          bool detector_pose) {
   if (!guided_) {
     // The model is final now: auto-alignment mirrors it only before tracking.
     TrackerConfig tcfg = *cfg_.tracker;
@@ -236,10 +244,6 @@ void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const
     guided_ = std::make_unique<detect::GuidedTracker>(*model_, camera_, std::move(tcfg),
                                                       std::move(detector_), guide);
   }
-  // The detector's alignment taken as it was (no drag since): a start from the
-  // detector, as `track --init detect` (its keypoints are then evidence).
-  bool detector_pose = align_.ok && align_.pose.joints_rad.size() == s.joints_rad.size();
-  if (detector_pose) detector_pose = stateDifference(*model_, align_.pose, s).cwiseAbs().maxCoeff() < 1e-6;
   guided_->start(image, s, detector_pose);
   templates_ = std::make_shared<const TemplateSet>(guided_->tracker().templates());
   ++captures_;
@@ -300,12 +304,50 @@ void LiveSession::apply(const LiveCommand& c, const Frame& frame) {
       if (phase_ != LivePhase::kInit) break;
       // Through the init file's form and back: the pose captured is then bit
       // for bit the one `track --init DIR/init.json` reads from the recording.
-      pose_ = stateFromNamed(*model_, parseInit(stateJson(*model_, c.state), "capture").state,
-                             HandState::rest(*model_), "capture");
-      writeInitLine("capture");
+      pose_ = asInitFile(c.state);
+      // The detector's alignment taken as it was (no drag since): a start from the
+      // detector, as `track --init detect` (its keypoints are then evidence).
+      bool detector_pose = align_.ok && align_.pose.joints_rad.size() == pose_.joints_rad.size();
+      if (detector_pose)
+        detector_pose = stateDifference(*model_, align_.pose, pose_).cwiseAbs().maxCoeff() < 1e-6;
+      refine_message_.clear();
+      refine_accepted_ = false;
+      std::vector<std::string> events = {"capture"};
+      std::map<std::string, double> figures;
+      if (cfg_.refine && (!detector_pose || cfg_.refine_detector_pose)) {
+        // The pose given is rough: snapped onto the hand in this frame before
+        // the templates are taken from it (core/align_refine).
+        RefineResult r;
+        try {
+          r = refineAlignment(*model_, camera_, frozen_image_, pose_);
+        } catch (const InputError& e) {
+          r.state = r.candidate = pose_;
+          r.report.reason = e.what();
+        }
+        refine_message_ = r.report.summary();
+        refine_accepted_ = r.report.accepted;
+        events.push_back(r.report.accepted ? "refine" : "refine-refused");
+        figures = {{"refine_moved_px", r.report.moved_px},
+                   {"refine_rotated_deg", r.report.rotated_deg},
+                   {"refine_scale", r.report.scale},
+                   {"refine_max_keypoint_px", r.report.max_keypoint_px},
+                   {"refine_score_before", r.report.score_before},
+                   {"refine_score_after", r.report.score_after},
+                   {"refine_contrast", r.report.contrast},
+                   {"refine_ms", r.report.ms}};
+        if (r.report.accepted) pose_ = asInitFile(r.state);
+        std::cerr << "digiteyes: capture: " << refine_message_ << "\n";
+      }
+      if (out_) {
+        FrameRecord rec = poseRecord(pose_, frozen_index_, frozen_t_s_);
+        rec.phase = "init";
+        rec.events = events;
+        for (const auto& [k, v] : figures) rec.extra[k] = v;
+        out_->write(rec);
+      }
       phase_ = LivePhase::kTrack;
       frozen_ = false;
-      capture(frozen_image_, frozen_index_, frozen_t_s_, pose_);
+      capture(frozen_image_, frozen_index_, frozen_t_s_, pose_, detector_pose);
       break;
     }
     case LiveCommand::Type::kReset:
@@ -359,6 +401,8 @@ LiveResult LiveSession::resultFor(const TrackOutput* out) const {
   r.reacquisitions = guided_ ? guided_->reacquisitions() : 0;
   r.tracked_frames = tracked_;
   r.track_fps = track_fps_;
+  r.refine_message = refine_message_;
+  r.refine_accepted = refine_accepted_;
   r.state = pose_;
   if (phase_ == LivePhase::kInit) {
     r.shown = frozen_image_;

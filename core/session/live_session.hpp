@@ -120,6 +120,10 @@ struct LiveResult {
   // Frames tracked per second over about the last second of tracking (the
   // time the source was held frozen left out); 0 before two frames.
   double track_fps = 0;
+  // What the refinement of the captured pose did (core/align_refine), one HUD
+  // line; empty before a capture or with --no-refine.
+  std::string refine_message;
+  bool refine_accepted = false;
 };
 
 // What the auto-alignments did (kAutoAlign, and the one at the start), as of
@@ -161,6 +165,11 @@ struct LiveSessionConfig {
   // The guided tracker's evidence settings (pose_start_trust: --evidence;
   // the alignment the user captures at is a given pose); keep_side is set here.
   detect::GuideConfig guide;
+  // A capture refines the pose given (a drag, --init) from the frame first
+  // (core/align_refine); the detector's own alignment (a, not dragged since)
+  // is refined too when refine_detector_pose. --no-refine: neither.
+  bool refine = true;
+  bool refine_detector_pose = false;
 };
 
 class LiveSession {
@@ -198,7 +207,9 @@ class LiveSession {
   TrackOutput trackFrame(const cv::Mat& image, int64_t index);
   detect::HandDetector* detector();
   FrameRecord poseRecord(const HandState& s, int64_t index, double t_s) const;
-  void capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s);
+  void capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s, bool detector_pose);
+  // Through the init file's form and back (what `track --init DIR/init.json` reads).
+  HandState asInitFile(const HandState& s) const;
   void writeInitLine(const std::string& event);
   void recordFrame(const cv::Mat& image, const FrameRecord& rec);
   LiveResult resultFor(const TrackOutput* out) const;
@@ -224,6 +235,8 @@ class LiveSession {
   double frozen_t_s_ = 0;
   HandState pose_;
   std::shared_ptr<const TemplateSet> templates_;
+  std::string refine_message_;  // the last capture's refinement, for the HUD
+  bool refine_accepted_ = false;
   uint64_t commands_applied_ = 0, captures_ = 0;
   bool align_at_start_ = false;  // the detector on, no --init: auto-align the first frozen frame
   AlignAnswer align_;            // the next answer to publish

@@ -7,6 +7,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/align_refine.hpp"
 #include "core/draw.hpp"
 #include "core/error.hpp"
 #include "core/ik.hpp"
@@ -58,6 +59,9 @@ void TrackSession::prepare() {
   // not when its keypoints would not be used (--evidence auto after a given pose).
   if (o_.detector && (init_from_detector_ || o_.guide.pose_start_trust != 0))
     evidence_.prepare(o_.detect_every, o_.detector_wait_ms, o_.detector_config);
+  if (o_.refine_init && (init_from_detector_ || !o_.templates_in.empty()))
+    throw InputError(init_from_detector_ ? "--refine-init refines a given start pose (--init FILE), not the detector's"
+                                         : "--refine-init cannot go with --templates-in (captured at the pose as given)");
   if (init_from_detector_ && !o_.templates_in.empty())
     throw InputError("--templates-in needs the pose they were captured at: pass --init FILE");
   writer_ = openLineSinks(o_.out, o_.open_out);  // nullptr without --out
@@ -218,6 +222,11 @@ void TrackSession::setUp(const Frame& frame) {
                 << ", rms " << r.rms << (init_spec_->keypoints3d.empty() ? " px" : " mm") << "\n";
   } else {
     init_state = stateFromNamed(model_, init_named_, HandState::rest(model_), init_origin_);
+  }
+  if (o_.refine_init) {
+    const RefineResult r = refineAlignment(model_, cam_, frame.image, init_state);
+    init_state = r.state;
+    if (!o_.quiet) std::cerr << "digiteyes: --refine-init: " << r.report.summary() << "\n";
   }
   if (o_.configure) o_.configure(cfg_, model_);
   guided_ = std::make_unique<detect::GuidedTracker>(model_, cam_, cfg_, std::move(detector_), guide);

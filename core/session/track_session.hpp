@@ -52,6 +52,7 @@ struct TrackSessionConfig {
   std::optional<std::map<std::string, double>> synth_start;  // a synth: source's frame 0
   std::string truth_path;             // a synth folder's truth.jsonl ("" = none)
   bool fit_shape = false;
+  bool refine_init = false;           // --refine-init: the start pose snapped onto the first frame (core/align_refine)
   bool quiet = false;
   std::string templates_in, templates_out;
   std::vector<std::string> out;       // --out, each a file or a URI (none = no lines written)

@@ -32,7 +32,7 @@ foreach(check ui_gl_context ui_fingertip_drag ui_reset_pose ui_palm_drag ui_scre
     ui_auto_align_start ui_auto_align_key ui_auto_align_track ui_detector_off ui_palm_see_through
     ui_synth_frozen ui_synth_track_end ui_synth_eval_vs_track ui_synth_summary ui_hud_track_fps
     ui_hud_order_wrap ui_save_default_dir ui_sigint_status ui_undecodable_named ui_record_write_failure
-    ui_live_loop_fps ui_live_udp_out)
+    ui_live_loop_fps ui_live_udp_out ui_drag_refine_track)
   add_test(NAME ${check} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/ui_check_result.sh ${_ui_dir}/results/${check}.result)
   set_tests_properties(${check} PROPERTIES FIXTURES_REQUIRED ui_live SKIP_RETURN_CODE 77 TIMEOUT 30)
 endforeach()

@@ -78,7 +78,7 @@ const std::vector<std::string> kChecks = {
     "ui_auto_align_key",  "ui_auto_align_track",  "ui_detector_off",  "ui_palm_see_through",
     "ui_synth_frozen",    "ui_synth_track_end",   "ui_synth_eval_vs_track", "ui_synth_summary",
     "ui_hud_track_fps",   "ui_hud_order_wrap",    "ui_save_default_dir", "ui_sigint_status",
-    "ui_undecodable_named", "ui_record_write_failure", "ui_live_loop_fps"};
+    "ui_undecodable_named", "ui_record_write_failure", "ui_live_loop_fps", "ui_drag_refine_track"};
 
 // ui_palm_see_through: the bar, and what the palm template at the fingers'
 // opacity (0.55, before it was made see-through) measured on this screenshot
@@ -582,6 +582,7 @@ void synthSession(const std::string& bin, const std::string& data, const std::st
 void fullHandSession(const std::string& bin, const std::string& work);
 void folderSession(const std::string& bin, const std::string& data, const std::string& work);
 void loopSession(const std::string& bin, const std::string& data, const std::string& work);
+void dragRefineSession(const std::string& bin, const std::string& data, const std::string& work);
 
 int runSession(const std::string& bin, const std::string& data, const std::string& work) {
   for (const char* tool : {"Xvfb", "xdotool", "import"})
@@ -633,6 +634,7 @@ int runSession(const std::string& bin, const std::string& data, const std::strin
   fullHandSession(bin, work);
   folderSession(bin, data, work);
   loopSession(bin, data, work);
+  dragRefineSession(bin, data, work);
   return 0;
 }
 
@@ -1700,6 +1702,161 @@ void loopSession(const std::string& bin, const std::string& data, const std::str
              (ended ? ", END OF STREAM" : "") + "; " +
              (described ? "stderr says 40 fps, looped" : "stderr does not say 40 fps, looped: " + err.substr(0, 200)) +
              "; exit status " + std::to_string(live.child.status));
+}
+
+// The live flow: seed-curl from a drag that leaves the model about
+// 20 px and 15 degrees off the hand (a start pose with the palm moved and
+// turned in the image, the wrist dragged a little), space, tracked to the
+// end: the capture's refinement (core/align_refine) snaps the pose onto the
+// hand first, and the curling index is then tracked within 0.1 rad RMS at
+// each joint, nothing lost. DIGITEYES_UI_NO_REFINE=1 adds --no-refine to the
+// launch (the check must then fail: docs/live-view.md).
+void dragRefineSession(const std::string& bin, const std::string& data, const std::string& work) {
+  const char* check = "ui_drag_refine_track";
+  const std::string seq = work + "/seed-curl";
+  if (!fs::exists(seq + "/truth.jsonl")) return result(check, "FAIL", "no seed-curl sequence (seedCurlSession)");
+  const auto truth = digiteyes::readJsonLines(seq + "/truth.jsonl");
+  const std::string model_path = data + "/models/two-finger.yaml";
+  const digiteyes::HandModel model = digiteyes::loadModel(model_path);
+  const digiteyes::Camera camera = digiteyes::loadCamera(seq + "/camera.yaml");
+  const digiteyes::HandState truth0 = digiteyes::stateFromNamed(
+      model, std::map<std::string, double>(truth[0].state.begin(), truth[0].state.end()),
+      digiteyes::HandState::rest(model), "truth");
+  // The palm centre (its template outline's mean) moved by (dx, dy) px and
+  // the hand turned by `deg` about the viewing ray through it.
+  auto perturbed = [&](double dx, double dy, double deg) {
+    Eigen::Vector2d c(0, 0);
+    for (const auto& p : model.links[0].boundary) c += p;
+    c /= double(model.links[0].boundary.size());
+    const Eigen::Vector3d c_link(c.x(), c.y(), 0);
+    const Eigen::Matrix3d R0 = truth0.camera_R_palm.toRotationMatrix();
+    const Eigen::Vector3d P0 = R0 * c_link + truth0.camera_t_palm_mm;
+    const Eigen::Vector3d P1 = camera.unproject(camera.project(P0) + Eigen::Vector2d(dx, dy)) * P0.z();
+    const Eigen::Matrix3d R1 = Eigen::AngleAxisd(deg * M_PI / 180, P1.normalized()).toRotationMatrix() * R0;
+    digiteyes::HandState out = truth0;
+    out.camera_R_palm = Eigen::Quaterniond(R1);
+    out.camera_t_palm_mm = P1 - R1 * c_link;
+    return out;
+  };
+  // 26 px right and turned 15 degrees; the drag below takes about 6 px of it back.
+  const digiteyes::HandState start = perturbed(26, 0, 15);
+  {
+    const auto named = digiteyes::stateToNamed(model, start);
+    writeStart(work + "/refine-start.json", std::map<std::string, double>(named.begin(), named.end()));
+  }
+  const bool no_refine = std::getenv("DIGITEYES_UI_NO_REFINE") != nullptr;
+  const std::string out = work + "/refine-live.jsonl";
+  std::vector<std::string> argv = {bin,   "live", "--source", seq, "--model", model_path, "--init",
+                                   work + "/refine-start.json", "--out", out, "--test-mode",
+                                   "--window-pos", "0", "0"};
+  if (no_refine) argv.push_back("--no-refine");
+  Live live;
+  live.child = Child::spawn(argv, work + "/refine-live.stderr");
+  struct KillLive {
+    Child* c;
+    ~KillLive() { c->kill(); }
+  } kill_live{&live.child};
+  if (!live.event("ready", 60)) return result(check, "FAIL", "live printed no ready event (" + work + "/refine-live.stderr)");
+  live.ready = live.events.back();
+  if (!live.event("drawn", 30)) return result(check, "FAIL", "live drew nothing");
+  live.settle();
+  // A small drag of the wrist: the user's alignment, still well off the hand.
+  {
+    const Eigen::Vector2d wrist = live.keypoint("wrist");
+    drag(screenPx(live.toWindow(wrist)), screenPx(live.toWindow(wrist + Eigen::Vector2d(-6, 0))));
+    live.event("release", 10);
+    live.settle();
+  }
+  const json dragged = live.last_drawn;
+  double off_med = 0, off_max = 0, off_centre = 0;
+  {
+    std::vector<double> d;
+    for (const auto& [name, p] : truth[0].keypoints2d)
+      if (dragged["keypoints"].contains(name)) d.push_back((live.keypoint(name) - p).norm());
+    std::sort(d.begin(), d.end());
+    off_med = d.empty() ? 0 : d[d.size() / 2];
+    off_max = d.empty() ? 0 : d.back();
+  }
+  // The drawn pose's turn against the truth's, about the viewing axis (deg).
+  double off_deg = 0;
+  {
+    std::map<std::string, double> named;
+    for (auto it = dragged["state"].begin(); it != dragged["state"].end(); ++it) named[it.key()] = it->get<double>();
+    const digiteyes::HandState shown = digiteyes::stateFromNamed(model, named, truth0, "drawn");
+    Eigen::Vector2d c(0, 0);
+    for (const auto& p : model.links[0].boundary) c += p;
+    c /= double(model.links[0].boundary.size());
+    const Eigen::Vector3d c_link(c.x(), c.y(), 0);
+    off_centre = (camera.project(shown.camera_R_palm * c_link + shown.camera_t_palm_mm) -
+                  camera.project(truth0.camera_R_palm * c_link + truth0.camera_t_palm_mm))
+                     .norm();
+    const Eigen::Matrix3d dR = shown.camera_R_palm.toRotationMatrix() * truth0.camera_R_palm.toRotationMatrix().transpose();
+    off_deg = Eigen::AngleAxisd(dR).angle() * 180 / M_PI;
+  }
+  key("space");
+  const bool tracking =
+      live.until([](const json& e) { return e["event"] == "phase" && e["phase"] == "track"; }, 30);
+  const bool ended = tracking && live.event("end_of_stream", 300);
+  live.settle(0.8);
+  std::string hud_refine;
+  for (const auto& e : live.events)
+    if (e["event"] == "hud")
+      for (const auto& l : e["top"])
+        if (l.get<std::string>().rfind("capture: ", 0) == 0) hud_refine = l.get<std::string>();
+  key("q");
+  live.event("exit", 30);
+  live.child.wait(30);
+  std::ostringstream d;
+  d << (no_refine ? "with --no-refine: " : "") << "after the drag the palm centre is "
+    << fmt("%.1f px and the palm %.1f deg off the truth (keypoints: median %.1f px, largest %.1f); ", off_centre,
+           off_deg, off_med, off_max);
+  auto cap = initLineWith(out, "capture");
+  std::string refine_event = "none";
+  json refine_line;
+  {
+    // The record reader keeps neither events nor these figures: the raw lines.
+    std::ifstream f(out);
+    std::string l;
+    while (std::getline(f, l)) {
+      const json j = json::parse(l, nullptr, false);
+      if (j.is_discarded() || !j.contains("events")) continue;
+      for (const auto& e : j["events"])
+        if (e == "refine" || e == "refine-refused") refine_event = e.get<std::string>(), refine_line = j;
+    }
+  }
+  auto figure = [&](const char* k) { return refine_line.is_object() ? refine_line.value(k, 0.0) : 0.0; };
+  const bool refined = refine_event == "refine";
+  if (cap) {
+    std::vector<double> e;
+    for (const auto& [name, p] : truth[0].keypoints2d)
+      if (const Eigen::Vector2d* q = cap->keypoint2d(name)) e.push_back((*q - p).norm());
+    std::sort(e.begin(), e.end());
+    d << "capture: " << refine_event
+      << fmt(" (moved %.1f px, turned %.1f deg, %.0f ms)", figure("refine_moved_px"), figure("refine_rotated_deg"),
+             figure("refine_ms"))
+      << fmt(", the pose captured is %.1f px (median keypoint) from the truth; ", e.empty() ? -1.0 : e[e.size() / 2]);
+  }
+  d << "HUD '" << hud_refine << "'; ";
+  std::vector<digiteyes::FrameRecord> track;
+  try {
+    track = trackLines(out);
+  } catch (const std::exception& ex) {
+    d << ex.what() << "; ";
+  }
+  const std::vector<std::string> dofs = {"index_mcp", "index_pip", "index_dip"};
+  const DofErrors err = compare(track, truth, dofs);
+  // The refinement said what it did (the --out line, the HUD); with
+  // --no-refine only the tracking bars decide (they are what must fail).
+  bool ok = (no_refine || (refined && !hud_refine.empty())) && ended && live.child.exited &&
+            live.child.status == 0 && err.frames == int(truth.size()) && err.lost == 0;
+  d << err.frames << " of " << truth.size() << " frames tracked, " << err.lost << " lost; index RMS";
+  for (const auto& n : dofs) {
+    const double v = err.rms.count(n) ? err.rms.at(n) : 1e9;
+    ok = ok && v <= 0.1;
+    d << " " << n << fmt(" %.3f", v) << (v <= 0.1 ? "" : " (over the bar)");
+  }
+  d << " rad (bar 0.1 each); exit status " << live.child.status;
+  result(check, ok ? "PASS" : "FAIL", d.str());
 }
 
 }  // namespace
