@@ -33,6 +33,8 @@ digiteyes_test(test_filter test_filter.cpp)
 digiteyes_test(test_tracking test_tracking.cpp)
 # The rough alignment snapped onto the hand from the image (core/align_refine).
 digiteyes_test(test_align_refine test_align_refine.cpp)
+target_link_libraries(test_align_refine PRIVATE digiteyes_detect nlohmann_json::nlohmann_json opencv_videoio)
+target_compile_definitions(test_align_refine PRIVATE DIGITEYES_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
 # Reliability (docs/reliability.md): fuzz-found inputs replayed with the fuzz targets' code.
 digiteyes_test(test_regressions test_regressions.cpp fuzz/fuzz_targets.cpp)
 target_compile_definitions(test_regressions PRIVATE DIGITEYES_FUZZ_DIR="${CMAKE_CURRENT_SOURCE_DIR}/fuzz")

@@ -16,7 +16,14 @@
 #include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
 
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/videoio.hpp>
+
 #include "core/align_refine.hpp"
+#include "core/detect/detection_fit.hpp"
+#include "core/detect/hand_detector.hpp"
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
 #include "core/synth/scenarios.hpp"
@@ -211,6 +218,58 @@ TEST(AlignRefine, FullHandScenarios) {
     // Measured: median 1.3-3.8 px after, 29-44 px before.
     EXPECT_LE(worst, 5.0) << name;
     EXPECT_GT(worst_before, 20.0) << name;
+  }
+}
+
+// The real video (../shared/data/asl-hand, skipped when absent): frame 0's
+// fist with its forearm, the hand detector's fit moved ~20 px and turned 15
+// degrees, refined; against MediaPipe's keypoints of the frame (the
+// reference, not a truth: the detector's own fit is about 11 px from it). A
+// camera as the data's README says (focal length about the image height).
+TEST(AlignRefine, AslHandFrameZeroFromAPerturbedDetectorStart) {
+  const std::string dir = std::string(DIGITEYES_SHARED_DIR) + "/data/asl-hand/";
+  std::ifstream f(dir + "asl_hand.full.json");
+  if (!f) GTEST_SKIP() << dir << " not here";
+  const nlohmann::json ref = nlohmann::json::parse(f)[0];
+  cv::VideoCapture cap(dir + "asl_hand.25fps.mp4");
+  cv::Mat img;
+  ASSERT_TRUE(cap.isOpened() && cap.read(img) && !img.empty());
+  Camera cam;
+  cam.width = img.cols;
+  cam.height = img.rows;
+  cam.fx = cam.fy = img.rows;
+  cam.cx = (img.cols - 1) / 2.0;
+  cam.cy = (img.rows - 1) / 2.0;
+  detect::HandDetector det(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR));
+  const detect::HandDetection d = det.detect(img);
+  ASSERT_EQ(detect::unusableReason(d, img.cols, img.rows), "");
+  const HandModel m = detect::modelForDetection(loadModel(std::string(DIGITEYES_DATA_DIR) + "/models/full-hand.yaml"), d, false);
+  const IkResult fit = detect::fitDetection(m, cam, d);
+  ASSERT_TRUE(fit.ok);
+  const auto names = m.keypointNames();
+  const auto& conv = keypointConvention();
+  auto median = [&](const HandState& st) {
+    const auto px = pixels(m, cam, st);
+    std::vector<double> e;
+    for (size_t k = 0; k < names.size(); ++k) {
+      const size_t c = size_t(std::find(conv.begin(), conv.end(), names[k]) - conv.begin());
+      e.push_back((px[k] - Eigen::Vector2d(ref[c][0].get<double>(), ref[c][1].get<double>())).norm());
+    }
+    std::sort(e.begin(), e.end());
+    return e[e.size() / 2];
+  };
+  const double fit_med = median(fit.state);
+  for (const auto& p : kPerturbations) {
+    const HandState rough = perturb(m, cam, fit.state, p.dx, p.dy, p.deg);
+    const RefineResult r = refineAlignment(m, cam, img, rough);
+    std::printf("asl-hand frame 0 (%+.0f, %+.0f) px %+.0f deg: median vs MediaPipe %.1f px -> %.1f px (the detector's fit: "
+                "%.1f); %s; contrast %.2f; %.0f ms\n",
+                p.dx, p.dy, p.deg, median(rough), median(r.state), fit_med, r.report.summary().c_str(),
+                r.report.contrast, r.report.ms);
+    // Measured: 10.8-12.6 px after, 25.8-43.2 before, the fit 10.7.
+    EXPECT_TRUE(r.report.accepted) << r.report.reason;
+    EXPECT_LE(median(r.state), fit_med + 4.0);
+    EXPECT_GT(median(rough), fit_med + 12.0);
   }
 }
 
