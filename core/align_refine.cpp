@@ -382,6 +382,8 @@ std::string RefineReport::summary() const {
     std::snprintf(buf, sizeof buf,
                   "refined: moved %.1f px, turned %.1f deg, scale %.2f, score %.2f -> %.2f",
                   moved_px, rotated_deg, scale, score_before, score_after);
+  else if (already_aligned)
+    std::snprintf(buf, sizeof buf, "kept as aligned (%s)", reason.c_str());
   else
     std::snprintf(buf, sizeof buf, "not refined (%s)", reason.c_str());
   return buf;
@@ -612,6 +614,7 @@ RefineResult refineAlignment(const HandModel& model, const Camera& camera, const
   }
   if (score_after - score_before < cfg.min_gain) {
     std::snprintf(buf, sizeof buf, "no clear gain: score %.3f -> %.3f", score_before, score_after);
+    rep.already_aligned = true;
     return finish(buf);
   }
   return finish("");

@@ -54,6 +54,9 @@ struct RefineConfig {
 
 struct RefineReport {
   bool accepted = false;
+  // Refused only because the search found no clear gain: the hand is under
+  // the model already (the pose given is kept, which is fine).
+  bool already_aligned = false;
   std::string reason;          // why it was refused (empty when accepted)
   double moved_px = 0;         // the palm centre's move in the image (candidate)
   double max_keypoint_px = 0;  // the largest keypoint move (candidate)

@@ -140,6 +140,7 @@ TEST(AlignRefine, SeedCurlFromTheTruthStays) {
   // hand: measured median 2.45 px, largest 4.24 px).
   EXPECT_LE(state_max, 1.0);
   EXPECT_FALSE(r.report.accepted);
+  EXPECT_TRUE(r.report.already_aligned) << r.report.reason;
   EXPECT_LE(cand_med, 3.0);
   EXPECT_LE(cand_max, 6.0);
 }
@@ -156,7 +157,9 @@ TEST(AlignRefine, ModelOverEmptyBackgroundIsRefused) {
                 r.report.summary().c_str(), r.report.contrast,
                 r.report.score_after - r.report.score_before);
     EXPECT_FALSE(r.report.accepted);
-    EXPECT_FALSE(r.report.reason.empty());
+    EXPECT_FALSE(r.report.already_aligned);
+    EXPECT_NE(r.report.reason.find("no hand under the model"), std::string::npos)
+        << r.report.reason;
     EXPECT_LE(keypointError(m, cam, r.state, off).first, 1e-9);  // the pose is kept
   }
 }
@@ -243,7 +246,8 @@ TEST(AlignRefine, AslHandFrameZeroFromAPerturbedDetectorStart) {
   detect::HandDetector det(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR));
   const detect::HandDetection d = det.detect(img);
   ASSERT_EQ(detect::unusableReason(d, img.cols, img.rows), "");
-  const HandModel m = detect::modelForDetection(loadModel(std::string(DIGITEYES_DATA_DIR) + "/models/full-hand.yaml"), d, false);
+  const HandModel m = detect::modelForDetection(
+      loadModel(std::string(DIGITEYES_DATA_DIR) + "/models/full-hand.yaml"), d, false);
   const IkResult fit = detect::fitDetection(m, cam, d);
   ASSERT_TRUE(fit.ok);
   const auto names = m.keypointNames();
@@ -253,7 +257,8 @@ TEST(AlignRefine, AslHandFrameZeroFromAPerturbedDetectorStart) {
     std::vector<double> e;
     for (size_t k = 0; k < names.size(); ++k) {
       const size_t c = size_t(std::find(conv.begin(), conv.end(), names[k]) - conv.begin());
-      e.push_back((px[k] - Eigen::Vector2d(ref[c][0].get<double>(), ref[c][1].get<double>())).norm());
+      e.push_back(
+          (px[k] - Eigen::Vector2d(ref[c][0].get<double>(), ref[c][1].get<double>())).norm());
     }
     std::sort(e.begin(), e.end());
     return e[e.size() / 2];
@@ -262,10 +267,12 @@ TEST(AlignRefine, AslHandFrameZeroFromAPerturbedDetectorStart) {
   for (const auto& p : kPerturbations) {
     const HandState rough = perturb(m, cam, fit.state, p.dx, p.dy, p.deg);
     const RefineResult r = refineAlignment(m, cam, img, rough);
-    std::printf("asl-hand frame 0 (%+.0f, %+.0f) px %+.0f deg: median vs MediaPipe %.1f px -> %.1f px (the detector's fit: "
-                "%.1f); %s; contrast %.2f; %.0f ms\n",
-                p.dx, p.dy, p.deg, median(rough), median(r.state), fit_med, r.report.summary().c_str(),
-                r.report.contrast, r.report.ms);
+    std::printf(
+        "asl-hand frame 0 (%+.0f, %+.0f) px %+.0f deg: median vs MediaPipe %.1f px -> %.1f px (the "
+        "detector's fit: "
+        "%.1f); %s; contrast %.2f; %.0f ms\n",
+        p.dx, p.dy, p.deg, median(rough), median(r.state), fit_med, r.report.summary().c_str(),
+        r.report.contrast, r.report.ms);
     // Measured: 10.8-12.6 px after, 25.8-43.2 before, the fit 10.7.
     EXPECT_TRUE(r.report.accepted) << r.report.reason;
     EXPECT_LE(median(r.state), fit_med + 4.0);

@@ -325,7 +325,7 @@ void LiveSession::apply(const LiveCommand& c, const Frame& frame) {
           r.report.reason = e.what();
         }
         refine_message_ = r.report.summary();
-        refine_accepted_ = r.report.accepted;
+        refine_accepted_ = r.report.accepted || r.report.already_aligned;
         events.push_back(r.report.accepted ? "refine" : "refine-refused");
         figures = {{"refine_moved_px", r.report.moved_px},
                    {"refine_rotated_deg", r.report.rotated_deg},

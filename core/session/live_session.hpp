@@ -123,7 +123,7 @@ struct LiveResult {
   // What the refinement of the captured pose did (core/align_refine), one HUD
   // line; empty before a capture or with --no-refine.
   std::string refine_message;
-  bool refine_accepted = false;
+  bool refine_accepted = false;  // refined, or kept because it was on the hand already (not a warning)
 };
 
 // What the auto-alignments did (kAutoAlign, and the one at the start), as of
