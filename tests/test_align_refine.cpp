@@ -17,6 +17,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <fstream>
+#include <iomanip>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/videoio.hpp>
@@ -27,6 +28,7 @@
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
 #include "core/synth/scenarios.hpp"
+#include "tests/test_util.hpp"
 
 namespace digiteyes {
 namespace {
@@ -278,6 +280,41 @@ TEST(AlignRefine, AslHandFrameZeroFromAPerturbedDetectorStart) {
     EXPECT_LE(median(r.state), fit_med + 4.0);
     EXPECT_GT(median(rough), fit_med + 12.0);
   }
+}
+
+// `track --refine-init` headless on seed-curl's first frames (rendered by
+// `synth`): the start 20 px and 15 deg off is refined and said so on
+// stderr; it refuses to go with `--init detect`, naming the option.
+TEST(AlignRefine, TrackRefineInit) {
+  const std::string dir = ::testing::TempDir() + "/align_refine_track";
+  std::string out;
+  ASSERT_EQ(
+      test::run(test::bin() + " synth --scenario seed-curl --frames 2 --force --out " + dir, &out),
+      0)
+      << out;
+  const Sequence& s = seedCurl();
+  const HandModel& m = s.seq.model();
+  const HandState rough = perturb(m, s.seq.camera(), s.truth, 20, 0, 15);
+  {
+    std::ofstream f(dir + "-start.json");
+    f << "{\"state\": {";
+    bool first = true;
+    for (const auto& [k, v] : stateToNamed(m, rough)) {
+      f << (first ? "" : ", ") << "\"" << k << "\": " << std::setprecision(17) << v;
+      first = false;
+    }
+    f << "}}\n";
+  }
+  const std::string track =
+      test::bin() + " track --source " + dir + " --model " + test::data("models/two-finger.yaml");
+  EXPECT_EQ(
+      test::run(track + " --init " + dir + "-start.json --refine-init --out " + dir + "-r.jsonl",
+                &out),
+      0)
+      << out;
+  EXPECT_NE(out.find("--refine-init: refined: moved"), std::string::npos) << out;
+  EXPECT_EQ(test::run(track + " --init detect --refine-init", &out), 2) << out;
+  EXPECT_NE(out.find("--refine-init refines a given start pose"), std::string::npos) << out;
 }
 
 }  // namespace

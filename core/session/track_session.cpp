@@ -224,7 +224,12 @@ void TrackSession::setUp(const Frame& frame) {
     init_state = stateFromNamed(model_, init_named_, HandState::rest(model_), init_origin_);
   }
   if (o_.refine_init) {
-    const RefineResult r = refineAlignment(model_, cam_, frame.image, init_state);
+    RefineResult r;
+    try {
+      r = refineAlignment(model_, cam_, frame.image, init_state);
+    } catch (const InputError& e) {
+      throw InputError(o_.source + ": frame " + std::to_string(frame.index) + ": --refine-init: " + e.what());
+    }
     init_state = r.state;
     if (!o_.quiet) std::cerr << "digiteyes: --refine-init: " << r.report.summary() << "\n";
   }
