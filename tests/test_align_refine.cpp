@@ -190,6 +190,17 @@ TEST(AlignRefine, BadInputIsAnErrorNamingWhatIsWrong) {
   HandState short_state = s.truth;
   short_state.joints_rad.resize(2);
   EXPECT_NE(message(s.frame.image, short_state).find("joints"), std::string::npos);
+  // The model outside the image, or behind the camera: refused, saying so.
+  const RefineResult outside =
+      refineAlignment(m, cam, s.frame.image, perturb(m, cam, s.truth, 3000, 0, 0));
+  EXPECT_FALSE(outside.report.accepted);
+  EXPECT_NE(outside.report.reason.find("outside the image"), std::string::npos)
+      << outside.report.reason;
+  HandState behind = s.truth;
+  behind.camera_t_palm_mm.z() = -400;
+  const RefineResult back = refineAlignment(m, cam, s.frame.image, behind);
+  EXPECT_FALSE(back.report.accepted);
+  EXPECT_NE(back.report.reason.find("behind the camera"), std::string::npos) << back.report.reason;
   // A black frame: no crash, no NaN, refused.
   const RefineResult r =
       refineAlignment(m, cam, cv::Mat(480, 640, CV_8UC3, cv::Scalar(0, 0, 0)), s.truth);
