@@ -18,7 +18,10 @@
 // HUD's rates leave out the time frozen; synth:full-hand's 16-link order fits
 // the top bar; `s` saves under out/; SIGINT exits 130; a folder's undecodable
 // frame is named on stderr, and a recording whose folder goes away ends the
-// run (exit 2); --fps and --loop on a synth: source.
+// run (exit 2); --fps and --loop on a synth: source. Last, issue 17's live
+// flow: seed-curl from a pose about 20 px and 15 degrees off after a drag,
+// refined at capture, tracked to the end with the curling index within
+// 0.1 rad RMS.
 //
 // One session runs every check (one launch, one sequence) and writes one
 // result file per check into the results folder: "PASS|FAIL|SKIP" on the
