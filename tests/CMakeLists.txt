@@ -1,6 +1,13 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# testing::TempDir() of every GoogleTest test: a folder of this build tree
+# (TEST_TMPDIR), not the machine's /tmp, so that test runs of two build trees
+# at the same time (a CI clone beside a working tree) never share a file.
+set(DIGITEYES_TEST_TMPDIR "${CMAKE_BINARY_DIR}/test-tmp")
+file(MAKE_DIRECTORY "${DIGITEYES_TEST_TMPDIR}")
+set(DIGITEYES_TEST_ENV "TEST_TMPDIR=${DIGITEYES_TEST_TMPDIR}")
+
 # One GoogleTest executable per subject; tests of core never link the ui.
 # Every test may use the ground truth (core/synth) and the evaluation (core/eval).
 function(digiteyes_test name)
@@ -10,7 +17,8 @@ function(digiteyes_test name)
     DIGITEYES_BIN="$<TARGET_FILE:digiteyes>")
   digiteyes_warnings(${name})
   # The executable's name as a label: `ctest -L '^(test_a|test_b)$'` picks executables (scripts/test-reliability).
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${name})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${name}
+    ENVIRONMENT "${DIGITEYES_TEST_ENV}")
 endfunction()
 
 digiteyes_test(test_model test_model.cpp)
@@ -52,7 +60,8 @@ add_executable(test_ring test_ring.cpp)
 target_include_directories(test_ring PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(test_ring PRIVATE opencv_core Threads::Threads GTest::gtest_main)
 digiteyes_warnings(test_ring)
-gtest_discover_tests(test_ring DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 LABELS test_ring)
+gtest_discover_tests(test_ring DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 LABELS test_ring
+  ENVIRONMENT "${DIGITEYES_TEST_ENV}")
 # The same test under the thread sanitizer (the tsan preset's build-tsan).
 add_test(NAME test_ring_tsan COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tsan_ring.sh ${PROJECT_SOURCE_DIR})
 set_tests_properties(test_ring_tsan PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)

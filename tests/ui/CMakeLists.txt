@@ -7,7 +7,7 @@ add_executable(test_init_editor test_init_editor.cpp)
 target_link_libraries(test_init_editor PRIVATE digiteyes_ui GTest::gtest_main)
 target_compile_definitions(test_init_editor PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
 digiteyes_warnings(test_init_editor)
-gtest_discover_tests(test_init_editor DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+gtest_discover_tests(test_init_editor DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 ENVIRONMENT "${DIGITEYES_TEST_ENV}")
 
 # The shaders in a real context: pixel formats, undistortion, homography mapping.
 add_executable(test_renderer_gl test_renderer_gl.cpp)
@@ -15,7 +15,7 @@ target_link_libraries(test_renderer_gl PRIVATE digiteyes_ui GTest::gtest_main op
 target_compile_definitions(test_renderer_gl PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
 digiteyes_warnings(test_renderer_gl)
 gtest_discover_tests(test_renderer_gl DISCOVERY_TIMEOUT 60
-  PROPERTIES TIMEOUT 180 SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
+  PROPERTIES TIMEOUT 180 ENVIRONMENT "${DIGITEYES_TEST_ENV}" SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
 
 # `digiteyes live` under Xvfb, driven with xdotool: one driver run (seed-curl
 # by hand, then stop-gesture with the hand detector), one ctest test per
