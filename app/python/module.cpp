@@ -140,7 +140,7 @@ class PyTracker {
  public:
   PyTracker(const py::object& camera, const py::object& fov, const py::object& size,
             const py::object& model, const py::object& init, bool detector,
-            const py::object& detector_models, int threads, int detect_every) {
+            const py::object& detector_models, int threads, int detect_every, const py::object& hand) {
     if (!camera.is_none() && !fov.is_none()) throw InputError("camera and fov: give one of them");
     if (py::isinstance<py::str>(camera))
       cam_ = loadCamera(camera.cast<std::string>());
@@ -162,13 +162,18 @@ class PyTracker {
       throw InputError("detect_every: expected 0..1000 frames, got " + std::to_string(detect_every));
     if (threads < 1 || threads > 64)
       throw InputError("threads: expected 1..64, got " + std::to_string(threads));
-    HandModel m = loadModel(model.is_none() ? defaultModelPath()
-                                            : castArg<std::string>(model, "model", "a path"));
+    // hand: the person's hand (`track --hand`): the model mirrored to it, and
+    // never mirrored again (neither an init's keypoints nor the detector choose).
+    const std::string side = hand.is_none() ? "" : castArg<std::string>(hand, "hand", "'left' or 'right'");
+    if (!side.empty() && side != "left" && side != "right")
+      throw InputError("hand: expected 'left' or 'right' (or None: either), got '" + side + "'");
+    HandModel m = loadModelForHand(
+        model.is_none() ? defaultModelPath() : castArg<std::string>(model, "model", "a path"), side);
     if (py::isinstance<py::str>(init) && init.cast<std::string>() != "detect") {
       // An init file: a state, or keypoints the model is fitted to (either hand, as
       // `track --init`).
       const std::string path = init.cast<std::string>();
-      const IkResult r = initialState(m, cam_, loadInit(path), true);
+      const IkResult r = initialState(m, cam_, loadInit(path), side.empty());
       if (!r.ok) throw InputError(path + ": the model could not be fitted to the keypoints");
       m = r.model;
       state_ = r.state;
@@ -194,6 +199,7 @@ class PyTracker {
     detect::GuideConfig guide;
     guide.detect_every = detect_every;
     guide.pose_start_trust = 0;
+    guide.keep_side = !side.empty();
     guided_ = std::make_unique<detect::GuidedTracker>(
         std::move(m), cam_, cfg,
         detector ? std::make_unique<detect::HandDetector>(detectorConfig(detector_models))
@@ -323,14 +329,15 @@ PYBIND11_MODULE(digiteyes, m) {
       "a path to an init JSON (state or keypoints), a dict of state values, or None / "
       "\"detect\" to start from the hand detector (which also re-acquires a lost track unless "
       "detector=False; when it started the track, its keypoints are evidence on every "
-      "detect_every-th frame, as `digiteyes track`'s defaults; 0: never).")
+      "detect_every-th frame, as `digiteyes track`'s defaults; 0: never); hand: 'left' or "
+      "'right' to fix the model's hand (default None: the init's keypoints or the detector choose).")
       .def(py::init<py::object, py::object, py::object, py::object, py::object, bool, py::object,
-                    int, int>(),
+                    int, int, py::object>(),
            py::arg("camera") = py::none(), py::kw_only(), py::arg("fov") = py::none(),
            py::arg("size") = py::none(), py::arg("model") = py::none(),
            py::arg("init") = py::none(), py::arg("detector") = true,
            py::arg("detector_models") = py::none(), py::arg("threads") = 1,
-           py::arg("detect_every") = 2)
+           py::arg("detect_every") = 2, py::arg("hand") = py::none())
       .def("track", &PyTracker::track, py::arg("frame"), py::arg("t") = py::none(),
            "Tracks one frame; returns its record (the JSON line's fields: frame, t, state, "
            "keypoints2d, keypoints3d, keypoints_visible, links, visibility_order, residual, "

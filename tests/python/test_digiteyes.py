@@ -120,6 +120,24 @@ def test_evidence_only_when_the_detector_started_the_track(full_hand):
         digiteyes.Tracker(seq.camera, detect_every=-1)
 
 
+def test_hand_fixes_the_side(full_hand):
+    # hand= as `track --hand`: the model mirrored to that hand and kept so.
+    seq, frames = full_hand
+    state = frames[0][1]["state"]
+    assert digiteyes.Tracker(seq.camera, init=state).side == "right"
+    left = digiteyes.Tracker(seq.camera, init=state, hand="left")
+    assert left.side == "left"
+    r = left.track(frames[0][0], t=0)
+    assert all(math.isfinite(v) for v in r["state"].values())
+    right = digiteyes.Tracker(seq.camera, hand="right")  # started by the detector on a right hand
+    right.track(frames[0][0], t=0)
+    assert right.started and right.side == "right"
+    with pytest.raises(digiteyes.Error, match="hand: expected 'left' or 'right'"):
+        digiteyes.Tracker(seq.camera, hand="both")
+    with pytest.raises(digiteyes.Error, match="hand"):
+        digiteyes.Tracker(seq.camera, hand=1)
+
+
 def test_waits_for_a_hand():
     table = digiteyes.imread(str(SOURCE / "data/images/table.jpg"))
     tracker = digiteyes.Tracker(fov=60, size=(table.shape[1], table.shape[0]))
