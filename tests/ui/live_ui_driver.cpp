@@ -976,6 +976,19 @@ int seedCurlSession(const std::string& bin, const std::string& data, const std::
   return 0;
 }
 
+// Every string event of every line of a JSON-lines file (the record reader
+// keeps no events): fn(line, event).
+void forEachEvent(const std::string& path, const std::function<void(const json&, const std::string&)>& fn) {
+  std::ifstream f(path);
+  std::string l;
+  while (std::getline(f, l)) {
+    const json j = json::parse(l, nullptr, false);
+    if (j.is_discarded() || !j.contains("events") || !j["events"].is_array()) continue;
+    for (const auto& e : j["events"])
+      if (e.is_string()) fn(j, e.get<std::string>());
+  }
+}
+
 // The drawn keypoints (a "drawn" event) against a frame's truth: the median
 // distance over the keypoints both have.
 double medianToTruth(const json& drawn, const digiteyes::FrameRecord& truth) {
@@ -1181,17 +1194,8 @@ void detectorSession(const std::string& bin, const std::string& work) {
       for (const auto& [name, v] : ref_track[i].state)
         worst = std::max(worst, std::abs(live_track[i].stateValue(name, 1e9) - v));
     }
-    {
-      // The record reader keeps no events: count them in the raw lines.
-      std::ifstream f(out);
-      std::string l;
-      while (std::getline(f, l)) {
-        const json j = json::parse(l, nullptr, false);
-        if (j.is_discarded() || !j.contains("events")) continue;
-        for (const auto& e : j["events"])
-          reacquired += e.is_string() && e.get<std::string>().rfind("re-acquired", 0) == 0;
-      }
-    }
+    // The record reader keeps no events: count them in the raw lines.
+    forEachEvent(out, [&](const json&, const std::string& e) { reacquired += e.rfind("re-acquired", 0) == 0; });
     ok = ok && st == 0 && same_frames && worst < 1e-6;
     d << "live tracked " << live_track.size() << " frames, track --init detect " << ref_track.size()
       << " (of " << truth.size() << ")"
@@ -1816,17 +1820,10 @@ void dragRefineSession(const std::string& bin, const std::string& data, const st
   auto cap = initLineWith(out, "capture");
   std::string refine_event = "none";
   json refine_line;
-  {
-    // The record reader keeps neither events nor these figures: the raw lines.
-    std::ifstream f(out);
-    std::string l;
-    while (std::getline(f, l)) {
-      const json j = json::parse(l, nullptr, false);
-      if (j.is_discarded() || !j.contains("events")) continue;
-      for (const auto& e : j["events"])
-        if (e == "refine" || e == "refine-refused") refine_event = e.get<std::string>(), refine_line = j;
-    }
-  }
+  // The record reader keeps neither events nor these figures: the raw lines.
+  forEachEvent(out, [&](const json& j, const std::string& e) {
+    if (e == "refine" || e == "refine-refused") refine_event = e, refine_line = j;
+  });
   auto figure = [&](const char* k) { return refine_line.is_object() ? refine_line.value(k, 0.0) : 0.0; };
   const bool refined = refine_event == "refine";
   if (cap) {
