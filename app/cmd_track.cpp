@@ -79,12 +79,9 @@ int runTrack(const TrackOpts& o) {
   checkLineSinkSpecs(o.out);  // a bad udp:// URI or host before any work
   SourceOptions so;
   if (!o.size.empty()) {
-    int w = 0, h = 0;
-    char tail = 0;
-    if (std::sscanf(o.size.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 1 || h < 1 || w > 65536 || h > 65536)
-      throw InputError("--size: expected WIDTHxHEIGHT in pixels, e.g. 640x480, got '" + o.size + "'");
-    so.width = w;
-    so.height = h;
+    const cv::Size size = parseImageSize(o.size);  // the same WIDTHxHEIGHT rules as synth's and fit's
+    so.width = size.width;
+    so.height = size.height;
   }
   if (!(o.stall_timeout_s > 0 && o.stall_timeout_s <= 3600))
     throw InputError("--stall-timeout: expected seconds in (0, 3600], got " + std::to_string(o.stall_timeout_s));
@@ -230,9 +227,9 @@ void addTrackCommand(CLI::App& app, Run& run) {
       ->needs(video);
   c->add_option("--max-frames", o->max_frames, "Stop after N frames")
       ->check(numberIn(1, 1e9, "a number of frames, 1 or more", true));
-  c->add_option("--size", o->size, "Cameras and synth:: capture size WIDTHxHEIGHT (default: 640x480 when offered)");
+  c->add_option("--size", o->size, "Cameras and synth: the capture size WIDTHxHEIGHT, 32 to 8192 px a side (default: 640x480 when offered)");
   c->add_option("--stall-timeout", o->stall_timeout_s,
-                 "Cameras and synth:: end the run with an error when no frame comes for this many seconds (default 5)");
+                 "Cameras and synth: end the run with an error when no frame comes for this many seconds (default 5)");
   c->add_option("--templates-in", o->templates_in, "Load templates instead of capturing them from the first frame");
   c->add_option("--templates-out", o->templates_out, "Save the captured templates");
   c->add_flag("--quiet", o->quiet, "No progress or summary on stderr");

@@ -158,6 +158,9 @@ TEST(CliUser, InvalidNumbersAreRefusedNotReplaced) {
                    {"--frames", "'0'"}, "synth");
   expectError(bin() + " synth --scenario seed-curl --size 100000x100000 --out " + testing::TempDir() + "/big",
               {"--size", "100000x100000", "from 32 to 8192"});
+  // track's capture size: the same WIDTHxHEIGHT rules as synth's.
+  expectError(t + " --size 640x", {"--size", "expected WIDTHxHEIGHT", "'640x'"});
+  expectError(t + " --size 16x16", {"--size", "16x16", "from 32 to 8192"});
   expectError(t + " --huber nan", {"--huber"});
   // A folder with a camera.yaml does not make a bad --fov acceptable.
   const std::string d = freshDir("cli_fov");
