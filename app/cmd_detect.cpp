@@ -36,7 +36,7 @@ struct DetectOpts {
   double fov = 0;
   double overlay_fps = 0;  // --overlay-fps; 0 = the source's, else OverlayVideo::kDefaultFps
   int max_frames = 0;
-  bool no_track = false, no_fit = false, quiet = false;
+  bool no_track = false, no_fit = false, quiet = false, flip = false;
 };
 
 int runDetect(const DetectOpts& o) {
@@ -55,7 +55,7 @@ int runDetect(const DetectOpts& o) {
   refuseOverwritingInputs("--overlay-video", o.overlay_video, inputs);
   session::DetectSessionConfig sc;
   sc.source = o.source;
-  sc.detector = detectorConfig(o.models);
+  sc.detector = detectorConfig(o.models, o.flip);
   sc.detector.track = !o.no_track;
   sc.camera_path = o.camera.empty() ? folderFile(o.source, "camera.yaml") : o.camera;
   if (synth) sc.synth_camera = synth->camera();
@@ -121,6 +121,7 @@ void addDetectCommand(CLI::App& app, Run& run) {
   c->add_option("--detector-models", o->models,
                  "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
                  "data/models/mediapipe-hands)");
+  c->add_flag("--detector-flip", o->flip, kDetectorFlipHelp);
   c->add_flag("--no-track", o->no_track, "Run the palm detector on every frame (no crop from the last landmarks)");
   c->add_flag("--no-fit", o->no_fit, "No 3D fit even with a camera");
   c->add_flag("--quiet", o->quiet, "No summary on stderr");

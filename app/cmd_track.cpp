@@ -134,7 +134,7 @@ int runTrack(const TrackOpts& o) {
   sc.configure = [&o](TrackerConfig& tc, const HandModel& m) { o.tracking.applyOrder(tc, m); };
   sc.detector = o.tracking.detectorOn();  // InputError unless on|off
   if (sc.detector) {
-    sc.detector_config = detectorConfig(o.tracking.detector_models);
+    sc.detector_config = detectorConfig(o.tracking.detector_models, o.tracking.detector_flip);
     sc.detect_every = o.tracking.detectEvery();  // InputError outside 0..1000
     sc.detector_wait_ms = o.tracking.detectorWaitMs(live);  // files wait for each frame's own detection
   }

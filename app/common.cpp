@@ -72,8 +72,10 @@ CLI::Validator fovDegrees() {
       "DEG in (1, 179)");
 }
 
-detect::DetectorConfig detectorConfig(const std::string& folder) {
-  return detect::detectorConfigFor(folder, dataPath(""));
+detect::DetectorConfig detectorConfig(const std::string& folder, bool flip_average) {
+  detect::DetectorConfig c = detect::detectorConfigFor(folder, dataPath(""));
+  c.flip_average = flip_average;
+  return c;
 }
 
 std::string folderFile(const std::string& source, const std::string& name) {

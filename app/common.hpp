@@ -27,7 +27,12 @@ namespace digiteyes::app {
 // The hand detector's settings with the model files in `folder`
 // (--detector-models), or the shipped ones when it is "" (the app's data
 // folder bound to detect::detectorConfigFor).
-detect::DetectorConfig detectorConfig(const std::string& folder);
+detect::DetectorConfig detectorConfig(const std::string& folder, bool flip_average = false);
+// --detector-flip's help (track, live, detect).
+inline constexpr const char* kDetectorFlipHelp =
+    "Also run the landmark network on the crop mirrored left to right and average the two readings "
+    "(one more network run per detection; better on asl-hand's real video, mixed on rendered hands: "
+    "docs/detection.md)";
 // Outputs never destroy inputs: throws InputError when `output` (a file or a
 // folder, named by `option`) is one of `inputs`, lies inside an input folder,
 // or (a folder) contains an input file. Paths compared after resolving

@@ -108,6 +108,7 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--detector-models", detector_models,
                "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
                "data/models/mediapipe-hands)");
+  c.add_flag("--detector-flip", detector_flip, kDetectorFlipHelp);
   c.add_option("--optimizer", optimizer, "gd (the report's gradient descent), gn or lm")->capture_default_str();
   c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)")
       ->check(numberIn(1, 100, "1..100 iterations", true));

@@ -1,7 +1,7 @@
 // The hand detector's speed (core/detect, issue 16): one palm-detector
 // inference on a letterboxed 640x480 frame (with decoding and NMS), one
 // landmark inference on a rotated 224x224 crop (with the crop and the
-// back-projection), and a tracking-mode detect() (the crop from the last
+// back-projection; also with --detector-flip's second, mirrored run), and a tracking-mode detect() (the crop from the last
 // landmarks: what runs per frame while the hand is held). The frame is the
 // real video's first frame when ../shared/data/asl-hand is there, else a
 // synthetic full-hand frame. OpenCV's thread count is a counter
@@ -70,6 +70,28 @@ void BM_LandmarkInference(benchmark::State& state) {
   state.counters["misses"] = misses;  // crops without a hand: 0 expected
 }
 BENCHMARK(BM_LandmarkInference)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The same crop with --detector-flip (DetectorConfig::flip_average): the
+// network also on the mirrored crop, the two readings averaged.
+void BM_LandmarkInferenceFlip(benchmark::State& state) {
+  const cv::Mat f = benchFrame();
+  detector().reset();
+  const detect::HandDetection first = detector().detect(f);
+  const detect::HandRect rect = detect::rectFromLandmarks(first.keypoints2d);
+  static detect::HandDetector flipping = [] {
+    detect::DetectorConfig c = detect::defaultDetectorConfig(DIGITEYES_DATA_DIR);
+    c.flip_average = true;
+    return detect::HandDetector(c);
+  }();
+  int misses = 0;
+  for (auto _ : state) {
+    const detect::HandDetection d = flipping.landmarks(f, rect);
+    misses += !d.found;
+  }
+  counters(state);
+  state.counters["misses"] = misses;
+}
+BENCHMARK(BM_LandmarkInferenceFlip)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_DetectTracking(benchmark::State& state) {
   const cv::Mat f = benchFrame();

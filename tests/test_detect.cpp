@@ -244,6 +244,56 @@ TEST(Detector, UnusableDetectionsAreRefused) {
   EXPECT_NE(detect::unusableReason(d, 640, 480), "");
 }
 
+// --detector-flip (DetectorConfig::flip_average): the landmark network's
+// reading of a crop averaged with its reading of the crop mirrored left to
+// right. Then a mirrored frame, cropped by the mirrored rectangle (which gives
+// the mirrored crop), gives the mirrored keypoints and the other hand; the
+// network alone does not (its left-right asymmetry is what the average
+// removes, and what a wrong mirror-back, x -> 223 - x or none, would not).
+TEST(DetectorFlip, AMirroredFrameGivesTheMirroredKeypoints) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  const cv::Mat image = seq.render(0).image;
+  cv::Mat mirrored;
+  cv::flip(image, mirrored, 1);
+  detect::HandDetector& plain = sharedDetector();
+  plain.reset();
+  const detect::HandDetection first = plain.detect(image);
+  ASSERT_TRUE(first.found) << "presence " << first.presence;
+  const HandRect rect = first.rect;
+  HandRect mrect = rect;
+  mrect.center.x() = image.cols - rect.center.x();
+  mrect.rotation = -rect.rotation;
+  struct Reading {
+    double mirror_px = 0;  // largest distance of a keypoint from the mirrored frame's, mirrored back
+    double hands = 0;      // P(right) of the frame + of the mirrored frame (1: the other hand)
+    detect::HandDetection d;
+  };
+  auto read = [&](detect::HandDetector& det) {
+    Reading r;
+    r.d = det.landmarks(image, rect);
+    const detect::HandDetection m = det.landmarks(mirrored, mrect);
+    for (int k = 0; k < 21; ++k)
+      r.mirror_px = std::max(
+          r.mirror_px, (Eigen::Vector2d(image.cols - m.keypoints2d[k].x(), m.keypoints2d[k].y()) - r.d.keypoints2d[k]).norm());
+    r.hands = r.d.handedness + m.handedness;
+    return r;
+  };
+  detect::DetectorConfig cfg = detect::defaultDetectorConfig(DIGITEYES_DATA_DIR);
+  cfg.flip_average = true;
+  detect::HandDetector flipping(cfg);
+  const Reading a = read(plain), b = read(flipping);
+  RecordProperty("plain_mirror_px", std::to_string(a.mirror_px));
+  RecordProperty("flip_mirror_px", std::to_string(b.mirror_px));
+  std::fprintf(stderr, "mirror asymmetry: plain %.3f px, flip-averaged %.3f px; hands %.3f / %.3f\n", a.mirror_px,
+               b.mirror_px, a.hands, b.hands);
+  EXPECT_LT(b.mirror_px, 0.5);
+  EXPECT_GT(a.mirror_px, 2.0);
+  EXPECT_NEAR(b.hands, 1.0, 0.02);
+  EXPECT_TRUE(b.d.found);
+  // The average lies between the two readings: near the crop's own.
+  for (int k = 0; k < 21; ++k) EXPECT_LT((b.d.keypoints2d[k] - a.d.keypoints2d[k]).norm(), a.mirror_px) << "keypoint " << k;
+}
+
 // MediaPipe Hands' keypoints of the real video, frames x 21.
 std::vector<std::array<Eigen::Vector2d, 21>> aslReference() {
   std::ifstream f(sharedData("asl-hand/asl_hand.full.json"));

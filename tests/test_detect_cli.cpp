@@ -4,6 +4,8 @@
 // lines as the detector left on where the tracker never loses the hand.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 
@@ -123,6 +125,42 @@ TEST(DetectCli, DetectorAloneIsScoredByEval) {
   std::ifstream f(d + "/e.json");
   const nlohmann::json e = nlohmann::json::parse(f);
   EXPECT_EQ(e["lost_frames"].get<int>(), 0);
+}
+
+// --detector-flip reaches the detector from `detect` and `track`: other
+// keypoints than without it (the mirrored crop's reading is averaged in),
+// every line still a hand with 21 finite keypoints.
+TEST(DetectCli, DetectorFlipChangesTheReadingInDetectAndTrack) {
+  const std::string s = synthFolder("full-hand", 12);
+  const std::string d = tmpDir("flip");
+  std::string out;
+  ASSERT_EQ(run(bin() + " detect --source " + s + " --max-frames 3 --out " + d + "/plain.jsonl --quiet", &out), 0) << out;
+  ASSERT_EQ(run(bin() + " detect --source " + s + " --max-frames 3 --detector-flip --out " + d + "/flip.jsonl --quiet",
+                &out),
+            0)
+      << out;
+  const auto a = lines(d + "/plain.jsonl"), b = lines(d + "/flip.jsonl");
+  ASSERT_EQ(a.size(), 3u);
+  ASSERT_EQ(b.size(), 3u);
+  double moved = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_FALSE(b[i]["lost"].get<bool>()) << i;
+    ASSERT_EQ(b[i]["keypoints2d"].size(), 21u);
+    for (const auto& [name, p] : b[i]["keypoints2d"].items()) {
+      ASSERT_TRUE(std::isfinite(p[0].get<double>()) && std::isfinite(p[1].get<double>())) << name;
+      const auto& q = a[i]["keypoints2d"][name];
+      moved = std::max(moved, std::hypot(p[0].get<double>() - q[0].get<double>(), p[1].get<double>() - q[1].get<double>()));
+    }
+  }
+  EXPECT_GT(moved, 0.5) << "--detector-flip did not change the detector's keypoints";
+  ASSERT_EQ(run(bin() + " track --source " + s + " --init detect --max-frames 3 --detector-flip --out " + d +
+                    "/track.jsonl --quiet",
+                &out),
+            0)
+      << out;
+  const auto t = lines(d + "/track.jsonl");
+  ASSERT_EQ(t.size(), 3u);
+  for (const auto& r : t) EXPECT_EQ(r["keypoints2d"].size(), 21u);
 }
 
 // Where the tracker never loses the hand (seed-curl, the report's

@@ -1,6 +1,7 @@
 // MediaPipe Hands on OpenCV DNN (see hand_detector.hpp).
 #include "core/detect/hand_detector.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <memory>
@@ -56,7 +57,7 @@ cv::Mat asBgr(const cv::Mat& image) {
 struct HandDetector::Nets {
   cv::dnn::Net palm, landmark;
   std::vector<std::string> palm_out, landmark_out;
-  cv::Mat palm_input, crop;  // reused buffers
+  cv::Mat palm_input, crop, flipped;  // reused buffers
 };
 
 DetectorConfig detectorConfigIn(const std::string& folder) {
@@ -140,14 +141,40 @@ HandDetection HandDetector::landmarks(const cv::Mat& image, const HandRect& rect
   bool finite = std::isfinite(presence) && std::isfinite(hand);
   for (int k = 0; k < 63; ++k) finite = finite && std::isfinite(lm[k]);
   if (!finite) return d;  // not found; never a NaN keypoint
-  d.presence = presence;
-  d.handedness = hand;
+  std::array<float, 63> pts;
+  std::copy(lm, lm + 63, pts.begin());
+  float p = presence, h = hand;
+  if (cfg_.flip_average) {
+    // The mirrored crop's reading, mirrored back: x -> kLandmarkSize - x
+    // (continuous crop coordinates, pixel centres at i + 0.5); the mirror
+    // image shows the other hand, so its handedness reads 1 - h.
+    cv::flip(nets_->crop, nets_->flipped, 1);
+    cv::dnn::blobFromImage(nets_->flipped, blob, 1.0 / 255.0, cv::Size(), cv::Scalar(), true, false, CV_32F);
+    nets_->landmark.setInput(blob);
+    std::vector<cv::Mat> fo;
+    nets_->landmark.forward(fo, nets_->landmark_out);
+    const float* f = fo[0].ptr<float>();
+    const float fp = fo[1].ptr<float>()[0], fh = fo[2].ptr<float>()[0];
+    bool ok = std::isfinite(fp) && std::isfinite(fh);
+    for (int k = 0; k < 63; ++k) ok = ok && std::isfinite(f[k]);
+    if (ok) {  // else the reading of the crop as it is, alone
+      for (int k = 0; k < 21; ++k) {
+        pts[3 * k] = 0.5f * (pts[3 * k] + (float(kLandmarkSize) - f[3 * k]));
+        pts[3 * k + 1] = 0.5f * (pts[3 * k + 1] + f[3 * k + 1]);
+        pts[3 * k + 2] = 0.5f * (pts[3 * k + 2] + f[3 * k + 2]);
+      }
+      p = 0.5f * (p + fp);
+      h = 0.5f * (h + (1.0f - fh));
+    }
+  }
+  d.presence = p;
+  d.handedness = h;
   const double depth_scale = rect.width / kLandmarkSize;
   for (int k = 0; k < 21; ++k) {
-    d.keypoints2d[k] = cropPointToImage(rect, kLandmarkSize, Eigen::Vector2d(lm[3 * k], lm[3 * k + 1]));
-    d.depth[k] = lm[3 * k + 2] * depth_scale;
+    d.keypoints2d[k] = cropPointToImage(rect, kLandmarkSize, Eigen::Vector2d(pts[3 * k], pts[3 * k + 1]));
+    d.depth[k] = pts[3 * k + 2] * depth_scale;
   }
-  d.found = presence >= cfg_.presence_min;
+  d.found = p >= cfg_.presence_min;
   return d;
 }
 

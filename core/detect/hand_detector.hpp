@@ -31,6 +31,14 @@ struct DetectorConfig {
   float presence_min = 0.5f;       // below: no hand in the crop (MediaPipe's min_tracking_confidence)
   int palm_candidates = 2;         // palms tried, best first, until one crop holds a hand
   bool track = true;               // false: the palm detector on every frame
+  // Test-time flip: the landmark network also runs on the crop mirrored left
+  // to right, and the two readings are averaged (keypoints mirrored back,
+  // presence, handedness and depth too): one more landmark run per
+  // detection. On asl-hand the detector's median against MediaPipe's full
+  // model falls from 7.46 to 7.19 px and its jitter from 2.75 to 1.59; on the
+  // renderer's hands it is mixed (docs/detection.md "Test-time flip"): off by
+  // default.
+  bool flip_average = false;
 };
 
 // Default model paths under a data folder (data/models/mediapipe-hands/).
