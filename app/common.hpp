@@ -31,7 +31,7 @@ detect::DetectorConfig detectorConfig(const std::string& folder, bool flip_avera
 // --detector-flip's help (track, live, detect).
 inline constexpr const char* kDetectorFlipHelp =
     "Also run the landmark network on the crop mirrored left to right and average the two readings "
-    "(one more network run per detection; better on asl-hand's real video, mixed on rendered hands: "
+    "(one more network run per detection; better on asl-hand's real video, worse on rendered hands: "
     "docs/detection.md)";
 // Outputs never destroy inputs: throws InputError when `output` (a file or a
 // folder, named by `option`) is one of `inputs`, lies inside an input folder,

@@ -36,7 +36,7 @@ struct DetectorConfig {
   // presence, handedness and depth too): one more landmark run per
   // detection. On asl-hand the detector's median against MediaPipe's full
   // model falls from 7.46 to 7.19 px and its jitter from 2.75 to 1.59; on the
-  // renderer's hands it is mixed (docs/detection.md "Test-time flip"): off by
+  // renderer's hands it is worse (docs/detection.md "Test-time flip"): off by
   // default.
   bool flip_average = false;
 };
