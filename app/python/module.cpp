@@ -148,10 +148,12 @@ std::string handArg(const py::object& hand) {
   return side;
 }
 
-detect::DetectorConfig detectorConfig(const py::object& models) {
-  return models.is_none()
-             ? detect::defaultDetectorConfig(dataDir())
-             : detect::detectorConfigIn(castArg<std::string>(models, "models", "a folder path"));
+detect::DetectorConfig detectorConfig(const py::object& models, bool flip) {
+  detect::DetectorConfig c = models.is_none()
+                                 ? detect::defaultDetectorConfig(dataDir())
+                                 : detect::detectorConfigIn(castArg<std::string>(models, "models", "a folder path"));
+  c.flip_average = flip;  // --detector-flip
+  return c;
 }
 
 double secondsSince(std::optional<std::chrono::steady_clock::time_point>& t0) {
@@ -166,7 +168,8 @@ class PyTracker {
  public:
   PyTracker(const py::object& camera, const py::object& fov, const py::object& size,
             const py::object& model, const py::object& init, bool detector,
-            const py::object& detector_models, int threads, int detect_every, const py::object& hand) {
+            const py::object& detector_models, int threads, int detect_every, const py::object& hand,
+            bool detector_flip) {
     cam_ = cameraArg(camera, fov, size);
     if (detect_every < 0 || detect_every > 1000)
       throw InputError("detect_every: expected 0..1000 frames, got " + std::to_string(detect_every));
@@ -210,7 +213,7 @@ class PyTracker {
     guide.keep_side = !side.empty();
     guided_ = std::make_unique<detect::GuidedTracker>(
         std::move(m), cam_, cfg,
-        detector ? std::make_unique<detect::HandDetector>(detectorConfig(detector_models))
+        detector ? std::make_unique<detect::HandDetector>(detectorConfig(detector_models, detector_flip))
                  : nullptr,
         guide);
   }
@@ -285,7 +288,7 @@ class PyFitter {
 
 class PyDetector {
  public:
-  explicit PyDetector(const py::object& models) : det_(detectorConfig(models)) {}
+  PyDetector(const py::object& models, bool flip) : det_(detectorConfig(models, flip)) {}
   py::object detect(const py::handle& frame, const py::object& t) {
     const cv::Mat image = frameFrom(frame);
     const double t_s = t.is_none() ? secondsSince(t0_) : castArg<double>(t, "t", "seconds");
@@ -372,14 +375,15 @@ PYBIND11_MODULE(digiteyes, m) {
       "\"detect\" to start from the hand detector (which also re-acquires a lost track unless "
       "detector=False; when it started the track, its keypoints are evidence on every "
       "detect_every-th frame, as `digiteyes track`'s defaults; 0: never); hand: 'left' or "
-      "'right' to fix the model's hand (default None: the init's keypoints or the detector choose).")
+      "'right' to fix the model's hand (default None: the init's keypoints or the detector choose); "
+      "detector_flip: as --detector-flip (the landmark network also on the mirrored crop).")
       .def(py::init<py::object, py::object, py::object, py::object, py::object, bool, py::object,
-                    int, int, py::object>(),
+                    int, int, py::object, bool>(),
            py::arg("camera") = py::none(), py::kw_only(), py::arg("fov") = py::none(),
            py::arg("size") = py::none(), py::arg("model") = py::none(),
            py::arg("init") = py::none(), py::arg("detector") = true,
            py::arg("detector_models") = py::none(), py::arg("threads") = 1,
-           py::arg("detect_every") = 2, py::arg("hand") = py::none())
+           py::arg("detect_every") = 2, py::arg("hand") = py::none(), py::arg("detector_flip") = false)
       .def("track", &PyTracker::track, py::arg("frame"), py::arg("t") = py::none(),
            "Tracks one frame; returns its record (the JSON line's fields: frame, t, state, "
            "keypoints2d, keypoints3d, keypoints_visible, links, visibility_order, residual, "
@@ -396,8 +400,9 @@ PYBIND11_MODULE(digiteyes, m) {
   py::class_<PyDetector>(
       m, "HandDetector",
       "MediaPipe Hands' palm and landmark networks; models: a folder of palm_detection.onnx "
-      "and hand_landmark.onnx (default: the shipped ones).")
-      .def(py::init<py::object>(), py::arg("models") = py::none())
+      "and hand_landmark.onnx (default: the shipped ones); flip: as --detector-flip (the landmark "
+      "network also on the crop mirrored left to right, the two readings averaged).")
+      .def(py::init<py::object, bool>(), py::arg("models") = py::none(), py::kw_only(), py::arg("flip") = false)
       .def("detect", &PyDetector::detect, py::arg("frame"), py::arg("t") = py::none(),
            "One frame (any size); returns `digiteyes detect`'s line: lost, presence, handedness "
            "(P(right)), keypoints2d (when usable), ms, events.")

@@ -181,6 +181,14 @@ def test_detector_on_a_shipped_image_and_a_rendered_hand(full_hand):
     assert np.median(keypoint_errors(d, truth)) < 40.0  # about 29 px: the bias above
     gray = np.ascontiguousarray(image[:, :, 1])
     assert "presence" in det.detect(gray)
+    # flip=True (--detector-flip): the mirrored crop's reading averaged in.
+    flipping = digiteyes.HandDetector(flip=True)
+    f = flipping.detect(image)
+    assert not f["lost"] and sorted(f["keypoints2d"]) == sorted(digiteyes.KEYPOINT_NAMES)
+    moved = max(np.hypot(*np.subtract(f["keypoints2d"][n], d["keypoints2d"][n])) for n in digiteyes.KEYPOINT_NAMES)
+    assert moved > 0.5, "flip=True did not change the reading"
+    with pytest.raises(TypeError):
+        digiteyes.HandDetector(None, True)  # flip is keyword-only
 
 
 @pytest.mark.parametrize(
