@@ -47,11 +47,9 @@ void expectError(const std::string& cmd, const std::vector<std::string>& needles
 // A synth folder rendered once per test binary run.
 std::string synthFolder(const std::string& scenario, int frames) {
   const std::string d = testing::TempDir() + "/detect_cli_synth_" + scenario + "_" + std::to_string(frames);
-  if (!std::filesystem::exists(d + "/truth.jsonl")) {
-    std::string out;
-    EXPECT_EQ(run(bin() + " synth --scenario " + scenario + " --frames " + std::to_string(frames) + " --out " + d, &out), 0)
-        << out;
-  }
+  const std::string why =
+      digiteyes::test::sharedSynthFolder(d, "--scenario " + scenario + " --frames " + std::to_string(frames));
+  EXPECT_EQ(why, "");
   return d;
 }
 

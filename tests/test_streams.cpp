@@ -37,14 +37,9 @@ namespace {
 // A synth folder rendered once per test binary run.
 std::string synthFolder(int frames) {
   const std::string d = testing::TempDir() + "/streams_synth_" + std::to_string(frames);
-  if (!fs::exists(d + "/truth.jsonl")) {
-    std::string out;
-    EXPECT_EQ(run(bin() + " synth --scenario seed-curl --frames " + std::to_string(frames) +
-                      " --out " + d,
-                  &out),
-              0)
-        << out;
-  }
+  const std::string why =
+      digiteyes::test::sharedSynthFolder(d, "--scenario seed-curl --frames " + std::to_string(frames));
+  EXPECT_EQ(why, "");
   return d;
 }
 

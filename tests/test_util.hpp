@@ -2,9 +2,13 @@
 // differences, running the digiteyes executable.
 #pragma once
 
+#include <unistd.h>
+
 #include <cstdlib>
+#include <filesystem>
 #include <random>
 #include <string>
+#include <system_error>
 
 #include <Eigen/Core>
 
@@ -45,6 +49,27 @@ inline int run(const std::string& cmd, std::string* out = nullptr) {
   int st = pclose(p);
   if (out) *out = o;
   return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
+}
+
+// A `digiteyes synth ARGS` folder at `path`, rendered once and shared by the
+// tests that ask for it. ctest runs tests as parallel processes: each renders
+// into a folder of its own and renames it into place (atomic), so no test sees
+// another's half-written folder; the loser of a race drops its copy. Returns
+// the error output when the render failed, else "".
+inline std::string sharedSynthFolder(const std::string& path, const std::string& args) {
+  namespace fs = std::filesystem;
+  if (fs::exists(path + "/truth.jsonl")) return "";
+  const std::string mine = path + ".part-" + std::to_string(::getpid());
+  std::error_code ec;
+  fs::remove_all(mine, ec);
+  std::string out;
+  if (run(bin() + " synth " + args + " --out " + mine, &out) != 0) {
+    fs::remove_all(mine, ec);
+    return "digiteyes synth " + args + " failed: " + out;
+  }
+  fs::rename(mine, path, ec);
+  if (ec) fs::remove_all(mine, ec);  // another test's copy is in place
+  return fs::exists(path + "/truth.jsonl") ? "" : "no " + path + "/truth.jsonl after the render";
 }
 
 }  // namespace digiteyes::test
