@@ -56,40 +56,34 @@ void BM_PalmInference(benchmark::State& state) {
 }
 BENCHMARK(BM_PalmInference)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-void BM_LandmarkInference(benchmark::State& state) {
+// `det`'s landmark network on the crop of the frame's hand (found by the
+// plain detector, palm + landmarks).
+void landmarkLoop(benchmark::State& state, detect::HandDetector& det) {
   const cv::Mat f = benchFrame();
   detector().reset();
   const detect::HandDetection first = detector().detect(f);  // palm + landmarks: the crop to reuse
   const detect::HandRect rect = detect::rectFromLandmarks(first.keypoints2d);
   int misses = 0;
   for (auto _ : state) {
-    const detect::HandDetection d = detector().landmarks(f, rect);
+    const detect::HandDetection d = det.landmarks(f, rect);
     misses += !d.found;
   }
   counters(state);
   state.counters["misses"] = misses;  // crops without a hand: 0 expected
 }
+
+void BM_LandmarkInference(benchmark::State& state) { landmarkLoop(state, detector()); }
 BENCHMARK(BM_LandmarkInference)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // The same crop with --detector-flip (DetectorConfig::flip_average): the
 // network also on the mirrored crop, the two readings averaged.
 void BM_LandmarkInferenceFlip(benchmark::State& state) {
-  const cv::Mat f = benchFrame();
-  detector().reset();
-  const detect::HandDetection first = detector().detect(f);
-  const detect::HandRect rect = detect::rectFromLandmarks(first.keypoints2d);
   static detect::HandDetector flipping = [] {
     detect::DetectorConfig c = detect::defaultDetectorConfig(DIGITEYES_DATA_DIR);
     c.flip_average = true;
     return detect::HandDetector(c);
   }();
-  int misses = 0;
-  for (auto _ : state) {
-    const detect::HandDetection d = flipping.landmarks(f, rect);
-    misses += !d.found;
-  }
-  counters(state);
-  state.counters["misses"] = misses;
+  landmarkLoop(state, flipping);
 }
 BENCHMARK(BM_LandmarkInferenceFlip)->Unit(benchmark::kMillisecond)->UseRealTime();
 

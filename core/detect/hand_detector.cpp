@@ -5,6 +5,7 @@
 #include <chrono>
 #include <filesystem>
 #include <memory>
+#include <vector>
 
 #include <opencv2/dnn.hpp>
 #include <opencv2/imgproc.hpp>
@@ -123,6 +124,30 @@ std::vector<Palm> HandDetector::detectPalms(const cv::Mat& image) {
   return weightedNms(std::move(palms), cfg_.nms_iou);
 }
 
+namespace {
+// One run of the landmark network on a 224x224 BGR crop: 21 x (x, y, z) in
+// the crop's pixels, presence, handedness; false when any output is not finite.
+struct LandmarkReading {
+  std::array<float, 63> pts{};
+  float presence = 0, hand = 0;
+};
+bool readLandmarks(cv::dnn::Net& net, const std::vector<std::string>& outputs, const cv::Mat& crop,
+                   LandmarkReading& r) {
+  cv::Mat blob;  // RGB in [0, 1]
+  cv::dnn::blobFromImage(crop, blob, 1.0 / 255.0, cv::Size(), cv::Scalar(), true, false, CV_32F);
+  net.setInput(blob);
+  std::vector<cv::Mat> outs;
+  net.forward(outs, outputs);
+  const float* lm = outs[0].ptr<float>();
+  r.presence = outs[1].ptr<float>()[0];
+  r.hand = outs[2].ptr<float>()[0];
+  bool finite = std::isfinite(r.presence) && std::isfinite(r.hand);
+  for (int k = 0; k < 63; ++k) finite = finite && std::isfinite(lm[k]);
+  std::copy(lm, lm + 63, r.pts.begin());
+  return finite;
+}
+}  // namespace
+
 HandDetection HandDetector::landmarks(const cv::Mat& image, const HandRect& rect) {
   HandDetection d;
   d.rect = rect;
@@ -130,51 +155,33 @@ HandDetection HandDetector::landmarks(const cv::Mat& image, const HandRect& rect
   const cv::Mat bgr = asBgr(image);
   cv::warpAffine(bgr, nets_->crop, cropToImage(rect, kLandmarkSize), cv::Size(kLandmarkSize, kLandmarkSize),
                  cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REPLICATE);
-  cv::Mat blob;  // RGB in [0, 1]
-  cv::dnn::blobFromImage(nets_->crop, blob, 1.0 / 255.0, cv::Size(), cv::Scalar(), true, false, CV_32F);
-  nets_->landmark.setInput(blob);
-  std::vector<cv::Mat> outs;
-  nets_->landmark.forward(outs, nets_->landmark_out);
-  const float* lm = outs[0].ptr<float>();
-  const float presence = outs[1].ptr<float>()[0];
-  const float hand = outs[2].ptr<float>()[0];
-  bool finite = std::isfinite(presence) && std::isfinite(hand);
-  for (int k = 0; k < 63; ++k) finite = finite && std::isfinite(lm[k]);
-  if (!finite) return d;  // not found; never a NaN keypoint
-  std::array<float, 63> pts;
-  std::copy(lm, lm + 63, pts.begin());
-  float p = presence, h = hand;
+  LandmarkReading r;
+  if (!readLandmarks(nets_->landmark, nets_->landmark_out, nets_->crop, r)) return d;  // not found; never a NaN keypoint
   if (cfg_.flip_average) {
+    cv::flip(nets_->crop, nets_->flipped, 1);
+    LandmarkReading m;
     // The mirrored crop's reading, mirrored back: x -> kLandmarkSize - x
     // (continuous crop coordinates, pixel centres at i + 0.5); the mirror
-    // image shows the other hand, so its handedness reads 1 - h.
-    cv::flip(nets_->crop, nets_->flipped, 1);
-    cv::dnn::blobFromImage(nets_->flipped, blob, 1.0 / 255.0, cv::Size(), cv::Scalar(), true, false, CV_32F);
-    nets_->landmark.setInput(blob);
-    std::vector<cv::Mat> fo;
-    nets_->landmark.forward(fo, nets_->landmark_out);
-    const float* f = fo[0].ptr<float>();
-    const float fp = fo[1].ptr<float>()[0], fh = fo[2].ptr<float>()[0];
-    bool ok = std::isfinite(fp) && std::isfinite(fh);
-    for (int k = 0; k < 63; ++k) ok = ok && std::isfinite(f[k]);
-    if (ok) {  // else the reading of the crop as it is, alone
+    // image shows the other hand, so its handedness reads 1 - h. If it is not
+    // finite, the crop's own reading alone.
+    if (readLandmarks(nets_->landmark, nets_->landmark_out, nets_->flipped, m)) {
       for (int k = 0; k < 21; ++k) {
-        pts[3 * k] = 0.5f * (pts[3 * k] + (float(kLandmarkSize) - f[3 * k]));
-        pts[3 * k + 1] = 0.5f * (pts[3 * k + 1] + f[3 * k + 1]);
-        pts[3 * k + 2] = 0.5f * (pts[3 * k + 2] + f[3 * k + 2]);
+        r.pts[3 * k] = 0.5f * (r.pts[3 * k] + (float(kLandmarkSize) - m.pts[3 * k]));
+        r.pts[3 * k + 1] = 0.5f * (r.pts[3 * k + 1] + m.pts[3 * k + 1]);
+        r.pts[3 * k + 2] = 0.5f * (r.pts[3 * k + 2] + m.pts[3 * k + 2]);
       }
-      p = 0.5f * (p + fp);
-      h = 0.5f * (h + (1.0f - fh));
+      r.presence = 0.5f * (r.presence + m.presence);
+      r.hand = 0.5f * (r.hand + (1.0f - m.hand));
     }
   }
-  d.presence = p;
-  d.handedness = h;
+  d.presence = r.presence;
+  d.handedness = r.hand;
   const double depth_scale = rect.width / kLandmarkSize;
   for (int k = 0; k < 21; ++k) {
-    d.keypoints2d[k] = cropPointToImage(rect, kLandmarkSize, Eigen::Vector2d(pts[3 * k], pts[3 * k + 1]));
-    d.depth[k] = pts[3 * k + 2] * depth_scale;
+    d.keypoints2d[k] = cropPointToImage(rect, kLandmarkSize, Eigen::Vector2d(r.pts[3 * k], r.pts[3 * k + 1]));
+    d.depth[k] = r.pts[3 * k + 2] * depth_scale;
   }
-  d.found = p >= cfg_.presence_min;
+  d.found = r.presence >= cfg_.presence_min;
   return d;
 }
 
