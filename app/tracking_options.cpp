@@ -41,6 +41,7 @@ void TrackingOptions::applyGuide(detect::GuideConfig& g) const {
   g.shape_rate = shape_rate;
   g.shape_fingers = shape_fingers;
   g.finger_disagreement = finger_disagreement;
+  g.min_side_probability = min_side_probability;
   g.refresh_agreement = refresh_agreement;
   g.refresh_match = refresh_match;
 }
@@ -97,6 +98,11 @@ void TrackingOptions::add(CLI::App& c) {
                "off makes the frame lost (0: off)")
       ->capture_default_str()
       ->check(numberIn(0, 10, "0..10 hand sizes", false));
+  c.add_option("--min-handedness", min_side_probability,
+               "A detection whose handedness gives the tracked hand's side less than this probability reads its "
+               "mirror image: not used as evidence, nor to re-acquire (0: every detection is used)")
+      ->capture_default_str()
+      ->check(numberIn(0, 1, "a probability in 0..1", false));
   c.add_option("--refresh-agreement", refresh_agreement,
                "With a trusted detector: a palm or finger within this many hand sizes of its keypoints whose "
                "templates match below --refresh-match gets its templates recaptured (0: never)")

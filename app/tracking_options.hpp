@@ -58,6 +58,7 @@ struct TrackingOptions {
   double shape_rate = detect::GuideConfig{}.shape_rate;
   bool shape_fingers = false;   // detect::GuideConfig::shape_rate
   double finger_disagreement = detect::GuideConfig{}.finger_disagreement;
+  double min_side_probability = detect::GuideConfig{}.min_side_probability;
   double refresh_agreement = detect::GuideConfig{}.refresh_agreement;
   double refresh_match = detect::GuideConfig{}.refresh_match;
   int detectEvery() const;      // throws InputError outside 0..1000

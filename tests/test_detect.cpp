@@ -666,6 +666,85 @@ TEST(GuidedTracking, FingersThatDisagreeWithATrustedDetectorAreReFittedOrReporte
   }
 }
 
+// A detection that reads the other hand (GuideConfig::min_side_probability:
+// the landmark network's handedness gives the tracked side under 0.5, as when
+// it reads a turning palm as its mirror image) is not used: no evidence, the
+// same track as with no detection, an event and a count; a lost frame is not
+// re-acquired from it (it is from the same keypoints read as this hand). While
+// the detector's readings mostly give the other side (a hand chosen against
+// it), its detections are used.
+TEST(GuidedTracking, DetectionsOfTheOtherHandAreNotUsed) {
+  const int n = 6;
+  const SyntheticSequence seq("full-hand", {640, 480}, n + 2, DIGITEYES_DATA_DIR);
+  auto other = [&](int f) {
+    detect::HandDetection d = truthDetection(seq, f, Eigen::Vector2d(4, 0));
+    d.handedness = 0.1f;  // the model is a right hand
+    return d;
+  };
+  auto make = [&](double min_side) {
+    detect::GuideConfig guide;
+    guide.pose_start_trust = 1;
+    guide.shape_rate = 0;
+    guide.min_side_probability = min_side;
+    auto gt = std::make_unique<detect::GuidedTracker>(seq.model(), seq.camera(), TrackerConfig{}, nullptr, guide);
+    gt->start(seq.render(0).image, seq.frame(0).state);
+    for (int f = 1; f < n; ++f) gt->trackWith(seq.render(f).image, truthDetection(seq, f));
+    return gt;
+  };
+  ASSERT_EQ(seq.model().side, Side::Right);
+  {
+    auto with = make(0.5), without = make(0.5);
+    const TrackOutput a = with->trackWith(seq.render(n).image, other(n));
+    const TrackOutput b = without->trackWith(seq.render(n).image, std::nullopt);
+    EXPECT_EQ(a.evidence_keypoints, 0);
+    EXPECT_TRUE(a.state.joints_rad.isApprox(b.state.joints_rad, 1e-12));
+    EXPECT_TRUE(a.state.camera_t_palm_mm.isApprox(b.state.camera_t_palm_mm, 1e-9));
+    EXPECT_EQ(with->otherHandDetections(), 1);
+    bool said = false;
+    for (const auto& ev : a.events) said = said || ev.rfind("detection not used: it reads the other hand", 0) == 0;
+    EXPECT_TRUE(said);
+    // The check off: the same detection is evidence.
+    auto off = make(0);
+    EXPECT_GT(off->trackWith(seq.render(n).image, other(n)).evidence_keypoints, 0);
+    EXPECT_EQ(off->otherHandDetections(), 0);
+  }
+  {
+    // Lost (the state moved 80 mm off the hand): not re-acquired from the other hand's reading, re-acquired from this hand's.
+    auto lose = [&](detect::GuidedTracker& gt, const detect::HandDetection& d) {
+      HandState s = gt.tracker().state();
+      s.camera_t_palm_mm.x() += 80;
+      gt.tracker().setState(s);
+      return gt.trackWith(seq.render(n).image, d);
+    };
+    auto a = make(0.5), b = make(0.5);
+    const TrackOutput mirrored = lose(*a, other(n));
+    detect::HandDetection same = other(n);
+    same.handedness = 0.9f;
+    const TrackOutput right = lose(*b, same);
+    auto reacquired = [](const TrackOutput& o) {
+      for (const auto& ev : o.events)
+        if (ev.rfind("re-acquired from the detector", 0) == 0) return true;
+      return false;
+    };
+    EXPECT_TRUE(right.lost == false && reacquired(right));
+    EXPECT_TRUE(mirrored.lost);
+    EXPECT_FALSE(reacquired(mirrored));
+    EXPECT_EQ(a->reacquisitions(), 0);
+  }
+  {
+    // The detector reads the other side on most frames: its detections are used.
+    detect::GuideConfig guide;
+    guide.pose_start_trust = 1;
+    guide.shape_rate = 0;
+    detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{}, nullptr, guide);
+    gt.start(seq.render(0).image, seq.frame(0).state);
+    std::vector<int> used;
+    for (int f = 1; f <= 4; ++f) used.push_back(gt.trackWith(seq.render(f).image, other(f)).evidence_keypoints > 0);
+    EXPECT_EQ(used, (std::vector<int>{0, 1, 1, 1}));
+    EXPECT_EQ(gt.otherHandDetections(), 1);
+  }
+}
+
 // Template refresh gated by the trusted detector (GuideConfig::refresh_agreement):
 // the index finger's templates spoilt (negated) while the track and the
 // detector agree on where the finger is: they are recaptured and match the

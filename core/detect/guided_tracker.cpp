@@ -59,6 +59,7 @@ void GuidedTracker::resetTrust() {
   trust_ = guide_.pose_start_trust >= 0 ? std::min(1.0, guide_.pose_start_trust) : guide_.trust_frames <= 0 ? 1.0 : -1.0;
   trust_agreement_ = -1;
   trust_samples_.clear();
+  side_for_ = side_against_ = 0;
 }
 
 std::vector<std::pair<size_t, double>> GuidedTracker::keypointDistances(const HandDetection& d,
@@ -488,12 +489,38 @@ TrackOutput GuidedTracker::trackFrame(const cv::Mat& image, int64_t index, std::
   return out;
 }
 
+double GuidedTracker::sideProbability(const HandDetection& d) const {
+  const double h = std::clamp(static_cast<double>(d.handedness), 0.0, 1.0);
+  return model_.side == Side::Right ? h : 1.0 - h;
+}
+
+void GuidedTracker::voteSide(const HandDetection& d, const cv::Mat& image) {
+  if (!d.found || !unusableReason(d, image.cols, image.rows).empty()) return;
+  ++(sideProbability(d) >= 0.5 ? side_for_ : side_against_);
+}
+
+std::string GuidedTracker::otherHand(const HandDetection& d, const cv::Mat& image) const {
+  if (!(guide_.min_side_probability > 0) || !d.found || !unusableReason(d, image.cols, image.rows).empty()) return "";
+  const double p = sideProbability(d);
+  // Only while the detector's readings of this track mostly agree with the
+  // model's side (a hand the user chose against it keeps every detection).
+  if (p >= guide_.min_side_probability || side_against_ > side_for_) return "";
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "detection not used: it reads the other hand (P(%s hand) = %.2f)",
+                model_.side == Side::Right ? "right" : "left", p);
+  return buf;
+}
+
 TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDetection> detection) {
   if (!started()) throw InputError("tracker: track() before start");
   last_det_ = std::move(detection);
   ++frames_;
   std::string ignored_why;
-  if (last_det_) {
+  // The detector reads the mirror image of the tracked hand: none of its keypoints is used.
+  const std::string other_hand = last_det_ ? otherHand(*last_det_, image) : "";
+  if (!other_hand.empty()) ++other_hand_;
+  if (last_det_) voteSide(*last_det_, image);
+  if (last_det_ && other_hand.empty()) {
     const std::string why = unusableReason(*last_det_, image.cols, image.rows);
     if (why.empty()) {
       // The first evidence after a start: the offsets at the start pose (the
@@ -520,17 +547,18 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   TrackOutput out = tracker_->track(image);
   if (!ignored_why.empty()) out.events.push_back("detection ignored: " + ignored_why);
+  if (!other_hand.empty()) out.events.push_back(other_hand);
   disagreeing_.clear();
   checked_ = false;
-  if (guide_.finger_disagreement > 0 && trust_ >= 1 && fresh_ && last_det_ && ignored_why.empty() &&
-      last_det_->found && !out.lost) {
+  const bool usable = last_det_ && ignored_why.empty() && other_hand.empty() && last_det_->found;
+  if (guide_.finger_disagreement > 0 && trust_ >= 1 && fresh_ && usable && !out.lost) {
     out = checkFingers(image, *last_det_, std::move(out));
     checked_ = true;
     if (guide_.refresh_agreement > 0 && !out.lost) refreshTemplates(image, *last_det_, out);
   }
   // What a detection of this very frame says about the detector (an older
   // frame's has moved since): its trust while undecided, then the hand's shape.
-  if (last_det_ && ignored_why.empty() && last_det_->found && !out.lost && fresh_) {
+  if (usable && !out.lost && fresh_) {
     if (trust_ < 0) {
       const std::string decided = sampleTrust(*last_det_, out.state);
       if (!decided.empty()) out.events.push_back(decided);
@@ -538,8 +566,7 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
       learnShape(*last_det_, out.state);
     }
   }
-  if (last_det_ && ignored_why.empty() && last_det_->found && !out.lost &&
-      out.confidence >= guide_.bias_min_confidence)
+  if (usable && !out.lost && out.confidence >= guide_.bias_min_confidence)
     learnBias(*last_det_, out.state);
   if (!out.lost || !guide_.reacquire || (!detector_ && !last_det_)) return out;
   // Lost: this frame's detection, or one looking where the hand was last seen
@@ -552,7 +579,14 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
     else
       detector_->reset();
     last_det_ = detector_->detect(image);
+    const std::string other = otherHand(*last_det_, image);
+    if (!other.empty()) {
+      ++other_hand_;
+      out.events.push_back(other);
+    }
+    voteSide(*last_det_, image);
   }
+  if (!otherHand(*last_det_, image).empty()) return out;  // not re-acquired from the mirror image
   Fit f = fitTo(*last_det_, image.cols, image.rows);
   if (!f.ik) {
     out.events.push_back("detector: " + f.why);

@@ -93,6 +93,13 @@ struct GuideConfig {
   double refresh_agreement = 0;
   double refresh_match = 0.3;
   int refresh_every = 5;
+  // A detection whose handedness gives the tracked hand's side a
+  // probability below this reads the hand as its mirror image (the landmark
+  // network puts the thumb where the little finger is as the palm turns
+  // edge-on; docs/detection.md "The other hand"): its keypoints are not
+  // evidence, not checked against the track, not learnt from, and a lost
+  // frame is not re-acquired from it. 0 = every detection is used.
+  double min_side_probability = 0.5;
   bool keep_side = false;  // the user chose the hand (--hand): never mirror the model
   IkOptions ik;            // the fit to the detector's keypoints
   // Starting from the detector: also fit the person's palm (the wrist point
@@ -158,6 +165,13 @@ class GuidedTracker {
   static KeypointEvidence evidenceOf(const HandDetection& d);
   // Detections with a hand that were not used (a NaN or out-of-frame keypoint).
   int ignoredDetections() const { return ignored_; }
+  // Detections not used because they read the other hand (min_side_probability).
+  int otherHandDetections() const { return other_hand_; }
+  // P(the hand is the tracked model's side) by the detection's handedness.
+  double sideProbability(const HandDetection& d) const;
+  // The event of a detection that reads the other hand; "" when it does not
+  // (or holds no usable hand, or the check is off).
+  std::string otherHand(const HandDetection& d, const cv::Mat& image) const;
   // The detection of the last track() call, if the detector ran.
   const std::optional<HandDetection>& lastDetection() const { return last_det_; }
 
@@ -201,7 +215,9 @@ class GuidedTracker {
   void refreshTemplates(const cv::Mat& image, const HandDetection& d, TrackOutput& out);
   std::vector<std::string> disagreeing_;
   bool checked_ = false;  // the last frame was checked against a trusted detection
-  int ignored_ = 0;
+  int ignored_ = 0, other_hand_ = 0;
+  int side_for_ = 0, side_against_ = 0;  // this start's detections reading the model's side / the other
+  void voteSide(const HandDetection& d, const cv::Mat& image);
   int64_t frames_ = 0;
   // The learnt offsets (crop frame, crop sizes) and how many updates each had.
   std::array<Eigen::Vector2d, 21> bias_{};

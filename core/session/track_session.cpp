@@ -143,14 +143,15 @@ std::string TrackSession::summary(const RunFigures& ps) const {
   if (o_.detector) {
     std::snprintf(buf, sizeof buf,
                   "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found; "
-                  "%d detections ignored (NaN or outside the frame); %lld evidence detections, %.2f ms mean\n",
+                  "%d detections ignored (NaN or outside the frame), %d not used (they read the other hand); %lld "
+                  "evidence detections, %.2f ms mean\n",
                   !init_from_detector_ ? (evidence_.threaded() ? "evidence (detector thread) and re-acquisition"
                                                                : "re-acquisition")
                   : !started()         ? "found no hand to start from"
                   : evidence_.threaded() ? "started the tracker; evidence (detector thread)"
                                          : "started the tracker",
                   guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
-                  static_cast<long long>(evidence_.detectionsUsed()), evidence_.detectionMeanMs());
+                  guided_ ? guided_->otherHandDetections() : 0, static_cast<long long>(evidence_.detectionsUsed()), evidence_.detectionMeanMs());
     s += buf;
     if (guided_ && guided_->started() && evidence_.threaded()) {
       const double t = guided_->trust();
