@@ -38,13 +38,13 @@ namespace fs = std::filesystem;
 class CalibrationFrames {
  public:
   CalibrationFrames(const std::string& uri, double max_seconds, bool realtime)
-      : uri_(uri), max_seconds_(max_seconds) {
+      : uri_(uri), max_seconds_(max_seconds), realtime_(realtime) {
     SourceOptions so;
     so.realtime = realtime;
     source_ = openSource(uri, so);
     const std::string path = uri.rfind("file:", 0) == 0 ? uri.substr(5) : uri;
     std::error_code ec;
-    if (!source_->isLive() && fs::is_directory(path, ec)) files_ = listImageFolder(path);
+    if (!live() && fs::is_directory(path, ec)) files_ = listImageFolder(path);
     source_->start();
     start_ = std::chrono::steady_clock::now();
   }
@@ -57,7 +57,7 @@ class CalibrationFrames {
             const std::function<bool()>& cancelled = {}) {
     for (;;) {
       if (cancelled && cancelled()) return false;
-      if (source_->isLive() && max_seconds_ > 0 &&
+      if (live() && max_seconds_ > 0 &&
           std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count() >
               max_seconds_)
         return false;
@@ -82,12 +82,14 @@ class CalibrationFrames {
   // Consecutive frames of one motion (steadiness can be judged), not separate stills.
   bool sequence() const { return files_.empty(); }
   int64_t index() const { return frame_.index; }
-  bool live() const { return source_->isLive(); }
+  // A camera (a --realtime file is paced, and so live to the pipeline, but still a file here).
+  bool live() const { return source_->isLive() && !realtime_; }
   std::string describe() const { return source_->description(); }
 
  private:
   std::string uri_;
   double max_seconds_;
+  bool realtime_;
   std::unique_ptr<FrameSource> source_;
   std::vector<std::string> files_;
   Frame frame_;

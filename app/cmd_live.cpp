@@ -69,7 +69,7 @@ void addLiveCommand(CLI::App& app, Run& run) {
       all->view.detector_flip = all->tracking.detector_flip;
       if (all->view.detector) {
         all->view.detect_every = all->tracking.detectEvery();  // InputError outside 0..1000
-        all->view.detector_wait_ms = all->tracking.detectorWaitMs(true);  // the view never waits
+        all->view.detector_wait_ms = all->tracking.detectorWaitMs(true);  // within the frame period, as a camera
         all->tracking.applyGuide(all->view.guide);  // InputError on a bad --evidence
       }
       auto cfg = std::make_shared<const TrackerConfig>(

@@ -94,7 +94,7 @@ int runTrack(const TrackOpts& o) {
   const auto synth = synthSequenceFor(o.source, so, data_dir);
   std::unique_ptr<FrameSource> source = openAppSource(o.source, so, data_dir);
   const bool live = source->isLive();
-  source = o.source_cli.wrap(std::move(source), !live, o.source, so, data_dir);  // --loop
+  source = o.source_cli.wrap(std::move(source), !live || so.realtime, o.source, so, data_dir);  // --loop
 
   // Outputs never destroy inputs (the source folder or file, the files the run reads).
   const std::vector<std::string> inputs = {o.source, o.camera, o.model, o.init, o.templates_in,

@@ -251,7 +251,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   // (a camera's stand-in, paced at its rate) is played frame by frame: it
   // holds still while initialising and plays on from the frozen frame.
   const bool live = source->isLive() && !synth;
-  source = o.source_options.wrap(std::move(source), !live, uri, so, data_dir);  // --loop
+  source = o.source_options.wrap(std::move(source), !live || so.realtime, uri, so, data_dir);  // --loop
   const std::string description = source->description();
   std::cerr << "digiteyes: live view of " << description
             << (live ? " (live)" : " (every frame; held while initialising)") << "\n";

@@ -72,11 +72,16 @@ void SourceCliOptions::add(CLI::App& c) {
   c.add_flag("--loop", loop,
              "Files and folders (live: synth: too): start again at the end (until --max-frames, q or a "
              "signal)");
+  c.add_flag("--realtime", realtime,
+             "Files and folders: delivered at their frame rate on their own clock, as a camera delivers "
+             "frames (the run is live: frames the tracker has no time for are dropped, the detector is not "
+             "waited for as with a file); the camera case measured on a recording");
 }
 
 void SourceCliOptions::apply(SourceOptions& options) const {
   if (!(fps >= 0) || !std::isfinite(fps)) throw InputError("--fps: expected a positive rate");
   options.fps = fps;
+  options.realtime = realtime;
 }
 
 std::unique_ptr<FrameSource> SourceCliOptions::wrap(std::unique_ptr<FrameSource> source,

@@ -1,4 +1,4 @@
-// Source options shared by `track` and `live`: --fps and --loop, registered on
+// Source options shared by `track` and `live`: --fps, --loop and --realtime, registered on
 // a CLI11 subcommand and applied to SourceOptions and the opened source (the
 // one place they are written; both commands call these).
 #pragma once
@@ -15,9 +15,10 @@ namespace digiteyes::app {
 struct SourceCliOptions {
   double fps = 0;     // --fps: cameras: the requested rate; synth:: its rate; folders: timestamps
   bool loop = false;  // --loop: files, folders (and, in `live`, synth:): start again at the end
+  bool realtime = false;  // --realtime: files and folders delivered at their frame rate, as a camera
 
   void add(CLI::App& c);
-  // Sets options.fps; throws InputError on a negative or non-finite rate.
+  // Sets options.fps and options.realtime; throws InputError on a negative or non-finite rate.
   void apply(SourceOptions& options) const;
   // With --loop and a source that ends (`replayable`: a file, a folder, or a
   // synth: source played frame by frame), a source that starts again from

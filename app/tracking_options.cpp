@@ -1,21 +1,33 @@
 #include "app/tracking_options.hpp"
 
 #include <algorithm>
+#include <charconv>
 #include <thread>
 
 #include "app/common.hpp"
 #include "core/error.hpp"
+#include "core/session/session_parts.hpp"
 #include "core/visibility.hpp"
 
 namespace digiteyes::app {
 
 int TrackingOptions::detectEvery() const {
-  if (detector_wait_ms < -1 || detector_wait_ms > 10000) throw InputError("--detector-wait: expected 0..10000 ms");
+  (void)detectorWaitMs(false);  // InputError on a bad --detector-wait
   if (!(evidence_tolerance >= 0 && evidence_tolerance <= 1)) throw InputError("--evidence-tolerance: expected 0..1");
   if (!(evidence_bias_rate >= 0 && evidence_bias_rate <= 1)) throw InputError("--evidence-bias-rate: expected 0..1");
   if (detect_every < 0 || detect_every > 1000)
     throw InputError("--detect-every: expected 0..1000 frames, got " + std::to_string(detect_every));
   return detect_every;
+}
+
+int TrackingOptions::detectorWaitMs(bool live) const {
+  if (detector_wait.empty()) return live ? session::kWaitWithinFramePeriod : 1000;
+  if (detector_wait == "frame") return session::kWaitWithinFramePeriod;
+  int ms = -1;
+  const char* end = detector_wait.data() + detector_wait.size();
+  const auto [p, ec] = std::from_chars(detector_wait.data(), end, ms);
+  if (ec != std::errc() || p != end || ms < 0 || ms > 10000) throw InputError("--detector-wait: expected 0..10000 ms or frame, got '" + detector_wait + "'");
+  return ms;
 }
 
 bool TrackingOptions::detectorOn() const {
@@ -61,10 +73,12 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--hidden-keypoint-factor", hidden_keypoint_factor,
                "Weight factor of a detector keypoint that the visibility order hides (1 = as visible)")
       ->capture_default_str();
-  c.add_option("--detector-wait", detector_wait_ms,
+  c.add_option("--detector-wait", detector_wait,
                "With --detect-every: how long (ms) the tracker waits for the detection of the frame it tracks "
-               "before it uses an older one (0: never waits, the tracker keeps its own rate; default: 0 for "
-               "cameras, 1000 for files, so that a file gives the same output on every run)");
+               "before it uses an older one; 0: never waits; frame: as long as the source's frame period "
+               "leaves after the tracker's own time, so that it keeps the camera's rate (the default for "
+               "cameras and --realtime); default for files 1000, so that a file gives the same output on "
+               "every run");
   c.add_flag("--propose", propose,
              "With --detect-every: the model fitted to each detection is proposed to the tracker (whole and per "
              "finger) and taken only where the templates give it a lower error");

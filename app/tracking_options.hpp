@@ -45,7 +45,7 @@ struct TrackingOptions {
   int detect_every = 2;
   double keypoint_weight = TrackerConfig{}.keypoint_weight;
   double hidden_keypoint_factor = TrackerConfig{}.hidden_keypoint_factor;
-  int detector_wait_ms = -1;      // how long the tracker waits for the detection of its frame; -1: detectorWaitMs's choice
+  std::string detector_wait;      // --detector-wait: MS or "frame"; "": detectorWaitMs's choice
   bool fit_palm = false;          // detect::GuideConfig::fit_palm_at_start
   bool propose = false;           // detect::GuideConfig::propose
   double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
@@ -62,10 +62,13 @@ struct TrackingOptions {
   double refresh_agreement = detect::GuideConfig{}.refresh_agreement;
   double refresh_match = detect::GuideConfig{}.refresh_match;
   int detectEvery() const;      // throws InputError outside 0..1000
-  // --detector-wait, or when not given: 0 for live sources (the tracker keeps
-  // the camera's rate), 1000 ms for files (each frame's own detection: the same
-  // output on every run, at the detector's rate or the tracker's, the slower).
-  int detectorWaitMs(bool live) const { return detector_wait_ms >= 0 ? detector_wait_ms : live ? 0 : 1000; }
+  // --detector-wait in ms (session::kWaitWithinFramePeriod for "frame"), or
+  // when not given: "frame" for live sources (what the camera's frame period
+  // leaves after the tracker's own time: the tracker keeps the camera's rate),
+  // 1000 ms for files (each frame's own detection: the same output on every
+  // run, at the detector's rate or the tracker's, the slower). InputError on
+  // anything else than 0..10000 or "frame".
+  int detectorWaitMs(bool live) const;
 
   bool detectorOn() const;  // throws InputError unless on|off
   double poseStartTrust() const;  // --evidence as detect::GuideConfig::pose_start_trust; InputError otherwise

@@ -134,7 +134,7 @@ class VideoFileSource final : public FrameSource {
     ++index_;
     return ReadStatus::kFrame;
   }
-  bool isLive() const override { return false; }
+  bool isLive() const override { return options_.realtime; }  // paced: a camera's stand-in
   int width() const override { return width_; }
   int height() const override { return height_; }
   double frameRate() const override { return fps_; }
@@ -193,7 +193,7 @@ class ImageFolderSource final : public FrameSource {
     }
     return ReadStatus::kFrame;
   }
-  bool isLive() const override { return false; }
+  bool isLive() const override { return options_.realtime; }  // paced: a camera's stand-in
   int width() const override { return width_; }
   int height() const override { return height_; }
   double frameRate() const override { return fps_; }

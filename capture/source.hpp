@@ -28,7 +28,7 @@ struct SourceOptions {
                          // used for timestamps and pacing (0 = 30 for timestamps, no pacing)
   std::string format;    // preferred pixel format: "", "yuyv", "mjpeg", "nv12", "grey"
   int buffers = 4;       // V4L2 mmap buffers / libcamera requests
-  bool realtime = false; // files and folders: pace at `fps` instead of as fast as consumed
+  bool realtime = false; // files and folders: pace at their rate instead of as fast as consumed (then live)
   bool gray = false;     // image folders: 8-bit one-channel frames, cv::COLOR_BGR2GRAY of the colour
                          // image, converted on the capture thread (the tracker's own conversion, moved)
   std::function<void(const std::string&)> log;  // one-line notes (format fallback...); default stderr

@@ -745,6 +745,42 @@ TEST(GuidedTracking, DetectionsOfTheOtherHandAreNotUsed) {
   }
 }
 
+// A lost frame is re-acquired from a detection of that very frame: when the
+// detection handed over is an older frame's (the detector thread's, through
+// the motion model), the tracker's own detector runs on the frame. Here the
+// older detection (frame 5's, handed over with frame 6) lies 60 px aside: the
+// re-acquired hand is where frame 6 shows it (about the detector's error on
+// this renderer), not there.
+TEST(GuidedTracking, ALostFrameIsReacquiredFromItsOwnDetection) {
+  const int n = 6;
+  const SyntheticSequence seq("full-hand", {640, 480}, n + 1, DIGITEYES_DATA_DIR);
+  detect::GuideConfig guide;
+  guide.pose_start_trust = 1;
+  guide.shape_rate = 0;
+  detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{},
+                           std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR)),
+                           guide);
+  gt.start(seq.render(0).image, seq.frame(0).state);
+  for (int f = 1; f < n; ++f) gt.trackFrame(seq.render(f).image, f, truthDetection(seq, f), f);
+  HandState off = gt.tracker().state();
+  off.camera_t_palm_mm.x() += 80;  // the track lost (the hand moved on as far)
+  gt.tracker().setState(off);
+  const TrackOutput out = gt.trackFrame(seq.render(n).image, n, truthDetection(seq, n - 1, Eigen::Vector2d(60, 0)), n - 1);
+  bool reacquired = false;
+  for (const auto& ev : out.events) reacquired = reacquired || ev.rfind("re-acquired from the detector", 0) == 0;
+  EXPECT_TRUE(reacquired);
+  EXPECT_FALSE(out.lost);
+  const auto truth = seq.render(n).truth;
+  const auto kp = keypoints3d(gt.model(), forwardKinematics(gt.model(), out.state));
+  const auto names = gt.model().keypointNames();
+  std::vector<double> err;
+  for (size_t k = 0; k < names.size(); ++k)
+    if (const Eigen::Vector2d* t = truth.keypoint2d(names[k])) err.push_back((seq.camera().project(kp[k]) - *t).norm());
+  ASSERT_FALSE(err.empty());
+  std::nth_element(err.begin(), err.begin() + static_cast<long>(err.size() / 2), err.end());
+  EXPECT_LT(err[err.size() / 2], 25.0) << "re-acquired where the older detection put the hand";
+}
+
 // Template refresh gated by the trusted detector (GuideConfig::refresh_agreement):
 // the index finger's templates spoilt (negated) while the track and the
 // detector agree on where the finger is: they are recaptured and match the

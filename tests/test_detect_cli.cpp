@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -98,6 +99,10 @@ TEST(DetectCli, BadOptions) {
   expectError(bin() + " detect --source " + data("images/table.jpg") + " --max-frames -3", {"--max-frames"});
   expectError(bin() + " detect --source " + data("images/table.jpg") + " --fov -10", {"--fov"});
   expectError(bin() + " detect --source /nonexistent/video.mp4", {"/nonexistent/video.mp4"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --detector-wait soon",
+              {"--detector-wait", "0..10000 ms or frame", "soon"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --detector-wait 20000",
+              {"--detector-wait", "20000"});
 }
 
 // The detector alone on a synthetic sequence, with the 3D fit from the
@@ -159,6 +164,45 @@ TEST(DetectCli, DetectorFlipChangesTheReadingInDetectAndTrack) {
   const auto t = lines(d + "/track.jsonl");
   ASSERT_EQ(t.size(), 3u);
   for (const auto& r : t) EXPECT_EQ(r["keypoints2d"].size(), 21u);
+}
+
+// --realtime: a folder delivered at its frame rate, as a camera delivers
+// frames (the run is live: the ring drops rather than waits, and the tracker
+// does not wait for the detector as it does for a file), and the camera's
+// default --detector-wait (frame): on the frames handed to the detector
+// (every 2nd) the tracker waits for that frame's detection as long as the
+// 100 ms frame period leaves, so about half the lines use an older frame's
+// detection (through the motion model); with --detector-wait 0 nearly all do.
+TEST(DetectCli, RealtimeFolderIsACameraAndTheTrackerWaitsWithinTheFramePeriod) {
+  const std::string s = synthFolder("full-hand", 12);
+  const std::string d = tmpDir("realtime");
+  auto aged = [&](const std::string& wait, std::string* log) {
+    const std::string o = d + "/w" + wait + ".jsonl";
+    const auto t0 = std::chrono::steady_clock::now();
+    EXPECT_EQ(run(bin() + " track --source " + s + " --init detect --realtime --fps 10 " +
+                      (wait.empty() ? "" : "--detector-wait " + wait + " ") + "--out " + o,
+                  log),
+              0)
+        << *log;
+    const double s_wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_GE(s_wall, 1.0) << "12 frames at 10 frames/s took " << s_wall << " s";
+    int n = 0, old = 0;
+    for (const auto& r : lines(o)) {
+      ++n;
+      for (const auto& e : r.value("events", nlohmann::json::array()))
+        if (e.is_string() && e.get<std::string>().find("through the motion model") != std::string::npos) {
+          ++old;
+          break;
+        }
+    }
+    EXPECT_GE(n, 10) << "lines";
+    return n > 0 ? static_cast<double>(old) / n : 1.0;
+  };
+  std::string log;
+  const double within = aged("", &log);
+  EXPECT_NE(log.find("latest-wins"), std::string::npos) << log;
+  EXPECT_LE(within, 0.67) << log;  // the odd frames, and the first turn frame before the period is known
+  EXPECT_GE(aged("0", &log), 0.8) << log;
 }
 
 // Where the tracker never loses the hand (seed-curl, the report's

@@ -570,8 +570,9 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
     learnBias(*last_det_, out.state);
   if (!out.lost || !guide_.reacquire || (!detector_ && !last_det_)) return out;
   // Lost: this frame's detection, or one looking where the hand was last seen
-  // well (else the palm detector runs).
-  if (!last_det_ || !last_det_->found) {
+  // well (else the palm detector runs); an older frame's detection (from the
+  // detector thread, through the motion model) is not where the hand is now.
+  if (!last_det_ || !last_det_->found || (!fresh_ && detector_)) {
     if (!detector_) return out;
     std::array<Eigen::Vector2d, 21> kp;
     if (projectedKeypoints(model_, camera_, out.state, kp))

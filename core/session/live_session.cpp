@@ -262,7 +262,7 @@ void LiveSession::capture(const cv::Mat& image, int64_t index, double t_s, const
     }
   }
   // Like `track`: the capture frame is the first frame tracked.
-  TrackOutput out = trackFrame(image, index);
+  TrackOutput out = trackFrame(image, index, static_cast<int64_t>(std::llround(t_s * 1e9)));
   countTracked(out.lost);
   FrameRecord rec = guided_->record(out, index, t_s);  // with the detector's view (detector_agrees, presence)
   rec.phase = "track";
@@ -534,7 +534,7 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
     ++skipped_;
     return r;
   }
-  TrackOutput out = trackFrame(frame.image, frame.index);
+  TrackOutput out = trackFrame(frame.image, frame.index, frame.t_ns);
   countTracked(out.lost);
   LiveResult r = resultFor(&out);
   auto rec =
@@ -544,8 +544,8 @@ LiveResult LiveSession::step(const Frame& frame, bool have_frame) {
   return r;
 }
 
-TrackOutput LiveSession::trackFrame(const cv::Mat& image, int64_t index) {
-  TrackOutput out = evidence_.track(*guided_, image, index);
+TrackOutput LiveSession::trackFrame(const cv::Mat& image, int64_t index, int64_t t_ns) {
+  TrackOutput out = evidence_.track(*guided_, image, index, t_ns);
   if (guided_->reacquisitions() != reacquisitions_seen_) {
     // Re-acquired from the detector: the templates were captured anew.
     reacquisitions_seen_ = guided_->reacquisitions();

@@ -204,7 +204,7 @@ class LiveSession {
   LiveResult step(const Frame& frame, bool have_frame);
   void autoAlign(bool at_start);
   void publishAlign(const std::string& message);
-  TrackOutput trackFrame(const cv::Mat& image, int64_t index);
+  TrackOutput trackFrame(const cv::Mat& image, int64_t index, int64_t t_ns);
   detect::HandDetector* detector();
   FrameRecord poseRecord(const HandState& s, int64_t index, double t_s) const;
   void capture(const cv::Mat& image, int64_t index, double t_s, const HandState& s, bool detector_pose);

@@ -1,9 +1,11 @@
 // What the track and live sessions share; see session_parts.hpp.
 #include "core/session/session_parts.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <optional>
+#include <vector>
 
 #include <opencv2/imgproc.hpp>
 
@@ -77,9 +79,25 @@ void EvidenceFeed::prepare(int every, int wait_ms, const detect::DetectorConfig&
         std::make_unique<detect::DetectorWorker>(std::make_unique<detect::HandDetector>(detector));
 }
 
+int EvidenceFeed::waitBudgetMs() const {
+  if (intervals_ms_.size() < 2 || own_ms_ < 0) return 0;  // the period or the tracker's time not known yet
+  std::vector<double> v(intervals_ms_.begin(), intervals_ms_.end());
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  const double period = v[v.size() / 2];
+  return static_cast<int>(std::clamp(period - own_ms_ - 2.0, 0.0, 1000.0));
+}
+
 TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& image,
-                                int64_t index) {
+                                int64_t index, int64_t t_ns) {
   TrackOutput out;
+  if (last_t_ns_ >= 0 && t_ns > last_t_ns_) {
+    const double d = static_cast<double>(t_ns - last_t_ns_) * 1e-6;
+    if (d < 1000) {
+      intervals_ms_.push_back(d);
+      if (intervals_ms_.size() > 9) intervals_ms_.pop_front();
+    }
+  }
+  last_t_ns_ = t_ns;
   if (worker_) {
     // Not trusted as evidence (after a given pose, --evidence auto): the
     // detector thread idles; the guided tracker's own detector re-acquires.
@@ -88,7 +106,9 @@ TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& im
     if (wanted && turn) worker_->submit(index, image, guided.nextRegion());
     // While the detector's trust is undecided (--evidence judge), the
     // detection of this very frame is what it is judged on: waited for.
-    const int wait_ms = guided.wantsFreshDetection() && turn ? std::max(wait_ms_, 1000) : wait_ms_;
+    const int base_ms = wait_ms_ == kWaitWithinFramePeriod ? (turn ? waitBudgetMs() : 0) : wait_ms_;
+    const int wait_ms = guided.wantsFreshDetection() && turn ? std::max(base_ms, 1000) : base_ms;
+    last_wait_ms_ = wait_ms;
     std::optional<detect::DetectorResult> r;
     if (wanted) r = worker_->resultFor(index, std::chrono::milliseconds(wait_ms));
     if (!r && wanted) r = worker_->newest();
@@ -98,8 +118,11 @@ TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& im
       ++used_;
       used_ms_ += r->detection.ms;
     }
+    const auto t0 = std::chrono::steady_clock::now();
     out = guided.trackFrame(image, index, r ? std::optional(r->detection) : std::nullopt,
                             r ? r->frame : -1);
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    own_ms_ = own_ms_ < 0 ? ms : own_ms_ + 0.1 * (ms - own_ms_);
   } else {
     out = guided.track(image);
   }

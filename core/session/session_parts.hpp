@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <deque>
 #include <memory>
 #include <string>
 
@@ -60,9 +61,20 @@ IkResult startFromInit(const HandModel& model, const Camera& camera, const InitS
 // guided tracker's own starts and re-acquires on the tracker thread). On every
 // `every`-th tracked frame the frame is handed over (copied; latest wins);
 // the tracker uses the detection of the frame it tracks if it has arrived
-// (waiting at most `wait_ms`; 0 = never), else the newest of the last 4
-// frames moved through the motion model, else none. every = 0: no thread,
-// the guided tracker tracks alone.
+// (waiting at most `wait_ms`; 0 = never; kWaitWithinFramePeriod: as long as
+// the source's frame period leaves after the tracker's own time, below),
+// else the newest of the last 4 frames moved through the motion model, else
+// none. every = 0: no thread, the guided tracker tracks alone.
+//
+// kWaitWithinFramePeriod (cameras, by default): a camera delivers a frame
+// every period p (measured from the frames' capture times, the median of the
+// last 9 intervals); the tracker takes t ms of its own per frame (a running
+// mean); it waits for this frame's detection at most p - t - 2 ms, so that it
+// is ready before the next frame arrives and the tracker keeps the camera's
+// rate (it never falls to the detector's); a detection later than that is
+// used on the next frames through the motion model.
+constexpr int kWaitWithinFramePeriod = -1;
+
 class EvidenceFeed {
  public:
   EvidenceFeed();
@@ -71,8 +83,11 @@ class EvidenceFeed {
   // error before any frame): starts the detector thread when every >= 1.
   void prepare(int every, int wait_ms, const detect::DetectorConfig& detector);
   bool threaded() const { return worker_ != nullptr; }
-  // Tracker thread: one frame through `guided` (started).
-  TrackOutput track(detect::GuidedTracker& guided, const cv::Mat& image, int64_t index);
+  // Tracker thread: one frame through `guided` (started); `t_ns` is the
+  // frame's capture time (Frame::t_ns).
+  TrackOutput track(detect::GuidedTracker& guided, const cv::Mat& image, int64_t index, int64_t t_ns = 0);
+  // The last frame's wait for its detection (ms; the bound, not the time waited).
+  double lastWaitMs() const { return last_wait_ms_; }
   // After the tracker thread has ended: the detector thread stops (a
   // detection in hand is finished and dropped).
   void stop();
@@ -85,6 +100,11 @@ class EvidenceFeed {
   std::unique_ptr<detect::DetectorWorker> worker_;
   int every_ = 0, wait_ms_ = 0;
   int64_t tracked_ = 0;
+  // kWaitWithinFramePeriod: the frames' capture-time intervals and the tracker's own ms per frame.
+  int64_t last_t_ns_ = -1;
+  std::deque<double> intervals_ms_;
+  double own_ms_ = -1, last_wait_ms_ = 0;
+  int waitBudgetMs() const;
   int64_t last_used_frame_ = -1, used_ = 0;
   double used_ms_ = 0;
 };

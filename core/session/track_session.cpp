@@ -99,7 +99,7 @@ TrackStep TrackSession::process(const Frame& frame) {
                      ": every frame must have the camera's size");
   }
   try {
-    const TrackOutput out = evidence_.track(*guided_, frame.image, frame.index);
+    const TrackOutput out = evidence_.track(*guided_, frame.image, frame.index, frame.t_ns);
     step.rec = guided_->record(out, frame.index, static_cast<double>(frame.t_ns) * 1e-9);
     tracker_ms_.add(out.timings.total_ms);
     if (out.lost) ++lost_;
