@@ -73,9 +73,7 @@ CLI::Validator fovDegrees() {
 }
 
 detect::DetectorConfig detectorConfig(const std::string& folder, bool flip_average) {
-  detect::DetectorConfig c = detect::detectorConfigFor(folder, dataPath(""));
-  c.flip_average = flip_average;
-  return c;
+  return detect::detectorConfigFor(folder, dataPath(""), flip_average);
 }
 
 std::string folderFile(const std::string& source, const std::string& name) {

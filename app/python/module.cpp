@@ -149,11 +149,8 @@ std::string handArg(const py::object& hand) {
 }
 
 detect::DetectorConfig detectorConfig(const py::object& models, bool flip) {
-  detect::DetectorConfig c = models.is_none()
-                                 ? detect::defaultDetectorConfig(dataDir())
-                                 : detect::detectorConfigIn(castArg<std::string>(models, "models", "a folder path"));
-  c.flip_average = flip;  // --detector-flip
-  return c;
+  const std::string folder = models.is_none() ? "" : castArg<std::string>(models, "models", "a folder path");
+  return detect::detectorConfigFor(folder, dataDir(), flip);  // flip: --detector-flip
 }
 
 double secondsSince(std::optional<std::chrono::steady_clock::time_point>& t0) {

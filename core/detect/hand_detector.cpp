@@ -222,8 +222,10 @@ HandDetection HandDetector::detect(const cv::Mat& image) {
   return best;
 }
 
-DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir) {
-  return folder.empty() ? defaultDetectorConfig(data_dir) : detectorConfigIn(folder);
+DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir, bool flip_average) {
+  DetectorConfig c = folder.empty() ? defaultDetectorConfig(data_dir) : detectorConfigIn(folder);
+  c.flip_average = flip_average;
+  return c;
 }
 
 }  // namespace digiteyes::detect

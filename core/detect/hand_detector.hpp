@@ -101,7 +101,7 @@ class HandDetector {
 inline HandRect nextRect(const std::array<Eigen::Vector2d, 21>& kp) { return rectFromLandmarks(kp); }
 
 // The networks in `folder` (--detector-models) when it is given, else the
-// shipped ones under `data_dir`.
-DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir);
+// shipped ones under `data_dir`; `flip_average` as DetectorConfig's (--detector-flip).
+DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir, bool flip_average = false);
 
 }  // namespace digiteyes::detect
