@@ -171,21 +171,22 @@ TEST(DetectCli, DetectorFlipChangesTheReadingInDetectAndTrack) {
 // does not wait for the detector as it does for a file), and the camera's
 // default --detector-wait (frame): on the frames handed to the detector
 // (every 2nd) the tracker waits for that frame's detection as long as the
-// 100 ms frame period leaves, so about half the lines use an older frame's
+// 200 ms frame period leaves, so about half the lines use an older frame's
 // detection (through the motion model); with --detector-wait 0 nearly all do.
 TEST(DetectCli, RealtimeFolderIsACameraAndTheTrackerWaitsWithinTheFramePeriod) {
   const std::string s = synthFolder("full-hand", 12);
   const std::string d = tmpDir("realtime");
+  // 5 frames/s: a detection (tens of ms even on a loaded machine) fits in the period.
   auto aged = [&](const std::string& wait, std::string* log) {
     const std::string o = d + "/w" + wait + ".jsonl";
     const auto t0 = std::chrono::steady_clock::now();
-    EXPECT_EQ(run(bin() + " track --source " + s + " --init detect --realtime --fps 10 " +
+    EXPECT_EQ(run(bin() + " track --source " + s + " --init detect --realtime --fps 5 " +
                       (wait.empty() ? "" : "--detector-wait " + wait + " ") + "--out " + o,
                   log),
               0)
         << *log;
     const double s_wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    EXPECT_GE(s_wall, 1.0) << "12 frames at 10 frames/s took " << s_wall << " s";
+    EXPECT_GE(s_wall, 2.2) << "12 frames at 5 frames/s took " << s_wall << " s";
     int n = 0, old = 0;
     for (const auto& r : lines(o)) {
       ++n;

@@ -108,7 +108,6 @@ TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& im
     // detection of this very frame is what it is judged on: waited for.
     const int base_ms = wait_ms_ == kWaitWithinFramePeriod ? (turn ? waitBudgetMs() : 0) : wait_ms_;
     const int wait_ms = guided.wantsFreshDetection() && turn ? std::max(base_ms, 1000) : base_ms;
-    last_wait_ms_ = wait_ms;
     std::optional<detect::DetectorResult> r;
     if (wanted) r = worker_->resultFor(index, std::chrono::milliseconds(wait_ms));
     if (!r && wanted) r = worker_->newest();

@@ -86,8 +86,6 @@ class EvidenceFeed {
   // Tracker thread: one frame through `guided` (started); `t_ns` is the
   // frame's capture time (Frame::t_ns).
   TrackOutput track(detect::GuidedTracker& guided, const cv::Mat& image, int64_t index, int64_t t_ns = 0);
-  // The last frame's wait for its detection (ms; the bound, not the time waited).
-  double lastWaitMs() const { return last_wait_ms_; }
   // After the tracker thread has ended: the detector thread stops (a
   // detection in hand is finished and dropped).
   void stop();
@@ -103,7 +101,7 @@ class EvidenceFeed {
   // kWaitWithinFramePeriod: the frames' capture-time intervals and the tracker's own ms per frame.
   int64_t last_t_ns_ = -1;
   std::deque<double> intervals_ms_;
-  double own_ms_ = -1, last_wait_ms_ = 0;
+  double own_ms_ = -1;
   int waitBudgetMs() const;
   int64_t last_used_frame_ = -1, used_ = 0;
   double used_ms_ = 0;
