@@ -494,21 +494,21 @@ double GuidedTracker::sideProbability(const HandDetection& d) const {
   return model_.side == Side::Right ? h : 1.0 - h;
 }
 
-void GuidedTracker::voteSide(const HandDetection& d, const cv::Mat& image) {
-  if (!d.found || !unusableReason(d, image.cols, image.rows).empty()) return;
-  ++(sideProbability(d) >= 0.5 ? side_for_ : side_against_);
-}
-
-std::string GuidedTracker::otherHand(const HandDetection& d, const cv::Mat& image) const {
-  if (!(guide_.min_side_probability > 0) || !d.found || !unusableReason(d, image.cols, image.rows).empty()) return "";
+std::string GuidedTracker::screenSide(const HandDetection& d, const cv::Mat& image) {
+  if (!d.found || !unusableReason(d, image.cols, image.rows).empty()) return "";
   const double p = sideProbability(d);
-  // Only while the detector's readings of this track mostly agree with the
-  // model's side (a hand the user chose against it keeps every detection).
-  if (p >= guide_.min_side_probability || side_against_ > side_for_) return "";
-  char buf[160];
-  std::snprintf(buf, sizeof buf, "detection not used: it reads the other hand (P(%s hand) = %.2f)",
-                model_.side == Side::Right ? "right" : "left", p);
-  return buf;
+  // Refused only while the detector's readings of this track mostly agree with
+  // the model's side (a hand the user chose against it keeps every detection).
+  std::string event;
+  if (guide_.min_side_probability > 0 && p < guide_.min_side_probability && side_against_ <= side_for_) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "detection not used: it reads the other hand (P(%s hand) = %.2f)",
+                  model_.side == Side::Right ? "right" : "left", p);
+    event = buf;
+    ++other_hand_;
+  }
+  ++(p >= 0.5 ? side_for_ : side_against_);
+  return event;
 }
 
 TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDetection> detection) {
@@ -517,9 +517,7 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   ++frames_;
   std::string ignored_why;
   // The detector reads the mirror image of the tracked hand: none of its keypoints is used.
-  const std::string other_hand = last_det_ ? otherHand(*last_det_, image) : "";
-  if (!other_hand.empty()) ++other_hand_;
-  if (last_det_) voteSide(*last_det_, image);
+  std::string other_hand = last_det_ ? screenSide(*last_det_, image) : "";
   if (last_det_ && other_hand.empty()) {
     const std::string why = unusableReason(*last_det_, image.cols, image.rows);
     if (why.empty()) {
@@ -580,14 +578,10 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
     else
       detector_->reset();
     last_det_ = detector_->detect(image);
-    const std::string other = otherHand(*last_det_, image);
-    if (!other.empty()) {
-      ++other_hand_;
-      out.events.push_back(other);
-    }
-    voteSide(*last_det_, image);
+    other_hand = screenSide(*last_det_, image);
+    if (!other_hand.empty()) out.events.push_back(other_hand);
   }
-  if (!otherHand(*last_det_, image).empty()) return out;  // not re-acquired from the mirror image
+  if (!other_hand.empty()) return out;  // not re-acquired from the mirror image
   Fit f = fitTo(*last_det_, image.cols, image.rows);
   if (!f.ik) {
     out.events.push_back("detector: " + f.why);

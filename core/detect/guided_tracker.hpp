@@ -169,9 +169,6 @@ class GuidedTracker {
   int otherHandDetections() const { return other_hand_; }
   // P(the hand is the tracked model's side) by the detection's handedness.
   double sideProbability(const HandDetection& d) const;
-  // The event of a detection that reads the other hand; "" when it does not
-  // (or holds no usable hand, or the check is off).
-  std::string otherHand(const HandDetection& d, const cv::Mat& image) const;
   // The detection of the last track() call, if the detector ran.
   const std::optional<HandDetection>& lastDetection() const { return last_det_; }
 
@@ -217,7 +214,9 @@ class GuidedTracker {
   bool checked_ = false;  // the last frame was checked against a trusted detection
   int ignored_ = 0, other_hand_ = 0;
   int side_for_ = 0, side_against_ = 0;  // this start's detections reading the model's side / the other
-  void voteSide(const HandDetection& d, const cv::Mat& image);
+  // A usable detection's side: "" when it may be used, else the event saying
+  // it reads the other hand (counted); then its vote for a side.
+  std::string screenSide(const HandDetection& d, const cv::Mat& image);
   int64_t frames_ = 0;
   // The learnt offsets (crop frame, crop sizes) and how many updates each had.
   std::array<Eigen::Vector2d, 21> bias_{};
