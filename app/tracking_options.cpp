@@ -47,6 +47,7 @@ void TrackingOptions::applyGuide(detect::GuideConfig& g) const {
   g.tolerance = evidence_tolerance;
   g.bias_rate = evidence_bias_rate;
   g.fit_palm_at_start = fit_palm;
+  g.ik.select_within = fit_select_within;
   g.propose = propose;
   g.pose_start_trust = poseStartTrust();  // InputError unless auto|on|judge
   g.trust_frames = trust_frames;
@@ -86,6 +87,11 @@ void TrackingOptions::add(CLI::App& c) {
              "Starting from the detector: also fit the palm (wrist point, finger anchors) to its keypoints "
              "(off: on asl-hand the detector's wrist is 17 px from MediaPipe's reference, the model's 3; "
              "docs/detection.md)");
+  c.add_option("--fit-select-within", fit_select_within,
+               "Fitting the model to a detection from scratch (start, re-acquisition): of the solutions whose RMS "
+               "is within this fraction of the lowest, the one with the joints nearest rest (0: the lowest RMS)")
+      ->check(numberIn(0, 10, "a fraction in 0..10", false))
+      ->capture_default_str();
   c.add_option("--evidence-tolerance", evidence_tolerance,
                "No pull from a detector keypoint within this fraction of the detector's crop size")
       ->capture_default_str();

@@ -47,6 +47,7 @@ struct TrackingOptions {
   double hidden_keypoint_factor = TrackerConfig{}.hidden_keypoint_factor;
   std::string detector_wait;      // --detector-wait: MS or "frame"; "": detectorWaitMs's choice
   bool fit_palm = false;          // detect::GuideConfig::fit_palm_at_start
+  double fit_select_within = IkOptions{}.select_within;  // detect::GuideConfig::ik.select_within
   bool propose = false;           // detect::GuideConfig::propose
   double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
   double evidence_bias_rate = 0;  // detect::GuideConfig::bias_rate

@@ -265,19 +265,35 @@ IkResult fitKeypoints2d(const HandModel& model, const Camera& cam,
         if (!model.palm_rotation_free) break;
       }
   }
+  // Of the starts' solutions the least bent (joints nearest rest) of those
+  // whose RMS is within select_within of the lowest. Keypoints of a nearly
+  // planar hand fit about equally well with the palm tilted either way and
+  // the fingers bent to match; by the residual alone the choice between them
+  // is the detector's noise.
+  std::vector<std::pair<double, HandState>> solved;
   double best_rms = std::numeric_limits<double>::infinity();
   for (const auto& s0 : starts) {
     HandState s = solve(model, s0, opt.iterations, opt.prior_weight, residual, nullptr);
+    if (!s.allFinite()) continue;
     Eigen::VectorXd r;
     residual(s, r, nullptr);
-    double rms = std::sqrt(r.squaredNorm() / T.size());
-    if (rms < best_rms && s.allFinite()) {
-      best_rms = rms;
+    const double rms = std::sqrt(r.squaredNorm() / T.size());
+    if (!std::isfinite(rms)) continue;
+    best_rms = std::min(best_rms, rms);
+    solved.emplace_back(rms, std::move(s));
+  }
+  const Eigen::VectorXd rest_joints = HandState::rest(model).joints_rad;
+  double least_bend = std::numeric_limits<double>::infinity();
+  best.rms = std::numeric_limits<double>::infinity();
+  for (auto& [rms, s] : solved) {
+    const double bend = (s.joints_rad - rest_joints).squaredNorm();
+    if (rms <= best_rms * (1 + opt.select_within) && (bend < least_bend || (bend == least_bend && rms < best.rms))) {
+      least_bend = bend;
       best.state = s;
+      best.rms = rms;
     }
   }
-  best.rms = best_rms;
-  best.ok = std::isfinite(best_rms);
+  best.ok = std::isfinite(best.rms);
   if (opt.fit_palm && best.ok && model.links.size() > 1) {
     // The palm keypoints' rays cut by the planes parallel to the fitted palm
     // through their current points; then the pose fitted again to the moved model.

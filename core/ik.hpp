@@ -18,6 +18,11 @@ namespace digiteyes {
 struct IkOptions {
   int iterations = 60;
   double prior_weight = 1e-3;  // pull of the joints toward rest, keeps unobserved DOFs sane
+  // 2D, from scratch (no start given): which of the starts' solutions is
+  // kept: the least bent (joints nearest rest) of those whose RMS is at most
+  // 1 + select_within times the lowest (0 = the lowest RMS). Measured
+  // (docs/detection.md "Which fit a start takes").
+  double select_within = 0.1;
   bool fit_shape = false;      // 3D only: scale link lengths to the observed bones
   // The person's palm: move the rigid palm keypoints (the wrist point, the
   // finger anchors that carry the MCP and thumb CMC keypoints) to where the

@@ -261,7 +261,13 @@ TEST(AlignRefine, AslHandFrameZeroFromAPerturbedDetectorStart) {
   ASSERT_EQ(detect::unusableReason(d, img.cols, img.rows), "");
   const HandModel m = detect::modelForDetection(
       loadModel(std::string(DIGITEYES_DATA_DIR) + "/models/full-hand.yaml"), d, false);
-  const IkResult fit = detect::fitDetection(m, cam, d);
+  // The rough pose's source is the lowest-residual fit (select_within 0), as
+  // when the bars were measured: the start fit's own choice (the least bent
+  // solution within 10%, StartFit.AFlatHandIsNotReadAsBentFingers) reads this
+  // fist 0.9 px farther from MediaPipe (11.6 px) and is not what is refined here.
+  IkOptions lowest_rms;
+  lowest_rms.select_within = 0;
+  const IkResult fit = detect::fitDetection(m, cam, d, nullptr, lowest_rms);
   ASSERT_TRUE(fit.ok);
   const auto names = m.keypointNames();
   const auto& conv = keypointConvention();

@@ -865,6 +865,42 @@ TEST(PalmFit, MediaPipeWorldLandmarksFitBetterWithThePalm) {
               plain[0], plain[1], plain[2], plain[3], palm[0], palm[1], palm[2], palm[3]);
 }
 
+// The fit from scratch to a detection (start, re-acquisition) keeps, of its
+// starts' solutions, the least bent of those about as good (IkOptions::select_within): on
+// stop-gesture (seed 2) the landmark network reads the flat, frontal hand
+// with a short palm, and the lowest-residual solution tilts the palm and
+// bends all four fingers about 1.2 rad at the MCPs to match; the least bent
+// solution within 10% of its RMS keeps the fingers within a few tenths of
+// straight (the truth: 0) at a residual barely higher.
+TEST(StartFit, AFlatHandIsNotReadAsBentFingers) {
+  const SyntheticSequence seq("stop-gesture", {640, 480}, 2, DIGITEYES_DATA_DIR);
+  const RenderedFrame f0 = seq.render(0);
+  detect::HandDetector det(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR));
+  const detect::HandDetection d = det.detect(f0.image);
+  ASSERT_TRUE(d.found);
+  const HandModel m = detect::modelForDetection(seq.model(), d, false);
+  const HandState truth = seq.frame(0).state;
+  auto worstMcp = [&](const HandState& s) {
+    double worst = 0;
+    for (const char* j : {"index_mcp", "middle_mcp", "ring_mcp", "pinky_mcp"}) {
+      const int k = m.jointIndex(j);
+      EXPECT_GE(k, 0) << j;
+      if (k >= 0) worst = std::max(worst, std::abs(s.joints_rad[k] - truth.joints_rad[k]));
+    }
+    return worst;
+  };
+  IkOptions by_rms;
+  by_rms.select_within = 0;
+  const IkResult a = detect::fitDetection(m, seq.camera(), d, nullptr, by_rms);
+  const IkResult b = detect::fitDetection(m, seq.camera(), d, nullptr, IkOptions{});
+  ASSERT_TRUE(a.ok && b.ok);
+  std::printf("worst MCP error, rad: lowest residual %.3f (%.2f px), with the prior %.3f (%.2f px)\n", worstMcp(a.state),
+              a.rms, worstMcp(b.state), b.rms);
+  EXPECT_GT(worstMcp(a.state), 0.5) << "the ambiguity this test is about is gone: choose another frame";
+  EXPECT_LT(worstMcp(b.state), 0.3);
+  EXPECT_LT(b.rms, a.rms + 1.5);
+}
+
 // The detector thread: results carry their frame index, a frame submitted
 // while another waits replaces it (counted), a waited-for frame arrives, and
 // stop() joins with nothing after it.
