@@ -103,6 +103,10 @@ TEST(DetectCli, BadOptions) {
               {"--detector-wait", "0..10000 ms or frame", "soon"});
   expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --detector-wait 20000",
               {"--detector-wait", "20000"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --fit-select-within -0.1",
+              {"--fit-select-within", "0..10", "-0.1"});
+  expectError(bin() + " live --source " + data("images/table.jpg") + " --fov 60 --fit-select-within lots",
+              {"--fit-select-within", "a fraction in 0..10", "lots"});
 }
 
 // The detector alone on a synthetic sequence, with the 3D fit from the
