@@ -47,12 +47,20 @@
 // its one waiting slot (latest wins: a frame still waiting is replaced and
 // counted as skipped); its results carry their frame index. The tracker
 // uses the detection of the frame it tracks if it has arrived (waiting at
-// most --detector-wait ms; 0 = never), else the newest of the last 4 frames
-// moved through the motion model, else none: the tracker never waits for the
-// detector by default, so its rate does not fall to the detector's. The
+// most --detector-wait ms: 1000 for files, so that a file gives the same lines
+// on every run; for cameras and --realtime as long as the frame period leaves
+// after the tracker's own time, so that its rate does not fall to the
+// detector's), else the newest of the last 4 frames moved through the motion
+// model, else none. The
 // detector thread is stopped in `flush` (step 4 below), after the tracker
 // thread has ended and before the sinks close; a detection in hand is
 // finished and dropped.
+//
+// Helpers of the tracker thread: the one-pass kernel's row bands run on its
+// persistent pool (core/onepass.hpp), and a fit of the model from scratch to
+// a detection (start, re-acquisition) solves its 16 starts on IkOptions::threads
+// short-lived threads, joined before the fit returns (core/ik.hpp). Both touch
+// only the call's own data and give the same result on any number of threads.
 //
 // Latency: per frame, from the capture timestamp (the driver's clock when it
 // is CLOCK_MONOTONIC, else arrival in the capture thread) to the moment the

@@ -1,5 +1,10 @@
 #include "core/ik.hpp"
 
+#include <algorithm>
+#include <optional>
+#include <thread>
+#include <vector>
+
 #include <Eigen/Cholesky>
 #include <Eigen/SVD>
 
@@ -270,17 +275,32 @@ IkResult fitKeypoints2d(const HandModel& model, const Camera& cam,
   // planar hand fit about equally well with the palm tilted either way and
   // the fingers bent to match; by the residual alone the choice between them
   // is the detector's noise.
+  // The starts are independent: solved on up to opt.threads threads, each
+  // into its own slot, and chosen from in their order (the same result on
+  // any number of threads).
+  std::vector<std::optional<std::pair<double, HandState>>> slots(starts.size());
+  auto solveStarts = [&](size_t first, size_t step) {
+    for (size_t i = first; i < starts.size(); i += step) {
+      HandState s = solve(model, starts[i], opt.iterations, opt.prior_weight, residual, nullptr);
+      if (!s.allFinite()) continue;
+      Eigen::VectorXd r;
+      residual(s, r, nullptr);
+      const double rms = std::sqrt(r.squaredNorm() / T.size());
+      if (std::isfinite(rms)) slots[i].emplace(rms, std::move(s));
+    }
+  };
+  const size_t workers = std::clamp<size_t>(static_cast<size_t>(std::max(opt.threads, 1)), 1, starts.size());
+  {
+    std::vector<std::jthread> helpers;
+    for (size_t w = 1; w < workers; ++w) helpers.emplace_back(solveStarts, w, workers);
+    solveStarts(0, workers);
+  }  // joined
   std::vector<std::pair<double, HandState>> solved;
   double best_rms = std::numeric_limits<double>::infinity();
-  for (const auto& s0 : starts) {
-    HandState s = solve(model, s0, opt.iterations, opt.prior_weight, residual, nullptr);
-    if (!s.allFinite()) continue;
-    Eigen::VectorXd r;
-    residual(s, r, nullptr);
-    const double rms = std::sqrt(r.squaredNorm() / T.size());
-    if (!std::isfinite(rms)) continue;
-    best_rms = std::min(best_rms, rms);
-    solved.emplace_back(rms, std::move(s));
+  for (auto& slot : slots) {
+    if (!slot) continue;
+    best_rms = std::min(best_rms, slot->first);
+    solved.push_back(std::move(*slot));
   }
   const Eigen::VectorXd rest_joints = HandState::rest(model).joints_rad;
   double least_bend = std::numeric_limits<double>::infinity();

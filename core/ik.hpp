@@ -23,6 +23,9 @@ struct IkOptions {
   // 1 + select_within times the lowest (0 = the lowest RMS). Measured
   // (docs/detection.md "Which fit a start takes").
   double select_within = 0.1;
+  // 2D, from scratch: the starts are solved on this many threads (the same
+  // result on any number; 1 = the caller's thread only).
+  int threads = 2;
   bool fit_shape = false;      // 3D only: scale link lengths to the observed bones
   // The person's palm: move the rigid palm keypoints (the wrist point, the
   // finger anchors that carry the MCP and thumb CMC keypoints) to where the

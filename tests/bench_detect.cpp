@@ -15,7 +15,11 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "core/detect/detection_fit.hpp"
+#include "core/detect/guided_tracker.hpp"
 #include "core/detect/hand_detector.hpp"
+#include "core/ik.hpp"
+#include "core/model.hpp"
 #include "core/synth/scenarios.hpp"
 
 namespace {
@@ -110,6 +114,83 @@ void BM_DetectFromNothing(benchmark::State& state) {
   counters(state);
 }
 BENCHMARK(BM_DetectFromNothing)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The model fitted to the frame's detection (the full hand, 21 keypoints; a
+// camera with the focal length at the image height): from scratch, as a
+// start or a re-acquisition fits it (16 palm orientations, the least bent of
+// the good solutions kept), and from a given state (the near fit).
+const detect::HandDetection& benchDetection() {
+  static const detect::HandDetection d = [] {
+    detector().reset();
+    return detector().detect(benchFrame());
+  }();
+  return d;
+}
+
+Camera benchCamera() {
+  const cv::Mat f = benchFrame();
+  Camera cam;
+  cam.width = f.cols;
+  cam.height = f.rows;
+  cam.fx = cam.fy = f.rows;
+  cam.cx = (f.cols - 1) / 2.0;
+  cam.cy = (f.rows - 1) / 2.0;
+  return cam;
+}
+
+void BM_FitDetectionFromScratch(benchmark::State& state) {
+  const detect::HandDetection& d = benchDetection();
+  const HandModel m = detect::modelForDetection(loadModel(std::string(DIGITEYES_DATA_DIR) + "/models/full-hand.yaml"), d, false);
+  const Camera cam = benchCamera();
+  IkResult r;
+  for (auto _ : state) {
+    r = detect::fitDetection(m, cam, d, nullptr, IkOptions{});
+    benchmark::ClobberMemory();  // (DoNotOptimize on a double lvalue garbles it with this GCC: google/benchmark#903)
+  }
+  state.counters["fit_ok"] = r.ok;
+  state.counters["rms_px"] = r.rms;
+}
+BENCHMARK(BM_FitDetectionFromScratch)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_FitDetectionFromAState(benchmark::State& state) {
+  const detect::HandDetection& d = benchDetection();
+  const HandModel m = detect::modelForDetection(loadModel(std::string(DIGITEYES_DATA_DIR) + "/models/full-hand.yaml"), d, false);
+  const Camera cam = benchCamera();
+  const HandState near = detect::fitDetection(m, cam, d, nullptr, IkOptions{}).state;
+  for (auto _ : state) benchmark::DoNotOptimize(detect::fitDetection(m, cam, d, &near, IkOptions{}).rms);
+}
+BENCHMARK(BM_FitDetectionFromAState)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// A re-acquisition on the tracker thread, whole: the guided tracker on
+// full-hand 640x480 (started at frame 0's truth) put 80 mm off the hand, so
+// that frame 1 is lost; the detector runs on it (its region from the lost
+// state), the model is fitted from scratch, the frame is tracked again (and
+// the templates recaptured when the kept ones do not match). What a camera
+// run spends on the frame it loses.
+void BM_Reacquisition(benchmark::State& state) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  const cv::Mat f0 = seq.render(0).image, f1 = seq.render(1).image;
+  detect::GuideConfig guide;
+  guide.pose_start_trust = 1;
+  detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{},
+                           std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR)),
+                           guide);
+  gt.start(f0, seq.frame(0).state);
+  HandState off = seq.frame(0).state;
+  off.camera_t_palm_mm.x() += 80;
+  int reacquired = 0, recaptured = 0;
+  for (auto _ : state) {
+    gt.tracker().setState(off);
+    const TrackOutput out = gt.trackWith(f1, std::nullopt);
+    for (const auto& e : out.events) {
+      reacquired += e.rfind("re-acquired", 0) == 0;
+      recaptured += e.find("templates recaptured") != std::string::npos;
+    }
+  }
+  state.counters["reacquired"] = benchmark::Counter(reacquired, benchmark::Counter::kAvgIterations);
+  state.counters["recaptured"] = benchmark::Counter(recaptured, benchmark::Counter::kAvgIterations);
+}
+BENCHMARK(BM_Reacquisition)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

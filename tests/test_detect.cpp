@@ -901,6 +901,27 @@ TEST(StartFit, AFlatHandIsNotReadAsBentFingers) {
   EXPECT_LT(b.rms, a.rms + 1.5);
 }
 
+// The starts of a fit from scratch are solved on IkOptions::threads threads:
+// the same state, bit for bit, on 1, 2 or 5 (each start into its own slot,
+// chosen from in start order).
+TEST(StartFit, TheSameFitOnAnyNumberOfThreads) {
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  const detect::HandDetection d = truthDetection(seq, 0, Eigen::Vector2d(3, -2));
+  std::vector<IkResult> fits;
+  for (int threads : {1, 2, 5}) {
+    IkOptions o;
+    o.threads = threads;
+    fits.push_back(detect::fitDetection(seq.model(), seq.camera(), d, nullptr, o));
+    ASSERT_TRUE(fits.back().ok) << threads;
+  }
+  for (size_t i = 1; i < fits.size(); ++i) {
+    EXPECT_EQ(fits[i].rms, fits[0].rms);
+    EXPECT_EQ(fits[i].state.joints_rad, fits[0].state.joints_rad);
+    EXPECT_EQ(fits[i].state.camera_t_palm_mm, fits[0].state.camera_t_palm_mm);
+    EXPECT_EQ(fits[i].state.camera_R_palm.coeffs(), fits[0].state.camera_R_palm.coeffs());
+  }
+}
+
 // The detector thread: results carry their frame index, a frame submitted
 // while another waits replaces it (counted), a waited-for frame arrives, and
 // stop() joins with nothing after it.
