@@ -118,7 +118,8 @@ BENCHMARK(BM_DetectFromNothing)->Unit(benchmark::kMillisecond)->UseRealTime();
 // The model fitted to the frame's detection (the full hand, 21 keypoints; a
 // camera with the focal length at the image height): from scratch, as a
 // start or a re-acquisition fits it (16 palm orientations, the least bent of
-// the good solutions kept), and from a given state (the near fit).
+// the good solutions kept) on 1 and on 2 threads (IkOptions::threads, 2 by
+// default), and from a given state (the near fit).
 const detect::HandDetection& benchDetection() {
   static const detect::HandDetection d = [] {
     detector().reset();
@@ -142,15 +143,17 @@ void BM_FitDetectionFromScratch(benchmark::State& state) {
   const detect::HandDetection& d = benchDetection();
   const HandModel m = detect::modelForDetection(loadModel(std::string(DIGITEYES_DATA_DIR) + "/models/full-hand.yaml"), d, false);
   const Camera cam = benchCamera();
+  IkOptions o;
+  o.threads = static_cast<int>(state.range(0));
   IkResult r;
   for (auto _ : state) {
-    r = detect::fitDetection(m, cam, d, nullptr, IkOptions{});
+    r = detect::fitDetection(m, cam, d, nullptr, o);
     benchmark::ClobberMemory();  // (DoNotOptimize on a double lvalue garbles it with this GCC: google/benchmark#903)
   }
   state.counters["fit_ok"] = r.ok;
   state.counters["rms_px"] = r.rms;
 }
-BENCHMARK(BM_FitDetectionFromScratch)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_FitDetectionFromScratch)->ArgName("ik_threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_FitDetectionFromAState(benchmark::State& state) {
   const detect::HandDetection& d = benchDetection();
