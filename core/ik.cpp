@@ -1,6 +1,7 @@
 #include "core/ik.hpp"
 
 #include <algorithm>
+#include <exception>
 #include <optional>
 #include <thread>
 #include <vector>
@@ -279,22 +280,30 @@ IkResult fitKeypoints2d(const HandModel& model, const Camera& cam,
   // into its own slot, and chosen from in their order (the same result on
   // any number of threads).
   std::vector<std::optional<std::pair<double, HandState>>> slots(starts.size());
+  std::vector<std::exception_ptr> failed(starts.size());
   auto solveStarts = [&](size_t first, size_t step) {
     for (size_t i = first; i < starts.size(); i += step) {
-      HandState s = solve(model, starts[i], opt.iterations, opt.prior_weight, residual, nullptr);
-      if (!s.allFinite()) continue;
-      Eigen::VectorXd r;
-      residual(s, r, nullptr);
-      const double rms = std::sqrt(r.squaredNorm() / T.size());
-      if (std::isfinite(rms)) slots[i].emplace(rms, std::move(s));
+      try {
+        HandState s = solve(model, starts[i], opt.iterations, opt.prior_weight, residual, nullptr);
+        if (!s.allFinite()) continue;
+        Eigen::VectorXd r;
+        residual(s, r, nullptr);
+        const double rms = std::sqrt(r.squaredNorm() / T.size());
+        if (std::isfinite(rms)) slots[i].emplace(rms, std::move(s));
+      } catch (...) {
+        failed[i] = std::current_exception();  // rethrown on the caller's thread below
+      }
     }
   };
-  const size_t workers = std::clamp<size_t>(static_cast<size_t>(std::max(opt.threads, 1)), 1, starts.size());
+  const size_t workers =
+      std::min(static_cast<size_t>(std::max(opt.threads, 1)), std::max<size_t>(starts.size(), 1));
   {
     std::vector<std::jthread> helpers;
     for (size_t w = 1; w < workers; ++w) helpers.emplace_back(solveStarts, w, workers);
     solveStarts(0, workers);
   }  // joined
+  for (const auto& e : failed)
+    if (e) std::rethrow_exception(e);
   std::vector<std::pair<double, HandState>> solved;
   double best_rms = std::numeric_limits<double>::infinity();
   for (auto& slot : slots) {
