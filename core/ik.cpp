@@ -304,17 +304,15 @@ IkResult fitKeypoints2d(const HandModel& model, const Camera& cam,
   }  // joined
   for (const auto& e : failed)
     if (e) std::rethrow_exception(e);
-  std::vector<std::pair<double, HandState>> solved;
   double best_rms = std::numeric_limits<double>::infinity();
-  for (auto& slot : slots) {
-    if (!slot) continue;
-    best_rms = std::min(best_rms, slot->first);
-    solved.push_back(std::move(*slot));
-  }
+  for (const auto& slot : slots)
+    if (slot) best_rms = std::min(best_rms, slot->first);
   const Eigen::VectorXd rest_joints = HandState::rest(model).joints_rad;
   double least_bend = std::numeric_limits<double>::infinity();
   best.rms = std::numeric_limits<double>::infinity();
-  for (auto& [rms, s] : solved) {
+  for (const auto& slot : slots) {
+    if (!slot) continue;
+    const auto& [rms, s] = *slot;
     const double bend = (s.joints_rad - rest_joints).squaredNorm();
     if (rms <= best_rms * (1 + opt.select_within) && (bend < least_bend || (bend == least_bend && rms < best.rms))) {
       least_bend = bend;
