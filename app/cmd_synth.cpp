@@ -42,6 +42,8 @@ void addSynthCommand(CLI::App& app, Run& run) {
     uint64_t seed = 1;
     int frames = 0;
     bool list = false, maps = false, force = false;
+    std::string skin = "textured";
+    uint64_t person = 0;
   };
   auto o = std::make_shared<Opts>();
   auto* c = app.add_subcommand(
@@ -56,6 +58,14 @@ void addSynthCommand(CLI::App& app, Run& run) {
   c->add_flag("--maps", o->maps,
               "Also write labels/NNNNNN.png (16-bit: 0 none, k+1 link k) and depth/NNNNNN.png "
               "(16-bit, 0.1 mm)");
+  c->add_option("--skin", o->skin,
+                 "textured: the renderer's skin (mottling, creases, nails); plain: a smooth hand, shading only")
+      ->default_str("textured");
+  c->add_option("--person", o->person,
+                "0: the model's own hand; N: another person's hand drawn from N (bones, widths, palm; "
+                "model.yaml stays the shipped model, the truth is that hand's)")
+      ->check(CLI::NonNegativeNumber)
+      ->default_str("0");
   c->add_flag("--list", o->list, "List the scenarios and what each tests");
   c->add_flag("--force", o->force,
               "Render into a folder that synth did not write (its NNNNNN.png frames are replaced)");
@@ -74,7 +84,12 @@ void addSynthCommand(CLI::App& app, Run& run) {
       if (o->out.empty()) throw InputError("--out: missing (the output folder)");
       const cv::Size size = parseImageSize(o->size);
       scenarioInfo(o->scenario);  // unknown names fail here, before any file is touched
-      SyntheticSequence seq(o->scenario, size, o->seed, dataPath(""));
+      if (o->skin != "textured" && o->skin != "plain")
+        throw InputError("--skin: expected textured or plain, got '" + o->skin + "'");
+      SynthLook look;
+      look.plain_skin = o->skin == "plain";
+      look.person = o->person;
+      SyntheticSequence seq(o->scenario, size, o->seed, dataPath(""), look);
       const int total = seq.numFrames();
       if (o->frames < 0 || o->frames > total)
         throw InputError("--frames: expected 1.." + std::to_string(total) + " for scenario " +
@@ -160,7 +175,8 @@ void addSynthCommand(CLI::App& app, Run& run) {
                              {"height", size.height},    {"frames", n},
                              {"scenario_frames", total}, {"fps", seq.fps()},
                              {"model", "model.yaml"},    {"model_source", seq.info().model_file},
-                             {"camera", "camera.yaml"},  {"truth", "truth.jsonl"}};
+                             {"camera", "camera.yaml"},  {"truth", "truth.jsonl"},
+                             {"skin", o->skin},          {"person", o->person}};
       writeOutputFile((dir / "sequence.json").string(), meta.dump(2) + "\n");
       fs::rename(part, truth, ec);
       if (ec) throw InputError(truth.string() + ": cannot rename from .part: " + ec.message());

@@ -171,8 +171,9 @@ int runTrack(const TrackOpts& o) {
     throw InputError(o.source + ": the source has no frames");
   if (!session.started() && summary.error.empty() && summary.signal == 0) {
     if (!o.quiet) std::cerr << session.summary(figures(summary));
-    throw InputError(o.source + ": the hand detector found no hand in " + std::to_string(session.count()) +
-                     (session.count() == 1 ? " frame (" : " frames (") + session.waitingWhy() + "); pass --init FILE to start from a pose");
+    throw InputError(o.source + ": the hand detector found no hand to start from in " +
+                     std::to_string(session.count()) + (session.count() == 1 ? " frame (" : " frames (last: ") +
+                     session.waitingWhy() + "); pass --init FILE to start from a pose");
   }
   if (!summary.error.empty() && !told.load()) {
     std::lock_guard<std::mutex> lock(err_mutex);

@@ -48,6 +48,9 @@ void TrackingOptions::applyGuide(detect::GuideConfig& g) const {
   g.bias_rate = evidence_bias_rate;
   g.fit_palm_at_start = fit_palm;
   g.ik.select_within = fit_select_within;
+  g.max_fit_share = max_fit_share;
+  g.start_presence = start_presence;
+  g.side_window = side_window;
   g.propose = propose;
   g.pose_start_trust = poseStartTrust();  // InputError unless auto|on|judge
   g.trust_frames = trust_frames;
@@ -91,6 +94,21 @@ void TrackingOptions::add(CLI::App& c) {
                "Fitting the model to a detection from scratch (start, re-acquisition): of the solutions whose RMS "
                "is within this fraction of the lowest, the one with the joints nearest rest (0: the lowest RMS)")
       ->check(numberIn(0, 10, "a fraction in 0..10", false))
+      ->capture_default_str();
+  c.add_option("--max-fit-share", max_fit_share,
+               "A fit to a detection starts or restarts the tracker only when its RMS is at most this share of the "
+               "detected hand's size (the diagonal of its keypoints' box); 0: any fit")
+      ->check(numberIn(0, 1, "a share in 0..1", false))
+      ->capture_default_str();
+  c.add_option("--start-presence", start_presence,
+               "A detection starts or re-acquires the tracker only when the landmark network's presence is at "
+               "least this (weaker ones are still evidence)")
+      ->check(numberIn(0, 1, "a presence in 0..1", false))
+      ->capture_default_str();
+  c.add_option("--side-window", side_window,
+               "After a start from the detector: when within this many frames its detections mostly read the "
+               "other hand, restart as that hand (0: never)")
+      ->check(CLI::Range(0, 100000))
       ->capture_default_str();
   c.add_option("--evidence-tolerance", evidence_tolerance,
                "No pull from a detector keypoint within this fraction of the detector's crop size")

@@ -48,6 +48,9 @@ struct TrackingOptions {
   std::string detector_wait;      // --detector-wait: MS or "frame"; "": detectorWaitMs's choice
   bool fit_palm = false;          // detect::GuideConfig::fit_palm_at_start
   double fit_select_within = IkOptions{}.select_within;  // detect::GuideConfig::ik.select_within
+  double max_fit_share = detect::GuideConfig{}.max_fit_share;
+  double start_presence = detect::GuideConfig{}.start_presence;
+  int side_window = detect::GuideConfig{}.side_window;
   bool propose = false;           // detect::GuideConfig::propose
   double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
   double evidence_bias_rate = 0;  // detect::GuideConfig::bias_rate

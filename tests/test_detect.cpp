@@ -244,6 +244,25 @@ TEST(Detector, UnusableDetectionsAreRefused) {
   EXPECT_NE(detect::unusableReason(d, 640, 480), "");
 }
 
+// A fit's share of the detected hand's size (detect::fitShare) and the
+// refusal of a fit the model cannot make (GuideConfig::max_fit_share).
+TEST(Detector, AFitFarOffTheDetectedHandIsRefused) {
+  detect::HandDetection d;
+  d.found = true;
+  d.presence = 1;
+  for (size_t i = 0; i < d.keypoints2d.size(); ++i) d.keypoints2d[i] = {100.0 + 15 * (i % 21), 200.0 + 20 * (i % 21)};
+  // The box is 300 x 400 px: its diagonal 500 px.
+  EXPECT_NEAR(detect::fitShare(d, 50), 0.1, 1e-12);
+  EXPECT_EQ(detect::fitRefusal(d, 49, 0.1), "");
+  const std::string why = detect::fitRefusal(d, 60, 0.1);
+  EXPECT_NE(why.find("the model does not fit the detected hand (RMS 60.0 px, 0.12 of its size; at most 0.10)"),
+            std::string::npos)
+      << why;
+  EXPECT_EQ(detect::fitRefusal(d, 400, 0), "");  // 0: any fit
+  for (auto& p : d.keypoints2d) p = {100, 100};  // no extent: no share to judge
+  EXPECT_EQ(detect::fitShare(d, 5), 0.0);
+}
+
 // --detector-flip (DetectorConfig::flip_average): the landmark network's
 // reading of a crop averaged with its reading of the crop mirrored left to
 // right. Then a mirrored frame, cropped by the mirrored rectangle (which gives
@@ -743,6 +762,58 @@ TEST(GuidedTracking, DetectionsOfTheOtherHandAreNotUsed) {
     EXPECT_EQ(used, (std::vector<int>{0, 1, 1, 1}));
     EXPECT_EQ(gt.otherHandDetections(), 1);
   }
+}
+
+// A start from the detector takes the hand's side from one detection's
+// handedness. When the detections of the first frames (GuideConfig::
+// side_window) mostly read the other hand, the track restarts as that hand:
+// here the start's detection reads a left hand (the model is mirrored and its
+// palm turned over to match), the next ones a right hand. A doubtful
+// detection (presence under GuideConfig::start_presence) starts nothing.
+TEST(GuidedTracking, AStartReadAsTheOtherHandIsRestartedAsThisOne) {
+  const int n = 6;
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  ASSERT_EQ(seq.model().side, Side::Right);
+  auto palmError = [&](const detect::GuidedTracker& gt, int f) {
+    return Eigen::AngleAxisd(gt.tracker().state().camera_R_palm.inverse() * seq.frame(f).state.camera_R_palm).angle();
+  };
+  auto run = [&](int side_window, std::vector<TrackOutput>* outs) {
+    detect::GuideConfig guide;
+    guide.side_window = side_window;
+    auto gt = std::make_unique<detect::GuidedTracker>(seq.model(), seq.camera(), TrackerConfig{}, nullptr, guide);
+    detect::HandDetection first = truthDetection(seq, 0);
+    first.handedness = 0.02f;  // read as a left hand
+    EXPECT_EQ(gt->startFromDetection(seq.render(0).image, first), "");
+    EXPECT_EQ(gt->model().side, Side::Left);
+    for (int f = 1; f <= n; ++f) {
+      const TrackOutput o = gt->trackWith(seq.render(f).image, truthDetection(seq, f));  // a right hand
+      if (outs) outs->push_back(o);
+    }
+    return gt;
+  };
+  std::vector<TrackOutput> outs;
+  const auto switched = run(15, &outs);
+  EXPECT_EQ(switched->model().side, Side::Right);
+  EXPECT_EQ(switched->sideSwitches(), 1);
+  int at = -1;
+  for (size_t i = 0; i < outs.size(); ++i)
+    for (const auto& ev : outs[i].events)
+      if (ev.rfind("restarted as the right hand: 3 of the start's first 3 detections read it", 0) == 0) at = static_cast<int>(i) + 1;
+  EXPECT_EQ(at, 3) << "the third detection reading the right hand restarts the track";
+  EXPECT_LT(palmError(*switched, n), 0.35);
+  const auto kept = run(0, nullptr);
+  EXPECT_EQ(kept->model().side, Side::Left);
+  EXPECT_EQ(kept->sideSwitches(), 0);
+  EXPECT_GT(palmError(*kept, n), 1.5) << "the mirrored model holds the palm turned over";
+  // A doubtful detection does not start a track; a sure one of the same keypoints does.
+  detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{}, nullptr);
+  detect::HandDetection weak = truthDetection(seq, 0);
+  weak.presence = 0.6f;
+  EXPECT_EQ(gt.startFromDetection(seq.render(0).image, weak), "a doubtful hand (presence 0.60; a start needs 0.90)");
+  EXPECT_FALSE(gt.started());
+  weak.presence = 0.95f;
+  EXPECT_EQ(gt.startFromDetection(seq.render(0).image, weak), "");
+  EXPECT_TRUE(gt.started());
 }
 
 // A lost frame is re-acquired from a detection of that very frame: when the

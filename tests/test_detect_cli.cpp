@@ -107,6 +107,55 @@ TEST(DetectCli, BadOptions) {
               {"--fit-select-within", "0..10", "-0.1"});
   expectError(bin() + " live --source " + data("images/table.jpg") + " --fov 60 --fit-select-within lots",
               {"--fit-select-within", "a fraction in 0..10", "lots"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --max-fit-share 2",
+              {"--max-fit-share", "a share in 0..1", "2"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --start-presence -1",
+              {"--start-presence", "a presence in 0..1", "-1"});
+  expectError(bin() + " live --source " + data("images/table.jpg") + " --fov 60 --side-window many",
+              {"--side-window", "many"});
+}
+
+// seed-curl's hand has two fingers and a palm whose rotation the model holds
+// fixed: the detector reads a five-fingered hand into it, which the model's
+// fit misses by about 0.15 of the hand's size (a real hand's fit: 0.01-0.09,
+// docs/detection.md "A fit the model cannot make"). Such a fit does not start
+// the tracker, and the summary says why; allowed (--max-fit-share 0) it starts
+// a track that is wrong from its first frame.
+TEST(DetectCli, AFitTheModelCannotMakeDoesNotStartTheTracker) {
+  const std::string seq = synthFolder("seed-curl", 12), d = tmpDir("unfit");
+  std::string out;
+  // Never started: exit 2, as on a video without a hand, every line lost.
+  // (--start-presence 0: the detections' presence, 0.5-0.99 here, not judged.)
+  ASSERT_EQ(run(bin() + " track --source " + seq + " --init detect --start-presence 0 --out " + d + "/t.jsonl", &out),
+            2)
+      << out;
+  EXPECT_NE(out.find("found no hand to start from in 12 frames (last: "), std::string::npos) << out;
+  const auto l = lines(d + "/t.jsonl");
+  ASSERT_EQ(l.size(), 12u);
+  int refused = 0;
+  for (const auto& r : l) {
+    EXPECT_TRUE(r["lost"].get<bool>());
+    for (const auto& e : r["events"])
+      refused += e.get<std::string>().find("the model does not fit the detected hand") != std::string::npos;
+  }
+  EXPECT_GE(refused, 3) << out;
+  EXPECT_NE(out.find("did not start (last frame: the model does not fit the detected hand (RMS"), std::string::npos)
+      << out;
+  ASSERT_EQ(run(bin() + " track --source " + seq + " --init detect --start-presence 0 --max-fit-share 0 --out " + d +
+                    "/any.jsonl",
+                &out),
+            0)
+      << out;
+  const auto a = lines(d + "/any.jsonl");
+  ASSERT_EQ(a.size(), 12u);
+  EXPECT_FALSE(a.back()["lost"].get<bool>()) << out;
+  ASSERT_EQ(run(bin() + " eval --truth " + seq + "/truth.jsonl --track " + d + "/any.jsonl --json " + d + "/e.json",
+                &out),
+            0)
+      << out;
+  std::ifstream ej(d + "/e.json");
+  const auto e = nlohmann::json::parse(ej);
+  EXPECT_GT(e["keypoints2d_px"]["all"]["median"].get<double>(), 25.0);  // the track it starts is off the hand
 }
 
 // The detector alone on a synthetic sequence, with the 3D fit from the

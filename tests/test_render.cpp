@@ -5,6 +5,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -71,6 +72,11 @@ double correlation(const cv::Mat& a, const cv::Mat& b) {
   fa -= cv::mean(fa)[0];
   fb -= cv::mean(fb)[0];
   return fa.dot(fb) / std::sqrt(fa.dot(fa) * fb.dot(fb));
+}
+
+std::string textOf(const std::string& path) {
+  std::ifstream f(path);
+  return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
 }
 
 cv::Mat logOf(const cv::Mat& bgr) {
@@ -335,6 +341,85 @@ TEST(Render, DeterministicForASeed) {
   EXPECT_GT(cv::norm(n1(cv::Rect(0, 0, 40, 40)), n2(cv::Rect(0, 0, 40, 40)), cv::NORM_L1), 0);
 }
 
+// Another person's hand (SynthLook::person, the substitute for hands rendered
+// by others): the same joints, other bones, widths and palm; the same N gives
+// the same hand; the truth of a sequence is that hand's.
+TEST(Render, APersonIsAnotherHandOnTheSameJoints) {
+  const HandModel m = loadModel(test::data("models/full-hand.yaml"));
+  const HandModel same = personModel(m, 0);
+  for (size_t i = 0; i < m.links.size(); ++i) EXPECT_EQ(same.links[i].length_mm, m.links[i].length_mm);
+  const HandModel p1 = personModel(m, 1), again = personModel(m, 1), p2 = personModel(m, 2);
+  ASSERT_EQ(p1.links.size(), m.links.size());
+  ASSERT_EQ(p1.numDofs(), m.numDofs());
+  EXPECT_EQ(p1.keypointNames(), m.keypointNames());
+  double most = 0, differs = 0;
+  for (size_t i = 0; i < m.links.size(); ++i) {
+    EXPECT_EQ(p1.links[i].length_mm, again.links[i].length_mm) << m.links[i].name;
+    differs = std::max(differs, std::abs(p1.links[i].length_mm - p2.links[i].length_mm));
+    const double r = p1.links[i].length_mm / m.links[i].length_mm;
+    most = std::max(most, std::abs(r - 1));
+    EXPECT_GE(r, 0.92 * 0.93 * 0.97 - 1e-9) << m.links[i].name;
+    EXPECT_LE(r, 1.08 * 1.07 * 1.03 + 1e-9) << m.links[i].name;
+    // A fingertip stays at its bone's end; a child joint at its parent's end.
+    for (size_t k = 0; k < m.links[i].keypoints.size(); ++k) {
+      if (std::abs(m.links[i].keypoints[k].p_link.y() - m.links[i].length_mm) < 1e-9) {
+        EXPECT_NEAR(p1.links[i].keypoints[k].p_link.y(), p1.links[i].length_mm, 1e-9) << m.links[i].name;
+      }
+    }
+    const int parent = m.links[i].parent;
+    if (parent > 0 && std::abs(m.links[i].anchor_mm.y() - m.links[static_cast<size_t>(parent)].length_mm) < 1e-9) {
+      EXPECT_NEAR(p1.links[i].anchor_mm.y(), p1.links[static_cast<size_t>(parent)].length_mm, 1e-9) << m.links[i].name;
+    }
+  }
+  EXPECT_GT(most, 0.03);
+  EXPECT_GT(differs, 0.5);
+  // At the same pose the keypoints move by millimetres, not centimetres.
+  const HandState rest = HandState::rest(m);
+  const auto a = keypoints3d(m, forwardKinematics(m, rest)), b = keypoints3d(p1, forwardKinematics(p1, rest));
+  double mean = 0;
+  for (size_t k = 0; k < a.size(); ++k) mean += (a[k] - b[k]).norm() / a.size();
+  EXPECT_GT(mean, 2.0);
+  EXPECT_LT(mean, 20.0);
+  // The sequence renders that hand and its truth is that hand's, inside the image.
+  SynthLook look;
+  look.person = 1;
+  SyntheticSequence seq("full-hand", cv::Size(320, 240), 1, test::data(""), look);
+  EXPECT_EQ(seq.model().links[5].length_mm, p1.links[5].length_mm);
+  const RenderedFrame f = seq.render(0);
+  const Pose pose = forwardKinematics(p1, seq.frame(0).state);
+  const auto [l, p] = p1.keypoint("index_finger_tip");
+  EXPECT_LT((seq.camera().project(pose.camera_T_link[static_cast<size_t>(l)] * p) -
+             *f.truth.keypoint2d("index_finger_tip")).norm(), 1e-6);
+  for (const auto& info : scenarios())
+    for (uint64_t n : {1, 2, 3}) {
+      look.person = n;
+      SyntheticSequence s(info.name, cv::Size(640, 480), 1, test::data(""), look);
+      for (int i = 0; i < s.numFrames(); i += 5)
+        for (const auto& k : keypoints3d(s.model(), forwardKinematics(s.model(), s.frame(i).state))) {
+          const Eigen::Vector2d w = s.camera().project(k);
+          EXPECT_TRUE(w.x() > 20 && w.y() > 20 && w.x() < 620 && w.y() < 460)
+              << info.name << " person " << n << " frame " << i << ": " << w.transpose();
+        }
+    }
+}
+
+// --skin plain: the hand without its texture (a smooth hand), the same truth.
+TEST(Render, PlainSkinIsASmoothHandWithTheSameTruth) {
+  SynthLook plain;
+  plain.plain_skin = true;
+  SyntheticSequence a("full-hand", cv::Size(640, 480), 1, test::data("")),
+      b("full-hand", cv::Size(640, 480), 1, test::data(""), plain);
+  const RenderedFrame fa = a.render(0), fb = b.render(0);
+  EXPECT_EQ(toJsonLine(fa.truth), toJsonLine(fb.truth));
+  cv::Mat inner;  // the palm inside its outline, clear of the LoG's reach of its edges
+  cv::erode(fa.labels == a.model().linkIndex("palm"), inner, cv::Mat::ones(15, 15, CV_8U));
+  ASSERT_GT(cv::countNonZero(inner), 1000);
+  cv::Scalar m1, sd_tex, m2, sd_plain;
+  cv::meanStdDev(logOf(fa.image), m1, sd_tex, inner);
+  cv::meanStdDev(logOf(fb.image), m2, sd_plain, inner);
+  EXPECT_GT(sd_tex[0], 1.5 * sd_plain[0]) << sd_tex[0] << " against " << sd_plain[0];
+}
+
 // The skin texture is fixed to the surface: move the hand 12 px down the image
 // and the LoG of the palm moves with it; without the texture the palm is nearly blank
 // to the LoG.
@@ -469,6 +554,11 @@ TEST(SynthCli, WritesFramesCameraModelAndTruth) {
   EXPECT_LE(cv::norm(dep_mm, f.depth, cv::NORM_INF), 0.051);
   EXPECT_EQ(truth[1].frame, 1);
   EXPECT_NEAR(truth[1].t, 1 / 15.0, 1e-12);
+  {
+    const std::string meta = textOf(dir + "/sequence.json");
+    EXPECT_NE(meta.find("\"skin\": \"textured\""), std::string::npos) << meta;
+    EXPECT_NE(meta.find("\"person\": 0"), std::string::npos) << meta;
+  }
   EXPECT_EQ(truth[0].links.size(), m.links.size());
   EXPECT_EQ(truth[0].keypoints_visible.size(), m.keypointNames().size());
   EXPECT_EQ(truth[0].visibility_order.size(), m.links.size());
@@ -482,6 +572,28 @@ TEST(SynthCli, WritesFramesCameraModelAndTruth) {
   EXPECT_LT(
       (cam.project(pose.camera_T_link[l] * p) - *truth[0].keypoint2d("index_finger_tip")).norm(),
       1e-6);
+}
+
+// --skin and --person reach the renderer and are written to sequence.json;
+// model.yaml stays the shipped model (what a tracker of that hand is given).
+TEST(SynthCli, SkinAndPersonAreTheSequencesLook) {
+  const std::string dir = tmpDir("synth_person");
+  std::string out;
+  ASSERT_EQ(test::run(test::bin() + " synth --scenario full-hand --out " + dir +
+                          " --frames 1 --size 320x240 --skin plain --person 2",
+                      &out),
+            0)
+      << out;
+  const std::string meta = textOf(dir + "/sequence.json");
+  EXPECT_NE(meta.find("\"skin\": \"plain\""), std::string::npos) << meta;
+  EXPECT_NE(meta.find("\"person\": 2"), std::string::npos) << meta;
+  EXPECT_EQ(loadModel(dir + "/model.yaml").name, "full-hand");
+  SynthLook look;
+  look.plain_skin = true;
+  look.person = 2;
+  const RenderedFrame f = SyntheticSequence("full-hand", cv::Size(320, 240), 1, test::data(""), look).render(0);
+  EXPECT_EQ(toJsonLine(readJsonLines(dir + "/truth.jsonl")[0]), toJsonLine(f.truth));
+  EXPECT_EQ(cv::norm(cv::imread(dir + "/000000.png"), f.image, cv::NORM_INF), 0);
 }
 
 TEST(SynthCli, BadOptionsNameTheProblem) {
@@ -503,6 +615,11 @@ TEST(SynthCli, BadOptionsNameTheProblem) {
       test::run(test::bin() + " synth --scenario seed-curl --out " + dir + " --frames 81", &out),
       2);
   EXPECT_NE(out.find("--frames"), std::string::npos) << out;
+  EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --skin shiny", &out), 2);
+  EXPECT_NE(out.find("--skin: expected textured or plain, got 'shiny'"), std::string::npos) << out;
+  EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --person -1", &out), 2);
+  EXPECT_NE(out.find("--person"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir));
   EXPECT_EQ(test::run(test::bin() + " synth --list", &out), 0);
   EXPECT_NE(out.find("stop-gesture"), std::string::npos) << out;
 }

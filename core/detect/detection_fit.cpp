@@ -2,6 +2,7 @@
 #include "core/detect/detection_fit.hpp"
 
 #include <cmath>
+#include <cstdio>
 
 namespace digiteyes::detect {
 
@@ -46,6 +47,26 @@ HandModel modelForDetection(const HandModel& model, const HandDetection& d, bool
   if (keep_side) return model;
   const Side want = d.right() ? Side::Right : Side::Left;
   return model.side == want ? model : model.mirrored();
+}
+
+double fitShare(const HandDetection& d, double rms) {
+  Eigen::Vector2d lo = d.keypoints2d[0], hi = d.keypoints2d[0];
+  for (const auto& p : d.keypoints2d) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  const double diag = (hi - lo).norm();
+  return diag > 1e-9 && std::isfinite(diag) ? rms / diag : 0.0;
+}
+
+std::string fitRefusal(const HandDetection& d, double rms, double max_share) {
+  const double share = fitShare(d, rms);
+  if (max_share <= 0 || share <= max_share) return "";
+  char buf[200];
+  std::snprintf(buf, sizeof buf,
+                "the model does not fit the detected hand (RMS %.1f px, %.2f of its size; at most %.2f)", rms,
+                share, max_share);
+  return buf;
 }
 
 IkResult fitDetection(const HandModel& model, const Camera& cam, const HandDetection& d, const HandState* start,

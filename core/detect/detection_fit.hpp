@@ -37,6 +37,17 @@ FrameRecord detectionRecord(const HandDetection& d, int width, int height);
 // detection's handedness.
 HandModel modelForDetection(const HandModel& model, const HandDetection& d, bool keep_side);
 
+// How far the model's fit to a detection is off, as a share of the detected
+// hand's size (the diagonal of its 21 keypoints' bounding box): `rms` px over
+// that diagonal; 0 when the detection has no extent.
+double fitShare(const HandDetection& d, double rms);
+// "" when a fit of RMS `rms` px may start (or restart) the tracker: its share
+// of the hand's size (fitShare) is at most `max_share` (0 = any fit); else
+// why not, with both figures. A model that cannot take the detected hand's
+// shape (two fingers where the detector reads five, a fixed palm turned
+// away) leaves such a fit; the track it starts is wrong from its first frame.
+std::string fitRefusal(const HandDetection& d, double rms, double max_share);
+
 // The model fitted to the detection's 2D keypoints (the model's hand size
 // gives the depth). `start` (optional) seeds the fit.
 IkResult fitDetection(const HandModel& model, const Camera& cam, const HandDetection& d,

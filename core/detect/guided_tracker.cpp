@@ -337,6 +337,7 @@ void GuidedTracker::start(const cv::Mat& image, const HandState& state, bool det
   makeTracker(model_);
   tracker_->initialise(image, state);
   side_fixed_ = true;
+  side_window_left_ = 0;  // a given side (the user's, an init's)
 }
 
 void GuidedTracker::startWithTemplates(TemplateSet templates, const HandState& state) {
@@ -346,6 +347,7 @@ void GuidedTracker::startWithTemplates(TemplateSet templates, const HandState& s
   tracker_->setState(state);
   tracker_->setTemplates(std::move(templates));
   side_fixed_ = true;
+  side_window_left_ = 0;
 }
 
 KeypointEvidence GuidedTracker::evidenceOf(const HandDetection& d) {
@@ -363,22 +365,31 @@ GuidedTracker::Fit GuidedTracker::fitTo(const HandDetection& d, int width, int h
   f.detection = d;
   f.why = unusableReason(f.detection, width, height);
   if (!f.why.empty()) return f;
+
   const HandModel m = modelForDetection(model_, f.detection, guide_.keep_side || side_fixed_);
   IkResult ik = fitDetection(m, camera_, f.detection, near, opt ? *opt : guide_.ik);
   if (!ik.ok || !ik.state.allFinite()) {
     f.why = "the model could not be fitted to the detected keypoints";
     return f;
   }
+  f.why = fitRefusal(f.detection, ik.rms, guide_.max_fit_share);
+  if (!f.why.empty()) return f;
   f.ik = std::move(ik);
   return f;
 }
 
 std::string GuidedTracker::startFromDetector(const cv::Mat& image, HandDetection* detection) {
   if (!detector_) return "no detector";
+  const HandDetection d = detector_->detect(image);
+  if (detection) *detection = d;
+  return startFromDetection(image, d);
+}
+
+std::string GuidedTracker::startFromDetection(const cv::Mat& image, const HandDetection& d) {
   IkOptions opt = guide_.ik;
   opt.fit_palm = guide_.fit_palm_at_start;
-  Fit f = fitTo(detector_->detect(image), image.cols, image.rows, nullptr, &opt);
-  if (detection) *detection = f.detection;
+  if (const std::string doubt = doubtfulStart(d); !doubt.empty()) return doubt;
+  Fit f = fitTo(d, image.cols, image.rows, nullptr, &opt);
   if (!f.ik) return f.why;
   resetBias();
   resetTrust();
@@ -386,7 +397,45 @@ std::string GuidedTracker::startFromDetector(const cv::Mat& image, HandDetection
   makeTracker(f.ik->model, true);
   tracker_->initialise(image, f.ik->state);
   side_fixed_ = true;
+  side_window_left_ = guide_.keep_side ? 0 : guide_.side_window;
   return "";
+}
+
+std::string GuidedTracker::doubtfulStart(const HandDetection& d) const {
+  if (!d.found || d.presence >= guide_.start_presence) return "";  // (not found: fitTo says so)
+  char buf[120];
+  std::snprintf(buf, sizeof buf, "a doubtful hand (presence %.2f; a start needs %.2f)", d.presence,
+                guide_.start_presence);
+  return buf;
+}
+
+void GuidedTracker::confirmSide(const cv::Mat& image, TrackOutput& out) {
+  if (side_window_left_ <= 0) return;
+  --side_window_left_;
+  if (!last_det_ || !fresh_ || side_against_ < 3 || side_against_ <= side_for_ || sideProbability(*last_det_) >= 0.5)
+    return;
+  if (!doubtfulStart(*last_det_).empty()) return;  // the next detection of the window may
+  side_window_left_ = 0;
+  const int for_side = side_for_, against = side_against_;
+  side_fixed_ = false;  // the detection's side
+  Fit f = fitTo(*last_det_, image.cols, image.rows);
+  side_fixed_ = true;
+  if (!f.ik) return;
+  resetBias();
+  resetTrust();
+  trust_ = 1;
+  makeTracker(f.ik->model, true);
+  tracker_->initialise(image, f.ik->state);
+  tracker_->setEvidence(evidenceOf(f.detection));
+  TrackOutput again = tracker_->track(image);
+  again.events.insert(again.events.begin(), out.events.begin(), out.events.end());
+  char buf[200];
+  std::snprintf(buf, sizeof buf, "restarted as the %s hand: %d of the start's first %d detections read it",
+                model_.side == Side::Left ? "left" : "right", against, against + for_side);
+  again.events.push_back(buf);
+  again.timings.total_ms += out.timings.total_ms;
+  ++side_switches_;
+  out = std::move(again);
 }
 
 namespace {
@@ -507,7 +556,7 @@ std::string GuidedTracker::screenSide(const HandDetection& d, const cv::Mat& ima
     event = buf;
     ++other_hand_;
   }
-  ++(p >= 0.5 ? side_for_ : side_against_);
+  if (fresh_) ++(p >= 0.5 ? side_for_ : side_against_);  // an older frame's detection has voted already
   return event;
 }
 
@@ -566,6 +615,11 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   if (usable && !out.lost && out.confidence >= guide_.bias_min_confidence)
     learnBias(*last_det_, out.state);
+  if (side_window_left_ > 0) {
+    const int switches = side_switches_;
+    confirmSide(image, out);
+    if (side_switches_ != switches) return out;
+  }
   if (!out.lost || !guide_.reacquire || (!detector_ && !last_det_)) return out;
   // Lost: this frame's detection, or one looking where the hand was last seen
   // well (else the palm detector runs); an older frame's detection (from the
@@ -605,8 +659,9 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   again.events.insert(again.events.begin(), out.events.begin(), out.events.end());
   char buf[200];
-  std::snprintf(buf, sizeof buf, "re-acquired from the detector (presence %.2f, fit %.1f px, %s)",
-                f.detection.presence, f.ik->rms, recaptured ? "templates recaptured" : "templates kept");
+  std::snprintf(buf, sizeof buf, "re-acquired from the detector (presence %.2f, fit %.1f px = %.3f of the hand, %s)",
+                f.detection.presence, f.ik->rms, fitShare(f.detection, f.ik->rms),
+                recaptured ? "templates recaptured" : "templates kept");
   again.events.push_back(buf);
   again.timings.total_ms += out.timings.total_ms;
   ++reacquisitions_;

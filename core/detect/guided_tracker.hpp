@@ -101,7 +101,23 @@ struct GuideConfig {
   // frame is not re-acquired from it. 0 = every detection is used.
   double min_side_probability = 0.5;
   bool keep_side = false;  // the user chose the hand (--hand): never mirror the model
+  // After a start from the detector, its side was read from one detection:
+  // when, within this many frames, at least 3 of the detections (each of its
+  // own frame) read the other hand and more than read this one, the track
+  // restarts from the frame's detection as the other hand (a hand coming into view, blurred
+  // or among skin-coloured clutter, is read as its mirror image on a first
+  // frame; docs/detection.md "The side of a start"). 0 = never.
+  int side_window = 15;
   IkOptions ik;            // the fit to the detector's keypoints
+  // A detection starts or restarts (re-acquires) the tracker only when its
+  // presence is at least this; a weaker one is evidence at its presence's
+  // weight but no start (the landmark network finds hands in skin-coloured
+  // blobs at 0.5-0.9; docs/detection.md "A start from a doubtful detection").
+  double start_presence = 0.9;
+  // A fit to a detection starts or restarts the tracker only when its RMS is
+  // at most this share of the detected hand's size (detect::fitRefusal; 0 =
+  // any fit). Measured (docs/detection.md "A fit the model cannot make").
+  double max_fit_share = 0.1;
   // Starting from the detector: also fit the person's palm (the wrist point
   // and the finger anchors, IkOptions::fit_palm) to the keypoints; the model
   // then stays for the run (re-acquisition fits the pose only).
@@ -128,6 +144,9 @@ class GuidedTracker {
   // not (no hand, the fit failed). `detection` (optional) receives what the
   // detector saw.
   std::string startFromDetector(const cv::Mat& image, HandDetection* detection = nullptr);
+  // The same from a detection of `image` made elsewhere (the side from its
+  // handedness unless GuideConfig::keep_side; no detector needed).
+  std::string startFromDetection(const cv::Mat& image, const HandDetection& d);
 
   // Tracks one frame (started() must hold). Re-acquisition events are added
   // to the output's events.
@@ -167,6 +186,8 @@ class GuidedTracker {
   int ignoredDetections() const { return ignored_; }
   // Detections not used because they read the other hand (min_side_probability).
   int otherHandDetections() const { return other_hand_; }
+  // Restarts as the other hand (GuideConfig::side_window).
+  int sideSwitches() const { return side_switches_; }
   // P(the hand is the tracked model's side) by the detection's handedness.
   double sideProbability(const HandDetection& d) const;
   // The detection of the last track() call, if the detector ran.
@@ -214,6 +235,12 @@ class GuidedTracker {
   bool checked_ = false;  // the last frame was checked against a trusted detection
   int ignored_ = 0, other_hand_ = 0;
   int side_for_ = 0, side_against_ = 0;  // this start's detections reading the model's side / the other
+  int side_window_left_ = 0;            // frames left to confirm a detector start's side (GuideConfig::side_window)
+  int side_switches_ = 0;
+  // The start's side confirmed, or the track restarted as the other hand from
+  // this frame's detection (`out` then replaced, with the event).
+  void confirmSide(const cv::Mat& image, TrackOutput& out);
+  std::string doubtfulStart(const HandDetection& d) const;  // "" or why `d` may not start a track (start_presence)
   // A usable detection's side: "" when it may be used, else the event saying
   // it reads the other hand (counted); then its vote for a side.
   std::string screenSide(const HandDetection& d, const cv::Mat& image);

@@ -198,6 +198,12 @@ void LiveSession::autoAlign(bool at_start) {
   if (!why.empty())
     return publishAlign(what + why +
                         (at_start ? "; align by hand or press a" : "; the pose is unchanged"));
+  if (d.presence < cfg_.guide.start_presence) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "a doubtful hand (presence %.2f; a start needs %.2f)%s", d.presence,
+                  cfg_.guide.start_presence, at_start ? "; align by hand or press a" : "; the pose is unchanged");
+    return publishAlign(what + buf);
+  }
   // The side from the detector's handedness unless --hand said it, or
   // tracking has started (the tracker's model is then fixed).
   const bool keep_side = !cfg_.hand.empty() || guided_ != nullptr;
@@ -212,6 +218,8 @@ void LiveSession::autoAlign(bool at_start) {
   }
   if (!fit.ok || !fit.state.allFinite())
     return publishAlign(what + "the model does not fit the detected keypoints; pose unchanged");
+  if (const std::string refused = detect::fitRefusal(d, fit.rms, cfg_.guide.max_fit_share); !refused.empty())
+    return publishAlign(what + refused + "; pose unchanged");
   const bool mirrored = m.side != model_->side;
   if (mirrored) model_ = std::make_shared<const HandModel>(std::move(m));
   pose_ = fit.state;

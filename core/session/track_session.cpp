@@ -141,18 +141,23 @@ std::string TrackSession::summary(const RunFigures& ps) const {
                 static_cast<double>(count_) / std::max(ps.wall_s, 1e-9));
   std::string s = buf;
   if (o_.detector) {
+    const std::string not_started =
+        "did not start (" + (waiting_why_.empty() ? std::string("no frame") : "last frame: " + waiting_why_) + ")";
     std::snprintf(buf, sizeof buf,
                   "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found; "
                   "%d detections ignored (NaN or outside the frame), %d not used (they read the other hand); %lld "
                   "evidence detections, %.2f ms mean\n",
                   !init_from_detector_ ? (evidence_.threaded() ? "evidence (detector thread) and re-acquisition"
                                                                : "re-acquisition")
-                  : !started()         ? "found no hand to start from"
+                  : !started()         ? not_started.c_str()
                   : evidence_.threaded() ? "started the tracker; evidence (detector thread)"
                                          : "started the tracker",
                   guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
                   guided_ ? guided_->otherHandDetections() : 0, static_cast<long long>(evidence_.detectionsUsed()), evidence_.detectionMeanMs());
     s += buf;
+    if (guided_ && guided_->sideSwitches() > 0)
+      s += "digiteyes: hand detector: restarted " + std::to_string(guided_->sideSwitches()) +
+           " time(s) as the other hand (the start's first detections mostly read it)\n";
     if (guided_ && guided_->started() && evidence_.threaded()) {
       const double t = guided_->trust();
       std::snprintf(buf, sizeof buf,

@@ -3,6 +3,8 @@
 #include <cmath>
 #include <filesystem>
 #include <functional>
+#include <map>
+#include <random>
 
 #include "core/error.hpp"
 #include "core/kinematics.hpp"
@@ -283,15 +285,57 @@ const std::vector<ScenarioInfo>& scenarios() {
 
 const ScenarioInfo& scenarioInfo(const std::string& name) { return findDef(name).info; }
 
+HandModel personModel(const HandModel& model, uint64_t person) {
+  if (person == 0) return model;
+  std::mt19937_64 rng(0x9e3779b97f4a7c15ULL ^ (person * 0xbf58476d1ce4e5b9ULL));
+  auto uni = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  HandModel m = model;
+  const double g = uni(0.92, 1.08);
+  // Per chain: bone length and width factors, drawn in the chains' order of appearance.
+  std::map<std::string, std::pair<double, double>> chain;
+  for (const auto& l : m.links)
+    if (l.parent >= 0 && !chain.count(l.chain)) {
+      const double len = uni(0.93, 1.07);
+      chain[l.chain] = {len, uni(0.88, 1.12)};
+    }
+  std::vector<Eigen::Vector3d> scale(m.links.size());
+  for (size_t i = 0; i < m.links.size(); ++i) {
+    const Link& l = m.links[i];
+    if (l.parent < 0) {
+      scale[i] = g * Eigen::Vector3d(uni(0.95, 1.05), uni(0.95, 1.05), uni(0.9, 1.1));
+    } else {
+      const auto [len, wid] = chain[l.chain];
+      scale[i] = g * Eigen::Vector3d(wid, len * uni(0.97, 1.03), wid);
+    }
+  }
+  for (size_t i = 0; i < m.links.size(); ++i) {
+    Link& l = m.links[i];
+    const Eigen::Vector3d& k = scale[i];
+    l.length_mm *= k.y();
+    l.width_base_mm *= k.x();
+    l.width_tip_mm *= k.x();
+    l.thickness_mm *= k.z();
+    for (auto& b : l.boundary) b = Eigen::Vector2d(b.x() * k.x(), b.y() * k.y());
+    for (auto& kp : l.keypoints) kp.p_link = kp.p_link.cwiseProduct(k);
+    if (l.parent >= 0) {
+      const Link& parent = m.links[static_cast<size_t>(l.parent)];
+      l.anchor_mm = l.anchor_mm.cwiseProduct(scale[static_cast<size_t>(l.parent)]);
+      if (parent.parent < 0) l.anchor_mm += g * Eigen::Vector3d(uni(-3, 3), uni(-3, 3), 0);
+    }
+  }
+  m.name = model.name + " (person " + std::to_string(person) + ")";
+  return m;
+}
+
 SyntheticSequence::SyntheticSequence(const std::string& scenario, cv::Size size, uint64_t seed,
-                                     const std::string& data_dir)
-    : info_(findDef(scenario).info), seed_(seed) {
+                                     const std::string& data_dir, const SynthLook& look)
+    : info_(findDef(scenario).info), seed_(seed), look_(look) {
   if (size.width < 32 || size.height < 32 || size.width > 8192 || size.height > 8192)
     throw InputError("image size " + std::to_string(size.width) + "x" +
                      std::to_string(size.height) + ": expected 32..8192 pixels each way");
   const Def& d = findDef(scenario);
   model_path_ = (std::filesystem::path(data_dir) / d.info.model_file).string();
-  HandModel model = loadModel(model_path_);
+  const HandModel model = personModel(loadModel(model_path_), look.person);
   // The scenes are laid out for 640x480 with a 60-degree horizontal field of
   // view (seed-curl: 40 degrees, a longer lens); other sizes keep that focal length relative to the
   // smaller scale so the hand stays in the picture.
@@ -306,6 +350,7 @@ SyntheticSequence::SyntheticSequence(const std::string& scenario, cv::Size size,
   RenderSettings st;
   st.seed = seed;
   st.forearm_length_mm = 260;
+  st.texture = !look.plain_skin;
   st.background = d.background(model, d.pose(model, 0));
   renderer_ = std::make_shared<const HandRenderer>(model, cam, st);
 }

@@ -52,18 +52,35 @@ struct RenderedFrame {
   FrameRecord truth;
 };
 
+// How a sequence's hand looks beside the scenario's motion: the closest
+// substitute here for hands rendered by others (docs/ground-truth.md "Other
+// hands"). The defaults are the scenario as it always was.
+struct SynthLook {
+  bool plain_skin = false;  // no skin texture: a smooth hand, shading only
+  // 0: the model's own hand. N > 0: another person's, drawn from N: the whole
+  // hand scaled 0.92-1.08, each finger's bones 0.93-1.07 (each bone +-3% more),
+  // its width and thickness 0.88-1.12, the palm 0.95-1.05 each way and its
+  // finger anchors moved up to 3 mm in its plane. The truth is that hand's.
+  uint64_t person = 0;
+};
+
+// The model as person N's hand (SynthLook::person; N = 0: the model itself).
+HandModel personModel(const HandModel& model, uint64_t person);
+
 class SyntheticSequence {
  public:
   // `data_dir` is the folder holding models/ (the shipped data folder). Throws
   // InputError for an unknown scenario or a bad size.
   SyntheticSequence(const std::string& scenario, cv::Size size, uint64_t seed,
-                    const std::string& data_dir);
+                    const std::string& data_dir, const SynthLook& look = {});
 
   int numFrames() const { return info_.frames; }
   double fps() const { return info_.fps; }
   const ScenarioInfo& info() const { return info_; }
   const std::string& modelPath() const { return model_path_; }
+  // The hand rendered (with SynthLook::person, not the model file's).
   const HandModel& model() const { return renderer_->model(); }
+  const SynthLook& look() const { return look_; }
   Camera camera() const { return renderer_->camera(); }
   const HandRenderer& renderer() const { return *renderer_; }
 
@@ -75,6 +92,7 @@ class SyntheticSequence {
   ScenarioInfo info_;
   std::string model_path_;
   uint64_t seed_ = 0;
+  SynthLook look_;
   std::shared_ptr<const HandRenderer> renderer_;
 };
 
