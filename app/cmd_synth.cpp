@@ -64,7 +64,7 @@ void addSynthCommand(CLI::App& app, Run& run) {
   c->add_option("--person", o->person,
                 "0: the model's own hand; N: another person's hand drawn from N (bones, widths, palm; "
                 "model.yaml stays the shipped model, the truth is that hand's)")
-      ->check(CLI::NonNegativeNumber)
+      ->check(numberIn(0, 1e9, "a whole number 0..1000000000", true))
       ->default_str("0");
   c->add_flag("--list", o->list, "List the scenarios and what each tests");
   c->add_flag("--force", o->force,

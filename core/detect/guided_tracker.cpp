@@ -365,7 +365,6 @@ GuidedTracker::Fit GuidedTracker::fitTo(const HandDetection& d, int width, int h
   f.detection = d;
   f.why = unusableReason(f.detection, width, height);
   if (!f.why.empty()) return f;
-
   const HandModel m = modelForDetection(model_, f.detection, guide_.keep_side || side_fixed_);
   IkResult ik = fitDetection(m, camera_, f.detection, near, opt ? *opt : guide_.ik);
   if (!ik.ok || !ik.state.allFinite()) {
