@@ -52,6 +52,7 @@ void addSynthCommand(CLI::App& app, Run& run) {
   c->add_option("--out", o->out, "Output folder (created)");
   c->add_option("--size", o->size, "Image size WIDTHxHEIGHT")->default_str("640x480");
   c->add_option("--seed", o->seed, "Seed of the background texture and sensor noise")
+      ->check(numberIn(0, 1e15, "a whole number 0..1000000000000000", true))
       ->default_str("1");
   c->add_option("--frames", o->frames, "Render only the first N frames (default: all)")
       ->check(numberIn(1, 1e6, "a number of frames, 1 or more", true));

@@ -619,6 +619,8 @@ TEST(SynthCli, BadOptionsNameTheProblem) {
   EXPECT_NE(out.find("--skin: expected textured or plain, got 'shiny'"), std::string::npos) << out;
   EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --person -1", &out), 2);
   EXPECT_NE(out.find("--person"), std::string::npos) << out;
+  EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --seed -1", &out), 2);
+  EXPECT_NE(out.find("--seed: expected a whole number 0..1000000000000000, got '-1'"), std::string::npos) << out;
   EXPECT_EQ(test::run(test::bin() + " synth --scenario fast --out " + dir + " --person lain", &out), 2);
   EXPECT_NE(out.find("--person: expected a whole number 0..1000000000, got 'lain'"), std::string::npos) << out;
   EXPECT_FALSE(fs::exists(dir));
