@@ -69,6 +69,13 @@ std::string fitRefusal(const HandDetection& d, double rms, double max_share) {
   return buf;
 }
 
+std::string doubtfulStart(const HandDetection& d, double min_presence) {
+  if (!d.found || d.presence >= min_presence) return "";
+  char buf[120];
+  std::snprintf(buf, sizeof buf, "a doubtful hand (presence %.2f; a start needs %.2f)", d.presence, min_presence);
+  return buf;
+}
+
 IkResult fitDetection(const HandModel& model, const Camera& cam, const HandDetection& d, const HandState* start,
                       const IkOptions& opt) {
   // Only the keypoints the model carries (a two-finger model carries a subset).

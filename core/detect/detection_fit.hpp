@@ -48,6 +48,11 @@ double fitShare(const HandDetection& d, double rms);
 // away) leaves such a fit; the track it starts is wrong from its first frame.
 std::string fitRefusal(const HandDetection& d, double rms, double max_share);
 
+// "" when the detection may start the tracker: not found (the fit says so
+// itself), or its presence at least `min_presence`; else "a doubtful hand
+// (presence P; a start needs M)".
+std::string doubtfulStart(const HandDetection& d, double min_presence);
+
 // The model fitted to the detection's 2D keypoints (the model's hand size
 // gives the depth). `start` (optional) seeds the fit.
 IkResult fitDetection(const HandModel& model, const Camera& cam, const HandDetection& d,

@@ -387,44 +387,36 @@ std::string GuidedTracker::startFromDetector(const cv::Mat& image, HandDetection
 std::string GuidedTracker::startFromDetection(const cv::Mat& image, const HandDetection& d) {
   IkOptions opt = guide_.ik;
   opt.fit_palm = guide_.fit_palm_at_start;
-  if (const std::string doubt = doubtfulStart(d); !doubt.empty()) return doubt;
+  if (const std::string doubt = doubtfulStart(d, guide_.start_presence); !doubt.empty()) return doubt;
   Fit f = fitTo(d, image.cols, image.rows, nullptr, &opt);
   if (!f.ik) return f.why;
-  resetBias();
-  resetTrust();
-  trust_ = 1;  // the track is the detector's reading of the hand
-  makeTracker(f.ik->model, true);
-  tracker_->initialise(image, f.ik->state);
-  side_fixed_ = true;
+  startAtFit(image, *f.ik);
   side_window_left_ = guide_.keep_side ? 0 : guide_.side_window;
   return "";
 }
 
-std::string GuidedTracker::doubtfulStart(const HandDetection& d) const {
-  if (!d.found || d.presence >= guide_.start_presence) return "";  // (not found: fitTo says so)
-  char buf[120];
-  std::snprintf(buf, sizeof buf, "a doubtful hand (presence %.2f; a start needs %.2f)", d.presence,
-                guide_.start_presence);
-  return buf;
+void GuidedTracker::startAtFit(const cv::Mat& image, const IkResult& ik) {
+  resetBias();
+  resetTrust();
+  trust_ = 1;  // the track is the detector's reading of the hand
+  makeTracker(ik.model, true);
+  tracker_->initialise(image, ik.state);
+  side_fixed_ = true;
 }
 
-void GuidedTracker::confirmSide(const cv::Mat& image, TrackOutput& out) {
-  if (side_window_left_ <= 0) return;
+bool GuidedTracker::confirmSide(const cv::Mat& image, TrackOutput& out) {
+  if (side_window_left_ <= 0) return false;
   --side_window_left_;
   if (!last_det_ || !fresh_ || side_against_ < 3 || side_against_ <= side_for_ || sideProbability(*last_det_) >= 0.5)
-    return;
-  if (!doubtfulStart(*last_det_).empty()) return;  // the next detection of the window may
+    return false;
+  if (!doubtfulStart(*last_det_, guide_.start_presence).empty()) return false;  // the next detection of the window may
   side_window_left_ = 0;
   const int for_side = side_for_, against = side_against_;
   side_fixed_ = false;  // the detection's side
   Fit f = fitTo(*last_det_, image.cols, image.rows);
   side_fixed_ = true;
-  if (!f.ik) return;
-  resetBias();
-  resetTrust();
-  trust_ = 1;
-  makeTracker(f.ik->model, true);
-  tracker_->initialise(image, f.ik->state);
+  if (!f.ik) return false;
+  startAtFit(image, *f.ik);
   tracker_->setEvidence(evidenceOf(f.detection));
   TrackOutput again = tracker_->track(image);
   again.events.insert(again.events.begin(), out.events.begin(), out.events.end());
@@ -435,6 +427,7 @@ void GuidedTracker::confirmSide(const cv::Mat& image, TrackOutput& out) {
   again.timings.total_ms += out.timings.total_ms;
   ++side_switches_;
   out = std::move(again);
+  return true;
 }
 
 namespace {
@@ -614,11 +607,7 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   if (usable && !out.lost && out.confidence >= guide_.bias_min_confidence)
     learnBias(*last_det_, out.state);
-  if (side_window_left_ > 0) {
-    const int switches = side_switches_;
-    confirmSide(image, out);
-    if (side_switches_ != switches) return out;
-  }
+  if (confirmSide(image, out)) return out;
   if (!out.lost || !guide_.reacquire || (!detector_ && !last_det_)) return out;
   // Lost: this frame's detection, or one looking where the hand was last seen
   // well (else the palm detector runs); an older frame's detection (from the

@@ -237,10 +237,11 @@ class GuidedTracker {
   int side_for_ = 0, side_against_ = 0;  // this start's detections reading the model's side / the other
   int side_window_left_ = 0;            // frames left to confirm a detector start's side (GuideConfig::side_window)
   int side_switches_ = 0;
-  // The start's side confirmed, or the track restarted as the other hand from
-  // this frame's detection (`out` then replaced, with the event).
-  void confirmSide(const cv::Mat& image, TrackOutput& out);
-  std::string doubtfulStart(const HandDetection& d) const;  // "" or why `d` may not start a track (start_presence)
+  // The start's side confirmed, or (true) the track restarted as the other
+  // hand from this frame's detection (`out` then replaced, with the event).
+  bool confirmSide(const cv::Mat& image, TrackOutput& out);
+  // A start at a fit to a detection: the detector trusted, the model the fit's, templates captured.
+  void startAtFit(const cv::Mat& image, const IkResult& ik);
   // A usable detection's side: "" when it may be used, else the event saying
   // it reads the other hand (counted); then its vote for a side.
   std::string screenSide(const HandDetection& d, const cv::Mat& image);

@@ -198,12 +198,8 @@ void LiveSession::autoAlign(bool at_start) {
   if (!why.empty())
     return publishAlign(what + why +
                         (at_start ? "; align by hand or press a" : "; the pose is unchanged"));
-  if (d.presence < cfg_.guide.start_presence) {
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "a doubtful hand (presence %.2f; a start needs %.2f)%s", d.presence,
-                  cfg_.guide.start_presence, at_start ? "; align by hand or press a" : "; the pose is unchanged");
-    return publishAlign(what + buf);
-  }
+  if (const std::string doubt = detect::doubtfulStart(d, cfg_.guide.start_presence); !doubt.empty())
+    return publishAlign(what + doubt + (at_start ? "; align by hand or press a" : "; the pose is unchanged"));
   // The side from the detector's handedness unless --hand said it, or
   // tracking has started (the tracker's model is then fixed).
   const bool keep_side = !cfg_.hand.empty() || guided_ != nullptr;
