@@ -245,6 +245,26 @@ TEST(Eval, KeypointsOnlyTruthGivesTheKeypointErrors) {
                    {"bare.jsonl:1", "state: missing"});
 }
 
+// A keypoint of design.md's 21 that the truth lacks (a detector's 21 against
+// a two-finger model's truth) is listed and not scored; the scored ones are
+// as without it.
+TEST(Eval, AKeypointTheTruthLacksIsListedNotScored) {
+  const std::string tp = writeFile("truth_u.jsonl", truthText());
+  const EvalResult plain = evaluateFiles(tp, writeFile("track_u0.jsonl", trackText()));
+  std::string extra = trackText();
+  for (size_t at = 0; (at = extra.find("\"keypoints2d\": {", at)) != std::string::npos; at += 10)
+    extra.insert(at + 16, "\"pinky_tip\": [900, 900], ");
+  const EvalResult r = evaluateFiles(tp, writeFile("track_u1.jsonl", extra));
+  EXPECT_TRUE(plain.unscored_keypoints.empty());
+  ASSERT_EQ(r.unscored_keypoints, std::vector<std::string>{"pinky_tip"});
+  EXPECT_EQ(r.kp2d_px.all.count, plain.kp2d_px.all.count);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.all.median, plain.kp2d_px.all.median);
+  EXPECT_DOUBLE_EQ(r.kp2d_px.all.max, plain.kp2d_px.all.max);
+  EXPECT_NE(formatEvalTable(r).find("not scored (the track has them, the truth does not): pinky_tip"),
+            std::string::npos);
+  EXPECT_EQ(nlohmann::json::parse(evalToJson(r))["unscored_keypoints"][0], "pinky_tip");
+}
+
 TEST(Eval, PlotsAreWrittenWithTruthAndEstimate) {
   const std::string tp = writeFile("truth_p.jsonl", truthText()),
                     rp = writeFile("track_p.jsonl", trackText());

@@ -15,6 +15,7 @@
 
 #include "core/error.hpp"
 #include "core/eval/plot.hpp"
+#include "core/model.hpp"
 
 namespace digiteyes {
 
@@ -134,6 +135,8 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     throw InputError(at(tp, truth[0].line) +
                      ": state: missing (a truth file needs the state, or keypoints2d/keypoints3d)");
 
+  const std::set<std::string> convention(keypointConvention().begin(), keypointConvention().end());
+  std::set<std::string> unscored;
   const size_t F = truth.size();
   r.frames = static_cast<int>(F);
   std::vector<std::vector<double>> dof_err(dofs.size());
@@ -166,14 +169,18 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
       if (!keypoints_only && !truth_names.count(n))
         throw InputError(ea + ": state." + n + ": unknown DOF name (the truth " + tp +
                          " has no such DOF)");
-    for (const auto& [n, v] : e.keypoints2d)
-      if (!truth_kps.count(n))
-        throw InputError(ea + ": keypoints2d." + n + ": unknown keypoint (not in the truth " + tp +
-                         ")");
-    for (const auto& [n, v] : e.keypoints3d)
-      if (!truth_kps.count(n))
-        throw InputError(ea + ": keypoints3d." + n + ": unknown keypoint (not in the truth " + tp +
-                         ")");
+    // A keypoint of design.md's 21 that the truth lacks (a detector's 21
+    // against a two-finger model's truth) is not scored, and listed; any
+    // other name is an error.
+    auto checkKeypoint = [&](const std::string& kind, const std::string& n) {
+      if (truth_kps.count(n)) return;
+      if (!convention.count(n))
+        throw InputError(ea + ": " + kind + "." + n + ": unknown keypoint (not in the truth " + tp +
+                         " and not one of design.md's 21 names)");
+      unscored.insert(n);
+    };
+    for (const auto& [n, v] : e.keypoints2d) checkKeypoint("keypoints2d", n);
+    for (const auto& [n, v] : e.keypoints3d) checkKeypoint("keypoints3d", n);
     for (size_t d = 0; d < dofs.size(); ++d) {
       const double* tv = stateOf(t, dofs[d]);
       if (!tv)
@@ -238,6 +245,7 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     const ErrorStats s = errorStats(rot_err);
     r.dofs.push_back({"palm_rotation", "rad", s.count, s.rms, s.max});
   }
+  r.unscored_keypoints.assign(unscored.begin(), unscored.end());
   r.kp2d_px = {errorStats(e2_all), errorStats(e2_vis), errorStats(e2_occ)};
   r.kp3d_mm = {errorStats(e3_all), errorStats(e3_vis), errorStats(e3_occ)};
   // Jitter: second differences over three consecutive usable frames.
@@ -300,7 +308,13 @@ std::string formatEvalTable(const EvalResult& r) {
   std::ostringstream o;
   o << "truth " << r.truth_path << "\ntrack " << r.track_path << "\n";
   o << "frames " << r.frames << ", lost " << r.lost_frames << ", evaluated " << r.evaluated_frames
-    << "\n\n";
+    << "\n";
+  if (!r.unscored_keypoints.empty()) {
+    o << "not scored (the track has them, the truth does not):";
+    for (const auto& n : r.unscored_keypoints) o << " " << n;
+    o << "\n";
+  }
+  o << "\n";
   char line[256];
   std::snprintf(line, sizeof line, "%-18s %5s %10s %10s\n", "DOF", "unit", "RMS", "max");
   o << line;
@@ -338,6 +352,7 @@ std::string evalToJson(const EvalResult& r) {
   j["frames"] = r.frames;
   j["lost_frames"] = r.lost_frames;
   j["evaluated_frames"] = r.evaluated_frames;
+  j["unscored_keypoints"] = r.unscored_keypoints;
   nlohmann::json d = nlohmann::json::object();
   for (const auto& x : r.dofs)
     d[x.name] = {{"unit", x.unit}, {"count", x.count}, {"rms", x.rms}, {"max", x.max}};

@@ -47,6 +47,8 @@ struct EvalResult {
   int evaluated_frames = 0;  // the others: errors are over these
   std::vector<DofError> dofs;
   SplitStats kp2d_px, kp3d_mm;
+  // design.md keypoint names the track has and the truth lacks: not scored.
+  std::vector<std::string> unscored_keypoints;
   SplitStats jitter_px;        // |k(f+1) - 2 k(f) + k(f-1)| of the track, px/frame^2
   SplitStats truth_jitter_px;  // the same of the truth (the motion's own acceleration)
   EvalSeries series;
@@ -54,8 +56,10 @@ struct EvalResult {
 
 // Matches the files line by line (the same `frame` numbers in the same order)
 // and evaluates. Throws InputError naming the file and line for malformed
-// lines, a truncated last line, different frame counts or numbers, and DOF or
-// keypoint names that the truth does not have.
+// lines, a truncated last line, different frame counts or numbers, DOF names
+// that the truth does not have, and keypoint names that are neither the
+// truth's nor design.md's (a design.md keypoint the truth lacks is listed in
+// unscored_keypoints and not scored).
 EvalResult evaluateFiles(const std::string& truth_path, const std::string& track_path);
 
 // NumberedRecord, readNumberedJsonLines: core/record.hpp.
