@@ -51,6 +51,7 @@ void TrackingOptions::applyGuide(detect::GuideConfig& g) const {
   g.max_fit_share = max_fit_share;
   g.start_presence = start_presence;
   g.side_window = side_window;
+  g.recrop_depth_ratio = recrop_depth_ratio;
   g.propose = propose;
   g.pose_start_trust = poseStartTrust();  // InputError unless auto|on|judge
   g.trust_frames = trust_frames;
@@ -104,6 +105,21 @@ void TrackingOptions::add(CLI::App& c) {
                "A detection starts or re-acquires the tracker only when the landmark network's presence is at "
                "least this (weaker ones are still evidence)")
       ->check(numberIn(0, 1, "a presence in 0..1", false))
+      ->capture_default_str();
+  c.add_option("--recrop-depth-ratio", recrop_depth_ratio,
+               "A re-acquisition whose fit puts the hand more than this many times as far as it was last tracked "
+               "well is read again on the crop where it was (a landmark crop shrunk onto the palm reads a hand of "
+               "half the size); 0: never")
+      ->check([](const std::string& v) {
+        double x = -1;
+        try {
+          size_t used = 0;
+          x = std::stod(v, &used);
+          if (used != v.size()) x = -1;
+        } catch (const std::exception&) {
+        }
+        return x == 0 || (x > 1 && x <= 10) ? std::string() : "expected 0 (off) or a ratio in (1, 10], got '" + v + "'";
+      })
       ->capture_default_str();
   c.add_option("--side-window", side_window,
                "After a start from the detector: when within this many frames its detections mostly read the "

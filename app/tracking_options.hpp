@@ -51,6 +51,7 @@ struct TrackingOptions {
   double max_fit_share = detect::GuideConfig{}.max_fit_share;
   double start_presence = detect::GuideConfig{}.start_presence;
   int side_window = detect::GuideConfig{}.side_window;
+  double recrop_depth_ratio = detect::GuideConfig{}.recrop_depth_ratio;
   bool propose = false;           // detect::GuideConfig::propose
   double evidence_tolerance = 0;  // detect::GuideConfig::tolerance
   double evidence_bias_rate = 0;  // detect::GuideConfig::bias_rate

@@ -852,6 +852,46 @@ TEST(GuidedTracking, ALostFrameIsReacquiredFromItsOwnDetection) {
   EXPECT_LT(err[err.size() / 2], 25.0) << "re-acquired where the older detection put the hand";
 }
 
+// A landmark crop shrunk onto the palm reads a hand of half the size, which
+// the metric model puts at twice the depth (GuideConfig::recrop_depth_ratio):
+// a re-acquisition from such a reading is read again by the detector on the
+// crop where the hand was last tracked well, and that reading (of the real
+// frame) is taken; with the ratio 0 the track re-acquires the far hand.
+TEST(GuidedTracking, AReacquisitionThatPutsTheHandFartherIsReadAgainWhereItWasSeen) {
+  const int n = 5;
+  const SyntheticSequence seq("full-hand", {640, 480}, n + 1, DIGITEYES_DATA_DIR);
+  const double truth_z = seq.frame(n).state.camera_t_palm_mm.z();
+  auto run = [&](double ratio, std::vector<std::string>* events) {
+    detect::GuideConfig guide;
+    guide.pose_start_trust = 1;
+    guide.shape_rate = 0;
+    guide.recrop_depth_ratio = ratio;
+    detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{},
+                             std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR)),
+                             guide);
+    gt.start(seq.render(0).image, seq.frame(0).state);
+    for (int f = 1; f < n; ++f) gt.trackFrame(seq.render(f).image, f, truthDetection(seq, f), f);
+    // The collapsed reading: the hand's keypoints shrunk to half about the middle MCP.
+    detect::HandDetection small = truthDetection(seq, n);
+    const Eigen::Vector2d c = small.keypoints2d[9];
+    for (auto& k : small.keypoints2d) k = c + 0.5 * (k - c);
+    small.rect = detect::nextRect(small.keypoints2d);
+    const TrackOutput out = gt.trackFrame(seq.render(n).image, n, small, n);
+    if (events) *events = out.events;
+    EXPECT_EQ(gt.reacquisitions(), 1) << "the collapsed reading disagrees with the track: lost, re-acquired";
+    EXPECT_EQ(gt.recrops(), ratio > 0 ? 1 : 0);
+    return out.state.camera_t_palm_mm.z();
+  };
+  std::vector<std::string> events;
+  const double z = run(1.2, &events);
+  const double z_off = run(0, nullptr);
+  EXPECT_NEAR(z / truth_z, 1.0, 0.12) << "the re-acquisition read where the hand was";
+  EXPECT_GT(z_off / truth_z, 1.5) << "without it, the half-size reading is the hand far away";
+  bool said = false;
+  for (const auto& e : events) said = said || e.rfind("read again where the hand was", 0) == 0;
+  EXPECT_TRUE(said);
+}
+
 // Template refresh gated by the trusted detector (GuideConfig::refresh_agreement):
 // the index finger's templates spoilt (negated) while the track and the
 // detector agree on where the finger is: they are recaptured and match the

@@ -113,6 +113,10 @@ TEST(DetectCli, BadOptions) {
               {"--start-presence", "a presence in 0..1", "-1"});
   expectError(bin() + " live --source " + data("images/table.jpg") + " --fov 60 --side-window many",
               {"--side-window", "many"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --recrop-depth-ratio 0.5",
+              {"--recrop-depth-ratio", "0 (off) or a ratio in (1, 10]", "0.5"});
+  expectError(bin() + " live --source " + data("images/table.jpg") + " --fov 60 --recrop-depth-ratio nan",
+              {"--recrop-depth-ratio", "nan"});
 }
 
 // seed-curl's hand has two fingers and a palm whose rotation the model holds

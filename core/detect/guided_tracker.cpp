@@ -60,6 +60,7 @@ void GuidedTracker::resetTrust() {
   trust_agreement_ = -1;
   trust_samples_.clear();
   side_for_ = side_against_ = 0;
+  last_good_.reset();  // a new start: no frame of it tracked yet
 }
 
 std::vector<std::pair<size_t, double>> GuidedTracker::keypointDistances(const HandDetection& d,
@@ -491,6 +492,36 @@ FrameRecord GuidedTracker::waitingRecord(int64_t frame, double t_s, const std::s
   return rec;
 }
 
+void GuidedTracker::recropIfFarther(const cv::Mat& image, Fit& f, TrackOutput& out) {
+  if (!f.ik || !(guide_.recrop_depth_ratio > 0) || !detector_ || !last_good_ ||
+      frames_ - last_good_frame_ > guide_.recrop_frames)
+    return;
+  const double was = last_good_->camera_t_palm_mm.z(), now = f.ik->state.camera_t_palm_mm.z();
+  if (!(was > 0) || !(now > guide_.recrop_depth_ratio * was)) return;
+  std::array<Eigen::Vector2d, 21> kp;
+  if (!projectedKeypoints(model_, camera_, *last_good_, kp)) return;
+  const HandRect r = nextRect(kp);
+  if (!r.valid()) return;
+  detector_->setRegion(r);
+  HandDetection d = detector_->detect(image);
+  // Not counted or voted as the frame's detection: a second reading of it.
+  if (!d.found || d.presence < guide_.start_presence ||
+      (guide_.min_side_probability > 0 && sideProbability(d) < guide_.min_side_probability))
+    return;
+  Fit again = fitTo(d, image.cols, image.rows);
+  if (!again.ik || !(again.ik->state.camera_t_palm_mm.z() < now)) return;
+  char buf[240];
+  std::snprintf(buf, sizeof buf,
+                "read again where the hand was %lld frame(s) ago: the detector's first reading put it %.2f times as "
+                "far (%.0f mm), this one %.2f",
+                static_cast<long long>(frames_ - last_good_frame_), now / was, now,
+                again.ik->state.camera_t_palm_mm.z() / was);
+  out.events.push_back(buf);
+  f = std::move(again);
+  last_det_ = f.detection;
+  ++recrops_;
+}
+
 std::optional<HandRect> GuidedTracker::nextRegion() const {
   std::array<Eigen::Vector2d, 21> kp;
   if (!started() || !projectedKeypoints(model_, camera_, tracker_->state(), kp)) return std::nullopt;
@@ -607,6 +638,10 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   if (usable && !out.lost && out.confidence >= guide_.bias_min_confidence)
     learnBias(*last_det_, out.state);
+  if (!out.lost && out.confidence >= guide_.bias_min_confidence) {
+    last_good_ = out.state;
+    last_good_frame_ = frames_;
+  }
   if (confirmSide(image, out)) return out;
   if (!out.lost || !guide_.reacquire || (!detector_ && !last_det_)) return out;
   // Lost: this frame's detection, or one looking where the hand was last seen
@@ -625,6 +660,7 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
   }
   if (!other_hand.empty()) return out;  // not re-acquired from the mirror image
   Fit f = fitTo(*last_det_, image.cols, image.rows);
+  recropIfFarther(image, f, out);
   if (!f.ik) {
     out.events.push_back("detector: " + f.why);
     return out;

@@ -122,6 +122,17 @@ struct GuideConfig {
   // and the finger anchors, IkOptions::fit_palm) to the keypoints; the model
   // then stays for the run (re-acquisition fits the pose only).
   bool fit_palm_at_start = false;
+  // A re-acquisition whose fit puts the palm more than this many times as far
+  // from the camera as the last frame tracked well (within recrop_frames
+  // frames; not lost, confidence >= bias_min_confidence) is read again: the
+  // landmark network on the crop where the hand was last seen well, and that
+  // reading taken when its presence is at least start_presence and its fit
+  // is nearer. A landmark crop that has shrunk onto the palm reads the palm
+  // and the finger roots as a whole hand of half the size, which the metric
+  // model can only put at twice the depth (docs/detection.md "Clutter's
+  // collapsed crop"). 0 = off.
+  double recrop_depth_ratio = 1.2;
+  int recrop_frames = 15;
 };
 
 class GuidedTracker {
@@ -199,6 +210,8 @@ class GuidedTracker {
   const Camera& camera() const { return camera_; }
   HandDetector* detector() { return detector_.get(); }
   int reacquisitions() const { return reacquisitions_; }
+  // Of them, those read again where the hand was last seen well (GuideConfig::recrop_depth_ratio).
+  int recrops() const { return recrops_; }
   // Fingers re-fitted to a trusted detector that disagreed (finger_disagreement),
   // and finger-frames that still disagreed after it.
   int fingerRefits() const { return finger_refits_; }
@@ -246,6 +259,15 @@ class GuidedTracker {
   // it reads the other hand (counted); then its vote for a side.
   std::string screenSide(const HandDetection& d, const cv::Mat& image);
   int64_t frames_ = 0;
+  // The last frame tracked well (not lost, confidence >= bias_min_confidence)
+  // since the start: its state and frames_ (GuideConfig::recrop_depth_ratio).
+  std::optional<HandState> last_good_;
+  int64_t last_good_frame_ = -1;
+  int recrops_ = 0;
+  // A re-acquisition fit that puts the hand farther than it was last seen
+  // well, read again there (GuideConfig::recrop_depth_ratio); `f` replaced
+  // (and last_det_) when the new reading is taken, with an event in `out`.
+  void recropIfFarther(const cv::Mat& image, Fit& f, TrackOutput& out);
   // The learnt offsets (crop frame, crop sizes) and how many updates each had.
   std::array<Eigen::Vector2d, 21> bias_{};
   std::array<int, 21> bias_n_{};

@@ -155,6 +155,9 @@ std::string TrackSession::summary(const RunFigures& ps) const {
                   guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
                   guided_ ? guided_->otherHandDetections() : 0, static_cast<long long>(evidence_.detectionsUsed()), evidence_.detectionMeanMs());
     s += buf;
+    if (guided_ && guided_->recrops() > 0)
+      s += "digiteyes: hand detector: " + std::to_string(guided_->recrops()) +
+           " re-acquisition(s) read again where the hand was last tracked well (the first reading put it farther)\n";
     if (guided_ && guided_->sideSwitches() > 0)
       s += "digiteyes: hand detector: restarted " + std::to_string(guided_->sideSwitches()) +
            " time(s) as the other hand (the start's first detections mostly read it)\n";
