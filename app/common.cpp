@@ -1,5 +1,6 @@
 #include "app/common.hpp"
 
+#include <cstdio>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
@@ -58,6 +59,18 @@ CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whol
         if (parseNumber(text, v) && std::isfinite(v) && v >= lo && v <= hi && (!whole || v == std::floor(v)))
           return "";
         return "expected " + what + ", got '" + text + "'";
+      },
+      what);
+}
+
+CLI::Validator zeroOrRatio(double hi) {
+  char what[64];
+  std::snprintf(what, sizeof what, "0 (off) or a ratio in (1, %g]", hi);
+  return CLI::Validator(
+      [hi, w = std::string(what)](std::string& text) -> std::string {
+        double v = 0;
+        if (parseNumber(text, v) && (v == 0 || (v > 1 && v <= hi))) return "";  // NaN fails both
+        return "expected " + w + ", got '" + text + "'";
       },
       what);
 }

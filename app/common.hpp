@@ -43,6 +43,8 @@ void refuseOverwritingInputs(const std::string& option, const std::string& outpu
 // that the option's text is one finite number in [lo, hi] (whole when
 // `whole`), else "expected WHAT, got 'TEXT'". CLI errors exit 2 (app/main.cpp).
 CLI::Validator numberIn(double lo, double hi, const std::string& what, bool whole = false);
+// 0 (off) or a ratio in (1, hi]: e.g. --recrop-depth-ratio.
+CLI::Validator zeroOrRatio(double hi);
 // --size WIDTHxHEIGHT (32 to 8192 px each way); InputError naming --size otherwise.
 cv::Size parseImageSize(const std::string& s);
 // The field of view in degrees, (1, 179), as --fov takes it.

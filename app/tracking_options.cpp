@@ -110,16 +110,7 @@ void TrackingOptions::add(CLI::App& c) {
                "A re-acquisition whose fit puts the hand more than this many times as far as it was last tracked "
                "well is read again on the crop where it was (a landmark crop shrunk onto the palm reads a hand of "
                "half the size); 0: never")
-      ->check([](const std::string& v) {
-        double x = -1;
-        try {
-          size_t used = 0;
-          x = std::stod(v, &used);
-          if (used != v.size()) x = -1;
-        } catch (const std::exception&) {
-        }
-        return x == 0 || (x > 1 && x <= 10) ? std::string() : "expected 0 (off) or a ratio in (1, 10], got '" + v + "'";
-      })
+      ->check(zeroOrRatio(10))
       ->capture_default_str();
   c.add_option("--side-window", side_window,
                "After a start from the detector: when within this many frames its detections mostly read the "

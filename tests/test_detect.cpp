@@ -856,12 +856,13 @@ TEST(GuidedTracking, ALostFrameIsReacquiredFromItsOwnDetection) {
 // the metric model puts at twice the depth (GuideConfig::recrop_depth_ratio):
 // a re-acquisition from such a reading is read again by the detector on the
 // crop where the hand was last tracked well, and that reading (of the real
-// frame) is taken; with the ratio 0 the track re-acquires the far hand.
+// frame) is taken; with the ratio 0 the track re-acquires the far hand, and
+// so it does when the second reading finds no hand (a blank frame).
 TEST(GuidedTracking, AReacquisitionThatPutsTheHandFartherIsReadAgainWhereItWasSeen) {
   const int n = 5;
   const SyntheticSequence seq("full-hand", {640, 480}, n + 1, DIGITEYES_DATA_DIR);
   const double truth_z = seq.frame(n).state.camera_t_palm_mm.z();
-  auto run = [&](double ratio, std::vector<std::string>* events) {
+  auto run = [&](double ratio, std::vector<std::string>* events, bool blank = false) {
     detect::GuideConfig guide;
     guide.pose_start_trust = 1;
     guide.shape_rate = 0;
@@ -876,17 +877,21 @@ TEST(GuidedTracking, AReacquisitionThatPutsTheHandFartherIsReadAgainWhereItWasSe
     const Eigen::Vector2d c = small.keypoints2d[9];
     for (auto& k : small.keypoints2d) k = c + 0.5 * (k - c);
     small.rect = detect::nextRect(small.keypoints2d);
-    const TrackOutput out = gt.trackFrame(seq.render(n).image, n, small, n);
+    const cv::Mat frame = seq.render(n).image;
+    const TrackOutput out = gt.trackFrame(blank ? cv::Mat(frame.size(), frame.type(), cv::Scalar::all(90)) : frame, n,
+                                          small, n);
     if (events) *events = out.events;
     EXPECT_EQ(gt.reacquisitions(), 1) << "the collapsed reading disagrees with the track: lost, re-acquired";
-    EXPECT_EQ(gt.recrops(), ratio > 0 ? 1 : 0);
+    EXPECT_EQ(gt.recrops(), ratio > 0 && !blank ? 1 : 0);
     return out.state.camera_t_palm_mm.z();
   };
   std::vector<std::string> events;
   const double z = run(1.2, &events);
   const double z_off = run(0, nullptr);
+  const double z_blank = run(1.2, nullptr, true);
   EXPECT_NEAR(z / truth_z, 1.0, 0.12) << "the re-acquisition read where the hand was";
   EXPECT_GT(z_off / truth_z, 1.5) << "without it, the half-size reading is the hand far away";
+  EXPECT_GT(z_blank / truth_z, 1.5) << "a second reading without a hand leaves the first";
   bool said = false;
   for (const auto& e : events) said = said || e.rfind("read again where the hand was", 0) == 0;
   EXPECT_TRUE(said);

@@ -117,6 +117,8 @@ TEST(DetectCli, BadOptions) {
               {"--recrop-depth-ratio", "0 (off) or a ratio in (1, 10]", "0.5"});
   expectError(bin() + " live --source " + data("images/table.jpg") + " --fov 60 --recrop-depth-ratio nan",
               {"--recrop-depth-ratio", "nan"});
+  expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --recrop-depth-ratio 1",
+              {"--recrop-depth-ratio", "(1, 10]", "'1'"});
 }
 
 // seed-curl's hand has two fingers and a palm whose rotation the model holds

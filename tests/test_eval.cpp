@@ -260,6 +260,8 @@ TEST(Eval, AKeypointTheTruthLacksIsListedNotScored) {
   EXPECT_EQ(r.kp2d_px.all.count, plain.kp2d_px.all.count);
   EXPECT_DOUBLE_EQ(r.kp2d_px.all.median, plain.kp2d_px.all.median);
   EXPECT_DOUBLE_EQ(r.kp2d_px.all.max, plain.kp2d_px.all.max);
+  EXPECT_EQ(r.jitter_px.all.count, plain.jitter_px.all.count);
+  EXPECT_DOUBLE_EQ(r.jitter_px.all.mean, plain.jitter_px.all.mean);
   EXPECT_NE(formatEvalTable(r).find("not scored (the track has them, the truth does not): pinky_tip"),
             std::string::npos);
   EXPECT_EQ(nlohmann::json::parse(evalToJson(r))["unscored_keypoints"][0], "pinky_tip");

@@ -502,18 +502,28 @@ void GuidedTracker::recropIfFarther(const cv::Mat& image, Fit& f, TrackOutput& o
   if (!projectedKeypoints(model_, camera_, *last_good_, kp)) return;
   const HandRect r = nextRect(kp);
   if (!r.valid()) return;
+  // The detector on that crop first (the palm detector when it holds no
+  // hand). Not counted or voted as the frame's detection: a second reading of
+  // it. The side as screenSide judges it. When it is not taken, the
+  // detector's next crop is what it was.
+  const std::optional<HandRect> before = detector_->region();
   detector_->setRegion(r);
   HandDetection d = detector_->detect(image);
-  // Not counted or voted as the frame's detection: a second reading of it.
-  if (!d.found || d.presence < guide_.start_presence ||
-      (guide_.min_side_probability > 0 && sideProbability(d) < guide_.min_side_probability))
-    return;
+  auto keepFirst = [&] {
+    if (before)
+      detector_->setRegion(*before);
+    else
+      detector_->reset();
+  };
+  const bool other_side = guide_.min_side_probability > 0 && sideProbability(d) < guide_.min_side_probability &&
+                          side_against_ <= side_for_;
+  if (!d.found || d.presence < guide_.start_presence || other_side) return keepFirst();
   Fit again = fitTo(d, image.cols, image.rows);
-  if (!again.ik || !(again.ik->state.camera_t_palm_mm.z() < now)) return;
+  if (!again.ik || !(again.ik->state.camera_t_palm_mm.z() < now)) return keepFirst();
   char buf[240];
   std::snprintf(buf, sizeof buf,
                 "read again where the hand was %lld frame(s) ago: the detector's first reading put it %.2f times as "
-                "far (%.0f mm), this one %.2f",
+                "far (%.0f mm), this one %.2f times",
                 static_cast<long long>(frames_ - last_good_frame_), now / was, now,
                 again.ik->state.camera_t_palm_mm.z() / was);
   out.events.push_back(buf);

@@ -126,11 +126,13 @@ struct GuideConfig {
   // from the camera as the last frame tracked well (within recrop_frames
   // frames; not lost, confidence >= bias_min_confidence) is read again: the
   // landmark network on the crop where the hand was last seen well, and that
-  // reading taken when its presence is at least start_presence and its fit
-  // is nearer. A landmark crop that has shrunk onto the palm reads the palm
-  // and the finger roots as a whole hand of half the size, which the metric
-  // model can only put at twice the depth (docs/detection.md "Clutter's
-  // collapsed crop"). 0 = off.
+  // reading taken when its presence is at least start_presence, it reads the
+  // tracked hand's side (as min_side_probability judges), the model fits it
+  // (max_fit_share) and its palm is nearer; else the first reading stands. A
+  // landmark crop that has shrunk onto the palm reads the palm and the finger
+  // roots as a whole hand of half the size, which the metric model can only
+  // put at twice the depth (docs/detection.md "Clutter's collapsed crop").
+  // Needs a model with all 21 keypoints (the crop is their box). 0 = off.
   double recrop_depth_ratio = 1.2;
   int recrop_frames = 15;
 };

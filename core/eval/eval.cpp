@@ -256,6 +256,7 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     if (truth[i + 1].record.frame - t.frame != 1 || t.frame - truth[i - 1].record.frame != 1)
       continue;
     for (const auto& [n, v] : track[i].record.keypoints2d) {
+      if (!truth_kps.count(n)) continue;  // not scored (unscored_keypoints)
       const Eigen::Vector2d* a = track[i - 1].record.keypoint2d(n);
       const Eigen::Vector2d* b = track[i + 1].record.keypoint2d(n);
       if (!a || !b) continue;
