@@ -119,6 +119,10 @@ target_compile_definitions(test_detect PRIVATE DIGITEYES_SHARED_DIR="${PROJECT_S
 add_test(NAME detect_models_reproducible COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/detect_models_reproducible.sh
   ${PROJECT_SOURCE_DIR})
 set_tests_properties(detect_models_reproducible PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+# MediaPipe's full landmark network: the shipped ONNX is what scripts/convert-landmark-tflite makes of the TFLite beside it.
+add_test(NAME landmark_tflite_reproducible COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/landmark_tflite_reproducible.sh
+  ${PROJECT_SOURCE_DIR})
+set_tests_properties(landmark_tflite_reproducible PROPERTIES TIMEOUT 300)
 # docs/bad-input.md (issue 18): the table of bad inputs is what the program says today.
 add_test(NAME bad_input_table_current COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/bad_input_table_current.sh
   $<TARGET_FILE:digiteyes> ${PROJECT_SOURCE_DIR})

@@ -330,39 +330,69 @@ std::vector<std::array<Eigen::Vector2d, 21>> aslReference() {
 // The bar: median at most 8 px, every frame's mean within 26 px
 // (the upstream regression test's tolerance), in tracking mode (the crop from
 // the last landmarks, the palm detector on the first frame and on loss).
-TEST(DetectorOnRealVideo, AslHandWithinTheReferenceTolerance) {
-  const auto ref = aslReference();
-  if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
-  cv::VideoCapture cap(sharedData("asl-hand/asl_hand.25fps.mp4"));
-  ASSERT_TRUE(cap.isOpened());
-  detect::HandDetector det(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR));
-  std::vector<double> all;
-  double worst_mean = 0;
+// The detector over asl-hand against MediaPipe's reference: the median and the
+// worst frame's mean keypoint error (px), palm detector runs, right-hand reads.
+struct AslDetectorRun {
+  double median = 0, worst_mean = 0;
   int frames = 0, palm_runs = 0, right = 0;
+};
+AslDetectorRun runDetectorOnAsl(const detect::DetectorConfig& cfg, const std::vector<std::array<Eigen::Vector2d, 21>>& ref) {
+  AslDetectorRun r;
+  cv::VideoCapture cap(sharedData("asl-hand/asl_hand.25fps.mp4"));
+  EXPECT_TRUE(cap.isOpened());
+  detect::HandDetector det(cfg);
+  std::vector<double> all;
   cv::Mat frame;
-  while (cap.read(frame) && frames < static_cast<int>(ref.size())) {
+  while (cap.read(frame) && r.frames < static_cast<int>(ref.size())) {
     const detect::HandDetection d = det.detect(frame);
-    ASSERT_TRUE(d.found) << "frame " << frames << " presence " << d.presence;
-    palm_runs += d.from_palm;
-    right += d.right();
+    EXPECT_TRUE(d.found) << "frame " << r.frames << " presence " << d.presence;
+    r.palm_runs += d.from_palm;
+    r.right += d.right();
     double sum = 0;
     for (int k = 0; k < 21; ++k) {
-      const double e = (d.keypoints2d[k] - ref[frames][k]).norm();
+      const double e = d.found ? (d.keypoints2d[k] - ref[static_cast<size_t>(r.frames)][k]).norm() : 1e9;
       all.push_back(e);
       sum += e;
     }
-    worst_mean = std::max(worst_mean, sum / 21);
-    ++frames;
+    r.worst_mean = std::max(r.worst_mean, sum / 21);
+    ++r.frames;
   }
+  if (all.empty()) return r;
+  std::nth_element(all.begin(), all.begin() + static_cast<long>(all.size() / 2), all.end());
+  r.median = all[all.size() / 2];
+  return r;
+}
+
+TEST(DetectorOnRealVideo, AslHandWithinTheReferenceTolerance) {
+  const auto ref = aslReference();
+  if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
+  const AslDetectorRun r = runDetectorOnAsl(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR), ref);
+  const int frames = r.frames, palm_runs = r.palm_runs, right = r.right;
+  const double median = r.median, worst_mean = r.worst_mean;
   ASSERT_EQ(frames, 325);
-  std::nth_element(all.begin(), all.begin() + all.size() / 2, all.end());
-  const double median = all[all.size() / 2];
   RecordProperty("median_px", std::to_string(median));
   RecordProperty("worst_frame_mean_px", std::to_string(worst_mean));
   EXPECT_LE(median, 8.0);
   EXPECT_LE(worst_mean, 26.0);
   EXPECT_LE(palm_runs, 5) << "the palm detector should run on the first frame and on losses only";
   EXPECT_EQ(right, frames) << "asl-hand shows a right hand";
+}
+
+// MediaPipe Hands' full landmark network, converted from the npm package's
+// TFLite file (scripts/convert-landmark-tflite; data/models/mediapipe-hands-full):
+// the network the asl-hand reference was made with, so the detector with it
+// reads that reference within about a pixel (the 2020 network: 7.5 px). A
+// conversion with a layout, padding or weight error reads it tens of pixels off.
+TEST(DetectorOnRealVideo, MediaPipesFullLandmarkNetworkReadsItsOwnReference) {
+  const auto ref = aslReference();
+  if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
+  const AslDetectorRun r =
+      runDetectorOnAsl(detect::detectorConfigIn(std::string(DIGITEYES_DATA_DIR) + "/models/mediapipe-hands-full"), ref);
+  ASSERT_EQ(r.frames, 325);
+  RecordProperty("median_px", std::to_string(r.median));
+  EXPECT_LE(r.median, 1.5);
+  EXPECT_LE(r.worst_mean, 6.0);
+  EXPECT_EQ(r.right, r.frames) << "asl-hand shows a right hand";
 }
 
 // A synthetic full-hand sequence (the independent renderer) whose hand

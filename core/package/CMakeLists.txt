@@ -18,8 +18,9 @@ install(DIRECTORY ${PROJECT_SOURCE_DIR}/core/ DESTINATION ${CMAKE_INSTALL_INCLUD
   FILES_MATCHING PATTERN "*.hpp"
   PATTERN eval EXCLUDE PATTERN calib EXCLUDE PATTERN package EXCLUDE)
 # The data: hand models, the default camera, the detector's networks with their
-# LICENSE and provenance, the background image of the clutter scenario.
-install(DIRECTORY ${DIGITEYES_DATA_DIR}/ DESTINATION ${CMAKE_INSTALL_DATADIR}/digiteyes)
+# LICENSE and provenance, the background image of the clutter scenario (not the
+# TFLite source of the full landmark network: only its conversion is run).
+install(DIRECTORY ${DIGITEYES_DATA_DIR}/ DESTINATION ${CMAKE_INSTALL_DATADIR}/digiteyes PATTERN "*.tflite" EXCLUDE)
 
 install(EXPORT digiteyesTargets NAMESPACE digiteyes:: DESTINATION ${_cmake_dir})
 include(CMakePackageConfigHelpers)
