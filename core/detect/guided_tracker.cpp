@@ -446,6 +446,14 @@ bool projectedKeypoints(const HandModel& m, const Camera& cam, const HandState& 
   }
   return true;
 }
+
+// The detector's crop for a state (MediaPipe's, from its projected keypoints), if it has one.
+std::optional<HandRect> cropAt(const HandModel& m, const Camera& cam, const HandState& s) {
+  std::array<Eigen::Vector2d, 21> kp;
+  if (!projectedKeypoints(m, cam, s, kp)) return std::nullopt;
+  const HandRect r = nextRect(kp);
+  return r.valid() ? std::optional<HandRect>(r) : std::nullopt;
+}
 }  // namespace
 
 TrackOutput GuidedTracker::track(const cv::Mat& image) {
@@ -498,16 +506,14 @@ void GuidedTracker::recropIfFarther(const cv::Mat& image, Fit& f, TrackOutput& o
     return;
   const double was = last_good_->camera_t_palm_mm.z(), now = f.ik->state.camera_t_palm_mm.z();
   if (!(was > 0) || !(now > guide_.recrop_depth_ratio * was)) return;
-  std::array<Eigen::Vector2d, 21> kp;
-  if (!projectedKeypoints(model_, camera_, *last_good_, kp)) return;
-  const HandRect r = nextRect(kp);
-  if (!r.valid()) return;
+  const std::optional<HandRect> r = cropAt(model_, camera_, *last_good_);
+  if (!r) return;
   // The detector on that crop first (the palm detector when it holds no
   // hand). Not counted or voted as the frame's detection: a second reading of
   // it. The side as screenSide judges it. When it is not taken, the
   // detector's next crop is what it was.
   const std::optional<HandRect> before = detector_->region();
-  detector_->setRegion(r);
+  detector_->setRegion(*r);
   HandDetection d = detector_->detect(image);
   auto keepFirst = [&] {
     if (before)
@@ -533,10 +539,7 @@ void GuidedTracker::recropIfFarther(const cv::Mat& image, Fit& f, TrackOutput& o
 }
 
 std::optional<HandRect> GuidedTracker::nextRegion() const {
-  std::array<Eigen::Vector2d, 21> kp;
-  if (!started() || !projectedKeypoints(model_, camera_, tracker_->state(), kp)) return std::nullopt;
-  const HandRect r = nextRect(kp);
-  return r.valid() ? std::optional<HandRect>(r) : std::nullopt;
+  return started() ? cropAt(model_, camera_, tracker_->state()) : std::nullopt;
 }
 
 TrackOutput GuidedTracker::trackFrame(const cv::Mat& image, int64_t index, std::optional<HandDetection> detection,
