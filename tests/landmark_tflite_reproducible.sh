@@ -1,29 +1,32 @@
 #!/usr/bin/env bash
-# data/models/mediapipe-hands-full/hand_landmark.onnx must be byte for byte what
-# scripts/convert-landmark-tflite writes from the shipped TFLite file beside it;
-# a TFLite file with one weight changed must convert to a different graph, and a
-# file that is not TFLite must be refused with its name.
+# data/models/mediapipe-hands-{full,lite}/hand_landmark.onnx must be byte for
+# byte what scripts/convert-landmark-tflite writes from the shipped TFLite file
+# beside each; a TFLite file with one weight changed must convert to a different
+# graph, and a file that is not TFLite must be refused with its name.
 set -euo pipefail
 root=$1
-dir=$root/data/models/mediapipe-hands-full
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-/usr/bin/python3 "$root/scripts/convert-landmark-tflite" "$dir/hand_landmark_full.tflite" "$out/h.onnx"
-if ! cmp -s "$out/h.onnx" "$dir/hand_landmark.onnx"; then
-  echo "DIFFERENT: $dir/hand_landmark.onnx is not what scripts/convert-landmark-tflite makes" >&2
-  exit 1
-fi
-echo "same: hand_landmark.onnx"
-# One byte in the middle of the file (inside the weights, most of it) changed.
-cp "$dir/hand_landmark_full.tflite" "$out/changed.tflite"
-size=$(stat -c %s "$out/changed.tflite")
-printf '\x5a' | dd of="$out/changed.tflite" bs=1 seek=$((size / 2)) conv=notrunc status=none
-/usr/bin/python3 "$root/scripts/convert-landmark-tflite" "$out/changed.tflite" "$out/c.onnx"
-if cmp -s "$out/c.onnx" "$dir/hand_landmark.onnx"; then
-  echo "a changed TFLite file converted to the shipped graph: the check cannot fail" >&2
-  exit 1
-fi
-echo "a changed file gives another graph"
+for kind in full lite; do
+  dir=$root/data/models/mediapipe-hands-$kind
+  /usr/bin/python3 "$root/scripts/convert-landmark-tflite" "$dir/hand_landmark_$kind.tflite" "$out/$kind.onnx"
+  if ! cmp -s "$out/$kind.onnx" "$dir/hand_landmark.onnx"; then
+    echo "DIFFERENT: $dir/hand_landmark.onnx is not what scripts/convert-landmark-tflite makes" >&2
+    exit 1
+  fi
+  echo "same: mediapipe-hands-$kind/hand_landmark.onnx"
+  # One byte in the middle of the file (inside the weights, most of it) changed.
+  cp "$dir/hand_landmark_$kind.tflite" "$out/changed.tflite"
+  size=$(stat -c %s "$out/changed.tflite")
+  printf '\x5a' | dd of="$out/changed.tflite" bs=1 seek=$((size / 2)) conv=notrunc status=none
+  /usr/bin/python3 "$root/scripts/convert-landmark-tflite" "$out/changed.tflite" "$out/c.onnx"
+  if cmp -s "$out/c.onnx" "$dir/hand_landmark.onnx"; then
+    echo "a changed $kind TFLite file converted to the shipped graph: the check cannot fail" >&2
+    exit 1
+  fi
+  echo "a changed $kind file gives another graph"
+done
+dir=$root/data/models/mediapipe-hands-full
 head -c 4096 "$dir/palm_detection.onnx" > "$out/not.tflite"
 if msg=$(/usr/bin/python3 "$root/scripts/convert-landmark-tflite" "$out/not.tflite" "$out/n.onnx" 2>&1); then
   echo "a file that is not TFLite was converted" >&2

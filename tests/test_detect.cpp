@@ -395,6 +395,25 @@ TEST(DetectorOnRealVideo, MediaPipesFullLandmarkNetworkReadsItsOwnReference) {
   EXPECT_EQ(r.right, r.frames) << "asl-hand shows a right hand";
 }
 
+// MediaPipe Hands' lite landmark network from the same npm package
+// (data/models/mediapipe-hands-lite; the converter's MaxPool): not the
+// reference's network, so it reads the reference as an independent detector
+// does, measured 6.34 px median and 14.3 px worst frame (the 2020 network 7.46
+// and 19.1, docs/detection.md "Three landmark networks"); a wrong conversion
+// (the pooling's padding, a weight layout) reads tens of pixels off.
+TEST(DetectorOnRealVideo, MediaPipesLiteLandmarkNetworkReadsTheReferenceAsAnIndependentDetector) {
+  const auto ref = aslReference();
+  if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
+  const AslDetectorRun r =
+      runDetectorOnAsl(detect::detectorConfigIn(std::string(DIGITEYES_DATA_DIR) + "/models/mediapipe-hands-lite"), ref);
+  ASSERT_EQ(r.frames, 325);
+  RecordProperty("median_px", std::to_string(r.median));
+  EXPECT_LE(r.median, 7.0);
+  EXPECT_GE(r.median, 1.5) << "the lite network is not the reference's own";
+  EXPECT_LE(r.worst_mean, 20.0);
+  EXPECT_EQ(r.right, r.frames) << "asl-hand shows a right hand";
+}
+
 // A synthetic full-hand sequence (the independent renderer) whose hand
 // leaves the frame for 10 frames (frames 20-29: the same scene with the hand
 // moved far out of view). Per frame: lost, and the median 2D keypoint error
