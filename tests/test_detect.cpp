@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -885,7 +886,16 @@ TEST(GuidedTracking, ALostFrameIsReacquiredFromItsOwnDetection) {
   HandState off = gt.tracker().state();
   off.camera_t_palm_mm.x() += 80;  // the track lost (the hand moved on as far)
   gt.tracker().setState(off);
-  const TrackOutput out = gt.trackFrame(seq.render(n).image, n, truthDetection(seq, n - 1, Eigen::Vector2d(60, 0)), n - 1);
+  const cv::Mat frame = seq.render(n).image;
+  const detect::HandDetection older = truthDetection(seq, n - 1, Eigen::Vector2d(60, 0));
+  const auto t0 = std::chrono::steady_clock::now();
+  const TrackOutput out = gt.trackFrame(frame, n, older, n - 1);
+  const double wall_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  // The frame's time (its line's `ms`, the summary's tracker ms/frame) is all
+  // the tracker thread spent on it: the lost track, the detector's run, the
+  // fit and the second track; not only the last track's passes.
+  EXPECT_GE(out.timings.total_ms, 0.9 * wall_ms) << "the re-acquisition's work is missing from the frame's time";
+  EXPECT_LE(out.timings.total_ms, wall_ms);
   bool reacquired = false;
   for (const auto& ev : out.events) reacquired = reacquired || ev.rfind("re-acquired from the detector", 0) == 0;
   EXPECT_TRUE(reacquired);

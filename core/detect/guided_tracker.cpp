@@ -2,6 +2,7 @@
 #include "core/detect/guided_tracker.hpp"
 
 #include <algorithm>
+#include <chrono>
 
 #include "core/detect/detection_fit.hpp"
 #include "core/error.hpp"
@@ -211,7 +212,6 @@ TrackOutput GuidedTracker::checkFingers(const cv::Mat& image, const HandDetectio
                       before / static_cast<double>(bad.size()), after / static_cast<double>(bad.size()));
         again.events.insert(again.events.begin(), out.events.begin(), out.events.end());
         again.events.push_back(buf);
-        again.timings.total_ms += out.timings.total_ms;
         finger_refits_ += static_cast<int>(bad.size());
         out = std::move(again);
         dis = dis2;
@@ -425,7 +425,6 @@ bool GuidedTracker::confirmSide(const cv::Mat& image, TrackOutput& out) {
   std::snprintf(buf, sizeof buf, "restarted as the %s hand: %d of the start's first %d detections read it",
                 model_.side == Side::Left ? "left" : "right", against, against + for_side);
   again.events.push_back(buf);
-  again.timings.total_ms += out.timings.total_ms;
   ++side_switches_;
   out = std::move(again);
   return true;
@@ -597,6 +596,13 @@ std::string GuidedTracker::screenSide(const HandDetection& d, const cv::Mat& ima
 }
 
 TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDetection> detection) {
+  const auto t0 = std::chrono::steady_clock::now();
+  TrackOutput out = trackWithUntimed(image, std::move(detection));
+  out.timings.total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+TrackOutput GuidedTracker::trackWithUntimed(const cv::Mat& image, std::optional<HandDetection> detection) {
   if (!started()) throw InputError("tracker: track() before start");
   last_det_ = std::move(detection);
   ++frames_;
@@ -700,7 +706,6 @@ TrackOutput GuidedTracker::trackWith(const cv::Mat& image, std::optional<HandDet
                 f.detection.presence, f.ik->rms, fitShare(f.detection, f.ik->rms),
                 recaptured ? "templates recaptured" : "templates kept");
   again.events.push_back(buf);
-  again.timings.total_ms += out.timings.total_ms;
   ++reacquisitions_;
   return again;
 }

@@ -167,6 +167,9 @@ class GuidedTracker {
   // The same with this frame's detection given (from a detector elsewhere, e.g.
   // another thread; nullopt = none): it becomes evidence when usable, and is
   // counted as ignored when it holds a hand with a NaN or out-of-frame keypoint.
+  // The output's timings.total_ms is this call's wall time, all of it: the
+  // tracker's passes and what the guide adds on the frame (a finger re-fit,
+  // a re-acquisition's detection, fit and second track, a recapture).
   TrackOutput trackWith(const cv::Mat& image, std::optional<HandDetection> detection);
   // Frame `index` with a detection of frame `detected_frame` (<= index, from
   // the detector thread): the detection of this very frame is evidence as it
@@ -290,6 +293,7 @@ class GuidedTracker {
   std::map<std::string, double> chainDisagreement(const HandDetection& d, const HandState& s) const;
   // GuideConfig::finger_disagreement on a tracked frame (see there).
   TrackOutput checkFingers(const cv::Mat& image, const HandDetection& d, TrackOutput out);
+  TrackOutput trackWithUntimed(const cv::Mat& image, std::optional<HandDetection> detection);
   std::vector<std::string> kp_chain_;  // per convention keypoint: its chain in model_ ("" if absent)
   std::string sampleTrust(const HandDetection& d, const HandState& s);  // returns an event when decided
   struct PalmPoint {
