@@ -1,5 +1,6 @@
 #include "core/capture_templates.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace digiteyes {
@@ -10,7 +11,8 @@ int topLinkAt(const std::vector<LinkWarp>& warps, const std::vector<int>& order,
     const LinkWarp& W = warps[j];
     if (!W.valid) continue;
     if (w.x() < W.bbox.x || w.y() < W.bbox.y || w.x() >= W.bbox.br().x || w.y() >= W.bbox.br().y) continue;
-    if (0.5 + signedDistance(W.poly, w).d / ramp_px > 0.5) return j;
+    const double d = insideDistance(W.poly, w);  // signedDistance's d where inside
+    if (d >= 0 && 0.5 + d / ramp_px > 0.5) return j;
   }
   return -1;
 }
@@ -28,34 +30,43 @@ float bilinear(const cv::Mat& img, double x, double y, bool& ok) {
 }
 
 // Unknown texels take the mean of their known (or already filled) 8-neighbours,
-// ring by ring outward from the captured region.
+// ring by ring outward from the captured region: each ring is the unknown
+// texels next to the known ones, valued from those only, then known itself.
+// The ring is kept as a list (the next one: the unknown neighbours of the
+// texels just filled), so a pass costs its ring, not the whole template.
 void fillUnknown(cv::Mat& value, const cv::Mat& valid) {
   cv::Mat known = valid.clone();
-  for (int pass = 0; pass < value.rows + value.cols; ++pass) {
-    cv::Mat next = known.clone();
-    int filled = 0, missing = 0;
-    for (int r = 0; r < value.rows; ++r)
-      for (int c = 0; c < value.cols; ++c) {
-        if (known.at<uchar>(r, c)) continue;
-        double sum = 0;
-        int cnt = 0;
-        for (int dr = -1; dr <= 1; ++dr)
-          for (int dc = -1; dc <= 1; ++dc) {
-            int rr = r + dr, cc = c + dc;
-            if (rr < 0 || cc < 0 || rr >= value.rows || cc >= value.cols || !known.at<uchar>(rr, cc)) continue;
-            sum += value.at<float>(rr, cc);
-            ++cnt;
-          }
-        if (cnt) {
-          value.at<float>(r, c) = float(sum / cnt);
-          next.at<uchar>(r, c) = 1;
-          ++filled;
-        } else {
-          ++missing;
-        }
+  cv::Mat queued = valid.clone();  // known, or in the ring being built
+  std::vector<cv::Point> ring, next;
+  auto enqueueNeighbours = [&](int r, int c, std::vector<cv::Point>& out) {
+    for (int dr = -1; dr <= 1; ++dr)
+      for (int dc = -1; dc <= 1; ++dc) {
+        const int rr = r + dr, cc = c + dc;
+        if (rr < 0 || cc < 0 || rr >= value.rows || cc >= value.cols || queued.at<uchar>(rr, cc)) continue;
+        queued.at<uchar>(rr, cc) = 1;
+        out.emplace_back(cc, rr);
       }
-    known = next;
-    if (!missing || !filled) break;
+  };
+  for (int r = 0; r < value.rows; ++r)
+    for (int c = 0; c < value.cols; ++c)
+      if (known.at<uchar>(r, c)) enqueueNeighbours(r, c, ring);
+  while (!ring.empty()) {
+    for (const cv::Point& p : ring) {
+      double sum = 0;
+      int cnt = 0;
+      for (int dr = -1; dr <= 1; ++dr)
+        for (int dc = -1; dc <= 1; ++dc) {
+          const int rr = p.y + dr, cc = p.x + dc;
+          if (rr < 0 || cc < 0 || rr >= value.rows || cc >= value.cols || !known.at<uchar>(rr, cc)) continue;
+          sum += value.at<float>(rr, cc);
+          ++cnt;
+        }
+      value.at<float>(p.y, p.x) = float(sum / cnt);  // cnt >= 1: the ring touches the known texels
+    }
+    next.clear();
+    for (const cv::Point& p : ring) known.at<uchar>(p.y, p.x) = 1;
+    for (const cv::Point& p : ring) enqueueNeighbours(p.y, p.x, next);
+    ring.swap(next);
   }
 }
 
@@ -68,8 +79,15 @@ void captureLevel(const HandModel& model, const Camera& cam, const HandState& st
   const std::vector<LinkWarp> warps = computeWarps(model, cam, state, mode, ramp_px, plane_z_mm);
   const Pose pose = forwardKinematics(model, state);
   if (level.views.size() != model.links.size()) level.views.resize(model.links.size());
-  std::vector<int> rank(model.links.size(), static_cast<int>(order.size()));
-  for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = static_cast<int>(i);
+  // The links before each in the order (those that can hide it): a texel of j
+  // is hidden where the first link of the order over it comes before j, that
+  // is where one of these is over it (topLinkAt's answer, without the links
+  // behind j).
+  std::vector<std::vector<int>> in_front(model.links.size());
+  for (size_t jj = 0; jj < model.links.size(); ++jj) {
+    const auto at = std::find(order.begin(), order.end(), static_cast<int>(jj));
+    in_front[jj].assign(order.begin(), at);
+  }
   for (size_t jj = 0; jj < model.links.size(); ++jj) {
     const int j = static_cast<int>(jj);
     if (only_links && !(*only_links)[jj]) continue;
@@ -107,8 +125,7 @@ void captureLevel(const HandModel& model, const Camera& cam, const HandState& st
         float v = bilinear(log_image, w.x(), w.y(), ok);
         if (!ok) continue;
         // Hidden by a link in front of j at capture: unknown.
-        int top = topLinkAt(warps, order, w, ramp_px);
-        if (top >= 0 && top != j && rank[top] < rank[j]) continue;
+        if (topLinkAt(warps, in_front[jj], w, ramp_px) >= 0) continue;
         t.value.at<float>(r, c) = v;
         t.valid.at<uchar>(r, c) = 1;
       }

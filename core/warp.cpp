@@ -208,6 +208,37 @@ double polygonOrientation(const std::vector<Eigen::Vector2d>& poly) {
   return area2 > 0 ? 1.0 : -1.0;
 }
 
+namespace {
+// Even-odd crossing test of edge a-b for pixel w.
+inline bool crosses(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& w) {
+  return ((a.y() > w.y()) != (b.y() > w.y())) && (w.x() < (b.x() - a.x()) * (w.y() - a.y()) / (b.y() - a.y()) + a.x());
+}
+// Squared distance from w to edge a-b; t the position of the closest point, c the point.
+inline double edgeDistance2(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& w, double& t,
+                            Eigen::Vector2d& c) {
+  const Eigen::Vector2d e = b - a;
+  const double len2 = e.squaredNorm();
+  t = len2 > 0 ? std::clamp((w - a).dot(e) / len2, 0.0, 1.0) : 0.0;
+  c = a + t * e;
+  return (w - c).squaredNorm();
+}
+}  // namespace
+
+double insideDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w) {
+  const size_t n = poly.size();
+  bool inside = false;
+  for (size_t i = 0, k = n - 1; i < n; k = i++)
+    if (crosses(poly[k], poly[i], w)) inside = !inside;
+  if (!inside) return -1;
+  double best_d2 = std::numeric_limits<double>::infinity(), t = 0;
+  Eigen::Vector2d c;
+  for (size_t i = 0, k = n - 1; i < n; k = i++) {
+    const double d2 = edgeDistance2(poly[k], poly[i], w, t, c);
+    if (d2 < best_d2) best_d2 = d2;
+  }
+  return std::sqrt(best_d2);
+}
+
 BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w,
                                 double orientation) {
   BoundaryDistance best;
@@ -218,15 +249,10 @@ BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const 
   for (size_t i = 0, k = n - 1; i < n; k = i++) {
     const Eigen::Vector2d& a = poly[k];
     const Eigen::Vector2d& b = poly[i];
-    // Even-odd crossing test for inside.
-    if (((a.y() > w.y()) != (b.y() > w.y())) &&
-        (w.x() < (b.x() - a.x()) * (w.y() - a.y()) / (b.y() - a.y()) + a.x()))
-      inside = !inside;
-    Eigen::Vector2d e = b - a;
-    double len2 = e.squaredNorm();
-    double t = len2 > 0 ? std::clamp((w - a).dot(e) / len2, 0.0, 1.0) : 0.0;
-    Eigen::Vector2d c = a + t * e;
-    double d2 = (w - c).squaredNorm();
+    if (crosses(a, b, w)) inside = !inside;
+    double t = 0;
+    Eigen::Vector2d c;
+    const double d2 = edgeDistance2(a, b, w, t, c);
     if (d2 < best_d2) {
       best_d2 = d2;
       best.edge = static_cast<int>(k);

@@ -68,5 +68,9 @@ struct BoundaryDistance {
 BoundaryDistance signedDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w,
                                 double orientation = 0);
 double polygonOrientation(const std::vector<Eigen::Vector2d>& poly);
+// signedDistance(poly, w).d where w is inside (the even-odd test), else -1:
+// the distance only for inside pixels, and no normal (topLinkAt asks this of
+// every texel of a template it captures; the same values as signedDistance's).
+double insideDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& w);
 
 }  // namespace digiteyes

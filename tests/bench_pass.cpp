@@ -294,6 +294,15 @@ void BM_FrameOrder(benchmark::State& st) {
   FrameParts& p = frameParts();
   for (auto _ : st) benchmark::DoNotOptimize(p.tracker->orderFor(p.state, p.velocity).data());
 }
+void BM_Initialise(benchmark::State& st) {
+  // A template capture at frame 45's truth (Tracker::initialise: the order, the
+  // LoG over the whole hand, every link's template on both pyramid levels with
+  // its hidden texels filled): what a start, a re-acquisition's recapture and
+  // a template refresh cost beside the frame's tracking.
+  FrameParts& p = frameParts();
+  Tracker t(p.sc.model, p.sc.camera, TrackerConfig{});
+  for (auto _ : st) t.initialise(p.sc.frames[45], p.state);
+}
 void BM_FrameSolve(benchmark::State& st) {
   // One Levenberg-Marquardt step's linear algebra: damped LDLT of the n x n system.
   FrameParts& p = frameParts();
@@ -338,6 +347,7 @@ BENCHMARK(BM_FrameIssueSettings)->Unit(benchmark::kMillisecond)->Iterations(2 * 
 BENCHMARK(BM_FrameLoG)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FramePrepare)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FrameOrder)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Initialise)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FrameSolve)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_TrackThroughput)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)
     ->Iterations(2 * kTrackFrames)->UseRealTime();

@@ -3,15 +3,18 @@
 // visibility, texture that moves with the link, determinism, the seed-curl
 // fingertip speed, scenario limits and framing, and the synth command.
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <random>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/camera.hpp"
+#include "core/capture_templates.hpp"
 #include "core/draw.hpp"
 #include "core/kinematics.hpp"
 #include "core/record.hpp"
@@ -722,4 +725,60 @@ TEST(Draw, OverlayDashesTheFingersTheDetectorDisagreesWith) {
       off += !near;
     }
   EXPECT_EQ(off, 0) << "cyan pixels away from the index's outlines";
+}
+
+// insideDistance (what topLinkAt asks of every texel a capture samples) is
+// signedDistance's d wherever the pixel is inside, bit for bit, and -1 where
+// signedDistance says outside or on the boundary: random star polygons (not
+// convex), pixels scattered over and around them and on their vertices and
+// edge midpoints; and topLinkAt with it picks, on a real hand's warps, the link
+// a loop over signedDistance picks (the slow, obvious version).
+TEST(Render, InsideDistanceIsSignedDistanceWhereInside) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1);
+  int inside = 0, outside = 0;
+  for (int p = 0; p < 200; ++p) {
+    std::vector<Eigen::Vector2d> poly;
+    const int n = 3 + p % 9;
+    for (int i = 0; i < n; ++i) {
+      const double a = 2 * M_PI * (i + 0.4 * u(rng)) / n, r = 20 + 15 * u(rng);
+      poly.emplace_back(50 + r * std::cos(a), 40 + r * std::sin(a));
+    }
+    std::vector<Eigen::Vector2d> pts = poly;
+    for (int i = 0; i < n; ++i) pts.push_back(0.5 * (poly[i] + poly[(i + 1) % n]));
+    for (int k = 0; k < 200; ++k) pts.emplace_back(50 + 45 * u(rng), 40 + 45 * u(rng));
+    for (const auto& w : pts) {
+      const double d = signedDistance(poly, w).d, fast = insideDistance(poly, w);
+      if (fast >= 0) {
+        EXPECT_EQ(fast, d) << "polygon " << p << " pixel " << w.transpose();
+        inside += d > 0;
+      } else {
+        EXPECT_EQ(fast, -1.0);
+        EXPECT_LE(d, 0.0) << "polygon " << p << " pixel " << w.transpose();
+        ++outside;
+      }
+    }
+  }
+  EXPECT_GT(inside, 3000);
+  EXPECT_GT(outside, 10000);
+  // On a hand's warps: the first link in the order whose window is over one half.
+  const SyntheticSequence seq("seed-curl", {320, 240}, 1, DIGITEYES_DATA_DIR);
+  const auto& m = seq.model();
+  const auto warps = computeWarps(m, seq.camera(), seq.frame(0).state, Deformation::Perspective, 1.5);
+  std::vector<int> order(m.links.size());
+  for (size_t j = 0; j < order.size(); ++j) order[j] = static_cast<int>(j);
+  int covered = 0;
+  for (int y = 0; y < 240; y += 2)
+    for (int x = 0; x < 320; x += 2) {
+      const Eigen::Vector2d w(x + 0.25, y + 0.5);
+      int slow = -1;
+      for (int j : order)
+        if (warps[j].valid && 0.5 + signedDistance(warps[j].poly, w).d / 1.5 > 0.5) {
+          slow = j;
+          break;
+        }
+      EXPECT_EQ(topLinkAt(warps, order, w, 1.5), slow) << "pixel " << w.transpose();
+      covered += slow >= 0;
+    }
+  EXPECT_GT(covered, 500);
 }
