@@ -511,10 +511,16 @@ TEST(Faults, LiveSourceStallsMidStream) {
   auto recs = strictLines(out, false);
   EXPECT_EQ(static_cast<int>(recs.size()), written);
   EXPECT_EQ(s.processed, written);
-  // Latest-wins may drop a frame or two; what is there is in order and ends near 24.
-  EXPECT_GE(written, 20);
+  // Latest-wins drops what the tracker thread had no time for (a few frames,
+  // more on a loaded machine): every frame captured is processed or counted as
+  // dropped, what is there is in order, and the newest frame before the stall
+  // (24) is the last line: the stall leaves the tracker thread time for it.
+  EXPECT_EQ(s.captured, 25);
+  EXPECT_EQ(s.processed + static_cast<int64_t>(s.dropped) + s.discarded, s.captured);
+  EXPECT_GE(written, 2);
   ASSERT_FALSE(recs.empty());
-  EXPECT_GE(recs.back().frame, 22);
+  for (size_t i = 1; i < recs.size(); ++i) EXPECT_LT(recs[i - 1].frame, recs[i].frame);
+  EXPECT_EQ(recs.back().frame, 24);
 }
 
 // The same through `digiteyes track` itself: synth: is a live source, here
