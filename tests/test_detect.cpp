@@ -364,6 +364,15 @@ AslDetectorRun runDetectorOnAsl(const detect::DetectorConfig& cfg, const std::ve
   return r;
 }
 
+// The detector with the networks of data/models/FOLDER over asl-hand; its
+// median recorded as the test's property.
+AslDetectorRun shippedNetworkOnAsl(const std::string& folder, const std::vector<std::array<Eigen::Vector2d, 21>>& ref) {
+  const AslDetectorRun r =
+      runDetectorOnAsl(detect::detectorConfigIn(std::string(DIGITEYES_DATA_DIR) + "/models/" + folder), ref);
+  ::testing::Test::RecordProperty("median_px", std::to_string(r.median));
+  return r;
+}
+
 TEST(DetectorOnRealVideo, AslHandWithinTheReferenceTolerance) {
   const auto ref = aslReference();
   if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
@@ -387,10 +396,8 @@ TEST(DetectorOnRealVideo, AslHandWithinTheReferenceTolerance) {
 TEST(DetectorOnRealVideo, MediaPipesFullLandmarkNetworkReadsItsOwnReference) {
   const auto ref = aslReference();
   if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
-  const AslDetectorRun r =
-      runDetectorOnAsl(detect::detectorConfigIn(std::string(DIGITEYES_DATA_DIR) + "/models/mediapipe-hands-full"), ref);
+  const AslDetectorRun r = shippedNetworkOnAsl("mediapipe-hands-full", ref);
   ASSERT_EQ(r.frames, 325);
-  RecordProperty("median_px", std::to_string(r.median));
   EXPECT_LE(r.median, 1.5);
   EXPECT_LE(r.worst_mean, 6.0);
   EXPECT_EQ(r.right, r.frames) << "asl-hand shows a right hand";
@@ -405,10 +412,8 @@ TEST(DetectorOnRealVideo, MediaPipesFullLandmarkNetworkReadsItsOwnReference) {
 TEST(DetectorOnRealVideo, MediaPipesLiteLandmarkNetworkReadsTheReferenceAsAnIndependentDetector) {
   const auto ref = aslReference();
   if (ref.empty()) GTEST_SKIP() << sharedData("asl-hand") << " not here";
-  const AslDetectorRun r =
-      runDetectorOnAsl(detect::detectorConfigIn(std::string(DIGITEYES_DATA_DIR) + "/models/mediapipe-hands-lite"), ref);
+  const AslDetectorRun r = shippedNetworkOnAsl("mediapipe-hands-lite", ref);
   ASSERT_EQ(r.frames, 325);
-  RecordProperty("median_px", std::to_string(r.median));
   EXPECT_LE(r.median, 7.0);
   EXPECT_GE(r.median, 1.5) << "the lite network is not the reference's own";
   EXPECT_LE(r.worst_mean, 20.0);
