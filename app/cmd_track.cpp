@@ -51,6 +51,7 @@ struct TrackOpts {
   double stall_timeout_s = 5;  // live sources: no frame for this long ends the run
   int max_frames = 0;
   bool fit_shape = false;
+  bool no_detector_ahead = false;
   bool refine_init = false;
   bool quiet = false;
   SourceCliOptions source_cli;  // --fps, --loop (shared with `live`)
@@ -131,6 +132,7 @@ int runTrack(const TrackOpts& o) {
   sc.overlay_video = overlayVideoFor(o.overlay_video, o.overlay_fps, *source);
   sc.max_frames = o.max_frames;
   sc.tracker = o.tracking.config();  // InputError on bad values
+  sc.tracker_threads_auto = o.tracking.threads == 0;
   sc.configure = [&o](TrackerConfig& tc, const HandModel& m) { o.tracking.applyOrder(tc, m); };
   sc.detector = o.tracking.detectorOn();  // InputError unless on|off
   if (sc.detector) {
@@ -140,6 +142,12 @@ int runTrack(const TrackOpts& o) {
   }
   o.tracking.applyGuide(sc.guide);
   if (!o.quiet) sc.progress = [&o](int64_t n, double fps) { progress(n, o.max_frames, fps); };
+  using session::TrackStep;
+  Pipeline<TrackStep>* self = nullptr;
+  // Files: the detector thread starts on coming frames (a blocking ring; a
+  // live source's ring gives none).
+  if (!o.no_detector_ahead)
+    sc.peek = [&self](std::size_t ahead) { return self ? self->peekAhead(ahead) : nullptr; };
   session::TrackSession session(std::move(sc));
   session.prepare();
 
@@ -155,8 +163,6 @@ int runTrack(const TrackOpts& o) {
     std::cerr << (progressShown(o) ? "\n" : "") << "digiteyes: error: " << e << std::endl;
     told.store(true);
   };
-  using session::TrackStep;
-  Pipeline<TrackStep>* self = nullptr;
   Pipeline<TrackStep> pipeline(
       std::move(source), pc, [&session](const Frame& f) { return session.process(f); },
       [&session, &self](const Snapshot<TrackStep>& s) {
@@ -234,6 +240,9 @@ void addTrackCommand(CLI::App& app, Run& run) {
   c->add_option("--templates-in", o->templates_in, "Load templates instead of capturing them from the first frame");
   c->add_option("--templates-out", o->templates_out, "Save the captured templates");
   c->add_flag("--quiet", o->quiet, "No progress or summary on stderr");
+  c->add_flag("--no-detector-ahead", o->no_detector_ahead,
+              "Files: hand a frame to the detector thread only when the tracker gets to it, not while it is on "
+              "the frames before (the lines are the same; slower: tracker and detector take turns)");
   o->source_cli.add(*c);  // --fps, --loop
   o->tracking.add(*c);
   c->callback([o, &run] { run = [o]() { return runTrack(*o); }; });

@@ -172,7 +172,8 @@ void TrackingOptions::add(CLI::App& c) {
   c.add_option("--pass", pass, "reference (list-priority) or onepass (scan-line)")->capture_default_str();
   c.add_option("--threads", threads,
                "Threads of the one-pass kernel's row bands (results do not depend on it; 0 = 2 where the "
-               "machine has 2 or more cores, else 1)")
+               "machine has 2 or more cores, else 1; `track` on a file of a 2-core machine: 1 while the "
+               "detector thread looks ahead)")
       ->capture_default_str();
   c.add_flag("--no-boundary", no_boundary, "Drop the occlusion-boundary term (ablation)");
   c.add_flag("--no-windows", no_windows, "No window functions: every template fully visible (ablation)");

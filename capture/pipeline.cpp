@@ -137,6 +137,11 @@ void PipelineBase::trackerLoop() {
   done_cv_.notify_all();
 }
 
+const Frame* PipelineBase::peekAhead(std::size_t ahead) {
+  const CapturedFrame* cf = ring_->peek(ahead);
+  return cf && !cf->frame.end_of_stream ? &cf->frame : nullptr;
+}
+
 PipelineSummary PipelineBase::wait() {
   PipelineSummary s;
   s.source = description_;

@@ -44,8 +44,13 @@
 // The detector thread (`track --detect-every N`, core/detect/detector_worker.hpp):
 // a fourth thread beside capture, tracker and main. Hand-over: on every N-th
 // frame the tracker thread (`process`) submits the frame to it, copied into
-// its one waiting slot (latest wins: a frame still waiting is replaced and
-// counted as skipped); its results carry their frame index. The tracker
+// a waiting slot (when they are all taken the oldest waiting frame is
+// replaced and counted as skipped; with one slot, latest wins); its results
+// carry their frame index. On a blocking ring (files) the tracker thread
+// also submits a frame two ahead of the one it is on when the capture thread
+// has published it (peekAhead), so that detector and tracker work at once
+// (`--no-detector-ahead`: they take turns; the lines are the same, see
+// core/session/session_parts.hpp EvidenceFeed). The tracker
 // uses the detection of the frame it tracks if it has arrived (waiting at
 // most --detector-wait ms: 1000 for files, so that a file gives the same lines
 // on every run; for cameras and --realtime as long as the frame period leaves
@@ -151,6 +156,14 @@ class PipelineBase {
   bool done() const;
   // The tracker thread ended with an error (wait() rethrows it). Any thread.
   bool failed() const { return failed_.load(std::memory_order_acquire); }
+  // Tracker thread, inside `process` only: the frame `ahead` places after the
+  // one being processed (0 = the next), if the capture thread has published
+  // it already; nullptr when it has not, at the end of the stream, and always
+  // on a latest-wins ring (live sources: frames there may be dropped). The
+  // frame is the ring's, valid until `process` returns: copy what is kept.
+  // Lets the detector thread start on a coming frame while the tracker is on
+  // this one (core/session/session_parts.hpp EvidenceFeed).
+  const Frame* peekAhead(std::size_t ahead);
 
  protected:
   using Step = std::function<void(const CapturedFrame&)>;

@@ -252,6 +252,22 @@ class SpscRing {
     return got;
   }
 
+  // A published slot `ahead` places after the one front() holds (0 = the
+  // next), read in place, or nullptr when it is not published yet, when no
+  // slot is held, or under kLatestWins (whose producer may drop published
+  // slots at any time). Under kBlocking the producer never touches a
+  // published slot, so it stays valid and unchanged until the consumer
+  // claims it: the pointer is good until the held slot is popped.
+  const T* peek(std::size_t ahead) {
+    if (policy_ != RingPolicy::kBlocking || consumer_.held == kNoSlot) return nullptr;
+    const uint64_t r = read_.load(std::memory_order_acquire) + ahead;
+    if (r >= consumer_.cached_write) {
+      consumer_.cached_write = write_.load(std::memory_order_acquire);
+      if (r >= consumer_.cached_write) return nullptr;
+    }
+    return &slots_[cells_[r % capacity_].load(std::memory_order_acquire)].value;
+  }
+
   // Hands the slot from front() back to the producer.
   void pop() {
     assert(consumer_.held != kNoSlot && "pop without front");

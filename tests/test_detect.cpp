@@ -1129,6 +1129,31 @@ TEST(DetectorWorker, LatestWinsResultsByFrameIndex) {
   EXPECT_EQ(w.submitted(), 20);
 }
 
+// With waiting slots for frames handed over ahead (the track session's
+// look-ahead): none is replaced while there is room, they are detected in the
+// order given, and newest(i) is never a frame after i.
+TEST(DetectorWorker, WaitingSlotsKeepFramesHandedOverAhead) {
+  detect::DetectorWorker w(std::make_unique<detect::HandDetector>(detect::defaultDetectorConfig(DIGITEYES_DATA_DIR)),
+                           3);
+  const cv::Mat hand = cv::imread(test::data("images/table.jpg"));
+  ASSERT_FALSE(hand.empty());
+  for (int i = 0; i < 3; ++i) w.submit(10 + i, hand);  // faster than the detector: all wait
+  const auto last = w.resultFor(12, std::chrono::milliseconds(10000));
+  ASSERT_TRUE(last.has_value());
+  EXPECT_EQ(w.skipped(), 0) << "three waiting slots: nothing replaced";
+  EXPECT_EQ(w.detected(), 3);
+  for (int i = 10; i < 13; ++i) EXPECT_TRUE(w.resultFor(i).has_value()) << i;
+  ASSERT_TRUE(w.newest(11).has_value());
+  EXPECT_EQ(w.newest(11)->frame, 11) << "the newest up to frame 11, not the later 12";
+  EXPECT_EQ(w.newest()->frame, 12);
+  EXPECT_FALSE(w.newest(9).has_value()) << "no detection of a frame up to 9";
+  // Full: the oldest waiting frame gives way (counted).
+  for (int i = 20; i < 26; ++i) w.submit(i, hand);
+  ASSERT_TRUE(w.resultFor(25, std::chrono::milliseconds(20000)).has_value());
+  EXPECT_EQ(w.skipped() + w.detected(), 9);
+  EXPECT_GT(w.skipped(), 0);
+}
+
 // With no detector the guided tracker is the pure method, bit for bit.
 TEST(GuidedTracking, WithoutDetectorIsThePureMethod) {
   const SyntheticSequence seq("seed-curl", {640, 480}, 1, DIGITEYES_DATA_DIR);

@@ -284,6 +284,40 @@ TEST(DetectCli, DetectorOffIsThePureMethod) {
   }
 }
 
+// The detector thread's look-ahead on a file (session_parts.hpp EvidenceFeed):
+// frames are handed over while the tracker is on the frames before them, and
+// the lines are those of the run that hands each over only when the tracker
+// gets to it (every hand-over is decided two frames before its own either way).
+// Clutter: the detector loses its own crop there and takes the tracker's
+// (a hand-over's crop decided at its own frame instead changes the lines from
+// frame 72 on).
+TEST(DetectCli, TheDetectorsLookAheadLeavesTheLinesAsTheyAre) {
+  const std::string s = synthFolder("clutter", 240);
+  const std::string d = tmpDir("ahead");
+  const std::string cmd = bin() + " track --source " + s + " --init detect --max-frames 90";
+  std::string ahead, turns;
+  ASSERT_EQ(run(cmd + " --out " + d + "/ahead.jsonl", &ahead), 0) << ahead;
+  ASSERT_EQ(run(cmd + " --no-detector-ahead --out " + d + "/turns.jsonl",
+                &turns),
+            0)
+      << turns;
+  const auto count = [](const std::string& out) {
+    const size_t at = out.find(" handed over ahead");
+    if (at == std::string::npos) return -1L;
+    const size_t from = out.rfind(' ', at - 1);
+    return std::stol(out.substr(from + 1, at - from - 1));
+  };
+  EXPECT_GT(count(ahead), 0) << "a PNG folder decodes faster than the tracker tracks: " << ahead;
+  EXPECT_EQ(count(turns), 0) << turns;
+  const auto a = lines(d + "/ahead.jsonl"), t = lines(d + "/turns.jsonl");
+  ASSERT_EQ(a.size(), 90u);
+  ASSERT_EQ(t.size(), a.size());
+  for (size_t i = 0; i < a.size(); ++i)
+    for (const char* k : {"state", "keypoints2d", "keypoints3d", "links", "lost", "confidence", "residual",
+                          "evidence_px", "presence"})
+      EXPECT_EQ(a[i].value(k, nlohmann::json()), t[i].value(k, nlohmann::json())) << "frame " << i << ": " << k;
+}
+
 // Outputs never destroy inputs (issue 18 item 2, for detect and track): an
 // overlay folder or an output file in the source folder, or equal to a file
 // the run reads, is refused before anything is written.

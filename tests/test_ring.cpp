@@ -109,6 +109,35 @@ TEST_F(RingTest, BlockingSingleThreadFifoAndFull) {
   EXPECT_EQ(Tracked::constructed.load(), 5) << "no construction in steady state";
 }
 
+// peek(k): the published slots after the held one, in order, read in place;
+// nothing without a held slot, past the published ones, or when latest wins.
+TEST_F(RingTest, BlockingPeekSeesTheComingSlotsInOrder) {
+  SpscRing<Tracked> ring(3, RingPolicy::kBlocking);
+  for (uint64_t i = 0; i < 3; ++i) EXPECT_TRUE(ring.tryPush([&](Tracked& t) { t.set(i); }));
+  EXPECT_EQ(ring.peek(0), nullptr) << "no slot held yet";
+  Tracked* f = ring.front();
+  ASSERT_NE(f, nullptr);
+  ASSERT_NE(ring.peek(0), nullptr);
+  ASSERT_NE(ring.peek(1), nullptr);
+  EXPECT_EQ(ring.peek(0)->seq, 1u);
+  EXPECT_EQ(ring.peek(1)->seq, 2u);
+  EXPECT_EQ(ring.peek(2), nullptr) << "only two published after the held one";
+  const Tracked* next = ring.peek(0);
+  EXPECT_TRUE(ring.tryPush([&](Tracked& t) { t.set(3); })) << "room for one more while one is held";
+  ASSERT_NE(ring.peek(2), nullptr);
+  EXPECT_EQ(ring.peek(2)->seq, 3u);
+  ring.pop();
+  EXPECT_EQ(ring.front(), next) << "the peeked slot is the one front() claims next, in place";
+  EXPECT_EQ(ring.front()->seq, 1u);
+  ring.pop();
+
+  SpscRing<Tracked> live(3, RingPolicy::kLatestWins);
+  for (uint64_t i = 0; i < 3; ++i) EXPECT_TRUE(live.tryPush([&](Tracked& t) { t.set(i); }));
+  ASSERT_NE(live.front(), nullptr);
+  EXPECT_EQ(live.peek(0), nullptr) << "latest wins: a published slot may be dropped at any time";
+  live.pop();
+}
+
 TEST_F(RingTest, LatestWinsDropsOldestAndCounts) {
   SpscRing<Tracked> ring(3, RingPolicy::kLatestWins);
   for (uint64_t i = 0; i < 10; ++i) EXPECT_TRUE(ring.tryPush([&](Tracked& t) { t.set(i); }));
@@ -203,19 +232,29 @@ TEST_F(RingTest, BlockingStressNoLossNoReorder) {
       }
     });
     uint64_t expected = 0;
-    uint64_t bad = 0;
+    uint64_t bad = 0, peeked = 0;
     while (expected < count) {
       Tracked* f = ring.waitFront(std::chrono::seconds(10));
       ASSERT_NE(f, nullptr) << "consumer starved at " << expected;
       if (f->seq != expected || !f->consistent()) ++bad;
       expected = f->seq + 1;
+      // What comes next, while the producer writes: published, in order, whole.
+      for (size_t k = 0; k < capacity; ++k) {
+        const Tracked* n = ring.peek(k);
+        if (!n) break;
+        ++peeked;
+        if (n->seq != expected + k || !n->consistent()) ++bad;
+      }
       ring.pop();
     }
     producer.join();
-    std::printf("blocking, capacity %zu: %llu elements in %.0f ms\n", capacity,
+    // (How many were peeked depends on the scheduling: reported, not asserted;
+    // BlockingPeekSeesTheComingSlotsInOrder holds the semantics.)
+    std::printf("blocking, capacity %zu: %llu elements in %.0f ms, %llu peeked ahead\n", capacity,
                 static_cast<unsigned long long>(count),
-                std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-    EXPECT_EQ(bad, 0u) << "lost, reordered or torn elements, capacity " << capacity;
+                std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(),
+                static_cast<unsigned long long>(peeked));
+    EXPECT_EQ(bad, 0u) << "lost, reordered, torn or wrongly peeked elements, capacity " << capacity;
     EXPECT_EQ(ring.front(), nullptr);
     EXPECT_EQ(ring.drops(), 0u);
     EXPECT_EQ(Tracked::constructed.load(), slots) << "constructions happen only when the ring is built";

@@ -1,10 +1,12 @@
 // The detector thread (see detector_worker.hpp).
 #include "core/detect/detector_worker.hpp"
 
+#include <algorithm>
+
 namespace digiteyes::detect {
 
-DetectorWorker::DetectorWorker(std::unique_ptr<HandDetector> detector)
-    : detector_(std::move(detector)), thread_([this] { run(); }) {}
+DetectorWorker::DetectorWorker(std::unique_ptr<HandDetector> detector, size_t waiting)
+    : detector_(std::move(detector)), waiting_(std::max<size_t>(1, waiting)), thread_([this] { run(); }) {}
 
 DetectorWorker::~DetectorWorker() { stop(); }
 
@@ -22,11 +24,19 @@ void DetectorWorker::submit(int64_t index, const cv::Mat& image, const std::opti
   {
     std::lock_guard<std::mutex> lock(mutex_);
     if (stop_) return;
-    if (have_pending_) ++skipped_;
-    image.copyTo(pending_);  // reuses the slot's buffer when the size matches
-    pending_index_ = index;
-    pending_region_ = region;
-    have_pending_ = true;
+    Pending p;
+    if (pending_.size() >= waiting_) {
+      ++skipped_;
+      p = std::move(pending_.front());
+      pending_.pop_front();
+    } else if (!spare_.empty()) {
+      p.image = std::move(spare_.back());
+      spare_.pop_back();
+    }
+    image.copyTo(p.image);  // reuses the buffer when the size matches
+    p.index = index;
+    p.region = region;
+    pending_.push_back(std::move(p));
     ++submitted_;
   }
   work_cv_.notify_one();
@@ -39,12 +49,14 @@ void DetectorWorker::run() {
     std::optional<HandRect> region;
     {
       std::unique_lock<std::mutex> lock(mutex_);
-      work_cv_.wait(lock, [&] { return stop_ || have_pending_; });
+      work_cv_.wait(lock, [&] { return stop_ || !pending_.empty(); });
       if (stop_) return;
-      std::swap(image, pending_);  // the slot keeps the other buffer for the next submit
-      index = pending_index_;
-      region = pending_region_;
-      have_pending_ = false;
+      Pending& p = pending_.front();
+      std::swap(image, p.image);  // the last frame's buffer goes back for the next submit
+      if (!p.image.empty()) spare_.push_back(std::move(p.image));
+      index = p.index;
+      region = p.region;
+      pending_.pop_front();
       busy_index_ = index;
     }
     if (region && !detector_->region()) detector_->setRegion(*region);
@@ -77,16 +89,22 @@ std::optional<DetectorResult> DetectorWorker::resultFor(int64_t index, std::chro
   if (wait.count() <= 0) return std::nullopt;
   // Wait only while that frame is still coming (waiting or being detected).
   done_cv_.wait_for(lock, wait, [&] {
-    return stop_ || find() != nullptr || !((have_pending_ && pending_index_ == index) || busy_index_ == index);
+    return stop_ || find() != nullptr || !isComing(index);
   });
   if (const DetectorResult* r = find()) return *r;
   return std::nullopt;
 }
 
-std::optional<DetectorResult> DetectorWorker::newest() const {
+bool DetectorWorker::isComing(int64_t index) const {
+  if (busy_index_ == index) return true;
+  return std::any_of(pending_.begin(), pending_.end(), [&](const Pending& p) { return p.index == index; });
+}
+
+std::optional<DetectorResult> DetectorWorker::newest(int64_t index) const {
   std::lock_guard<std::mutex> lock(mutex_);
-  if (results_.empty()) return std::nullopt;
-  return results_.back();
+  for (auto it = results_.rbegin(); it != results_.rend(); ++it)
+    if (it->frame <= index) return *it;
+  return std::nullopt;
 }
 
 int64_t DetectorWorker::submitted() const {

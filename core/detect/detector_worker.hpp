@@ -2,13 +2,16 @@
 // thread hands it frames and takes its results by frame index, so that the
 // tracker's frame rate never falls to the detector's.
 //
-// Hand-over: submit() copies the frame into the one waiting slot (latest
-// wins: a frame submitted while the detector is busy replaces the one still
-// waiting, which is counted as skipped) and returns at once. The worker takes
-// the waiting frame, detects, and appends {frame index, detection} to a short
+// Hand-over: submit() copies the frame into a waiting slot and returns at
+// once. There are `waiting` slots (1 by default: latest wins, a frame
+// submitted while the detector is busy replaces the one still waiting; with
+// more, a frame submitted when all are taken replaces the oldest waiting
+// one); a replaced frame is counted as skipped. The worker takes the oldest
+// waiting frame, detects, and appends {frame index, detection} to a short
 // list of results (the newest kResults). resultFor(i) gives the detection of
 // frame i if it has arrived (waiting for it up to a bound, for runs that want
-// every detection, e.g. evaluation), newest() the newest of any frame.
+// every detection, e.g. evaluation), newest(i) the newest of a frame up to i
+// (frames may be handed over ahead of the one the tracker is on).
 //
 // Threads: construct, submit(), resultFor(), newest() and the destructor on
 // one thread (the tracker thread or its owner); the HandDetector belongs to
@@ -20,11 +23,13 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <cstddef>
 #include <deque>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <thread>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -40,7 +45,7 @@ struct DetectorResult {
 class DetectorWorker {
  public:
   static constexpr size_t kResults = 8;
-  explicit DetectorWorker(std::unique_ptr<HandDetector> detector);
+  explicit DetectorWorker(std::unique_ptr<HandDetector> detector, size_t waiting = 1);
   ~DetectorWorker();
   DetectorWorker(const DetectorWorker&) = delete;
   DetectorWorker& operator=(const DetectorWorker&) = delete;
@@ -50,7 +55,8 @@ class DetectorWorker {
   // The detection of frame `index`, waiting up to `wait` for it when that frame
   // was submitted and is not done yet; nullopt when it was skipped or is late.
   std::optional<DetectorResult> resultFor(int64_t index, std::chrono::milliseconds wait = std::chrono::milliseconds(0));
-  std::optional<DetectorResult> newest() const;
+  // The newest detection of a frame up to `index` (default: of any frame).
+  std::optional<DetectorResult> newest(int64_t index = INT64_MAX) const;
   void stop();
 
   int64_t submitted() const;
@@ -65,10 +71,16 @@ class DetectorWorker {
   std::condition_variable work_cv_, done_cv_;
   // Guarded by mutex_:
   bool stop_ = false;
-  bool have_pending_ = false;
-  int64_t pending_index_ = -1, busy_index_ = -1;
-  cv::Mat pending_;
-  std::optional<HandRect> pending_region_;
+  struct Pending {
+    int64_t index = -1;
+    cv::Mat image;
+    std::optional<HandRect> region;
+  };
+  size_t waiting_ = 1;
+  std::deque<Pending> pending_;   // oldest first, at most waiting_
+  std::vector<cv::Mat> spare_;    // buffers of taken frames, reused by submit
+  int64_t busy_index_ = -1;
+  bool isComing(int64_t index) const;  // waiting or being detected
   std::deque<DetectorResult> results_;
   int64_t submitted_ = 0, skipped_ = 0, detected_ = 0;
   std::thread thread_;  // last: starts after the members above exist

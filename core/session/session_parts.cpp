@@ -75,8 +75,8 @@ void EvidenceFeed::prepare(int every, int wait_ms, const detect::DetectorConfig&
   every_ = every;
   wait_ms_ = wait_ms;
   if (every_ > 0)
-    worker_ =
-        std::make_unique<detect::DetectorWorker>(std::make_unique<detect::HandDetector>(detector));
+    worker_ = std::make_unique<detect::DetectorWorker>(std::make_unique<detect::HandDetector>(detector),
+                                                       static_cast<size_t>(kLookahead) + 1);
 }
 
 int EvidenceFeed::waitBudgetMs() const {
@@ -103,14 +103,38 @@ TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& im
     // detector thread idles; the guided tracker's own detector re-acquires.
     const bool wanted = guided.trust() != 0;
     const bool turn = tracked_ % every_ == 0;
-    if (wanted && turn) worker_->submit(index, image, guided.nextRegion());
+    const Handover now{wanted, guided.nextRegion(), false};
+    Handover mine = now;  // the first kLookahead frames: decided now
+    if (const auto it = planned_.find(tracked_); it != planned_.end()) mine = it->second;
+    planned_.erase(planned_.begin(), planned_.upper_bound(tracked_));
+    if (turn && mine.wanted && !mine.done) worker_->submit(index, image, mine.region);
+    // The frame kLookahead ahead: decided now, handed over now if it is
+    // decoded (and every frame up to it: a skipped one makes no call).
+    const int64_t ahead = tracked_ + kLookahead;
+    Handover& later = planned_[ahead] = now;
+    if (peek_ && ahead % every_ == 0 && now.wanted) {
+      const Frame* f = nullptr;
+      for (std::size_t k = 0; k < static_cast<std::size_t>(kLookahead); ++k) {
+        f = peek_(k);
+        if (!f || f->skipped || f->image.empty() || f->image.size() != image.size() ||
+            f->image.type() != image.type()) {
+          f = nullptr;
+          break;
+        }
+      }
+      if (f) {
+        worker_->submit(f->index, f->image, now.region);
+        later.done = true;
+        ++ahead_;
+      }
+    }
     // While the detector's trust is undecided (--evidence judge), the
     // detection of this very frame is what it is judged on: waited for.
     const int base_ms = wait_ms_ == kWaitWithinFramePeriod ? (turn ? waitBudgetMs() : 0) : wait_ms_;
     const int wait_ms = guided.wantsFreshDetection() && turn ? std::max(base_ms, 1000) : base_ms;
     std::optional<detect::DetectorResult> r;
     if (wanted) r = worker_->resultFor(index, std::chrono::milliseconds(wait_ms));
-    if (!r && wanted) r = worker_->newest();
+    if (!r && wanted) r = worker_->newest(index);  // not a frame ahead
     if (r && index - r->frame > 4) r.reset();  // too old to move
     if (r && r->frame != last_used_frame_) {
       last_used_frame_ = r->frame;

@@ -8,6 +8,8 @@
 #include <cstdint>
 #include <functional>
 #include <deque>
+#include <map>
+#include <optional>
 #include <memory>
 #include <string>
 
@@ -22,6 +24,8 @@
 #include "core/record.hpp"
 #include "core/state.hpp"
 #include "core/tracker.hpp"
+
+#include "core/detect/palm_decode.hpp"
 
 namespace digiteyes::detect {
 class DetectorWorker;
@@ -66,6 +70,17 @@ IkResult startFromInit(const HandModel& model, const Camera& camera, const InitS
 // else the newest of the last 4 frames moved through the motion model, else
 // none. every = 0: no thread, the guided tracker tracks alone.
 //
+// Look-ahead (files: setPeek, the pipeline's blocking ring): on the frame
+// it tracks, the feed also hands over the frame kLookahead places ahead
+// when that one's turn comes and the capture thread has decoded it, so that
+// the detector works on it while the tracker is on the frames before it
+// (without it the tracker waits for every detection: tracker and detector
+// take turns). Every hand-over, ahead or not, is decided kLookahead frames
+// before its own (whether the detector is wanted, and its crop: the
+// tracker's state then), so the lines do not depend on which of the two
+// happened; the detector keeps kLookahead + 1 frames waiting, so none is
+// replaced.
+//
 // kWaitWithinFramePeriod (cameras, by default): a camera delivers a frame
 // every period p (measured from the frames' capture times, the median of the
 // last 9 intervals); the tracker takes t ms of its own per frame (a running
@@ -83,6 +98,11 @@ class EvidenceFeed {
   // error before any frame): starts the detector thread when every >= 1.
   void prepare(int every, int wait_ms, const detect::DetectorConfig& detector);
   bool threaded() const { return worker_ != nullptr; }
+  // Before the pipeline starts (with prepare): the pipeline's peekAhead, for
+  // the look-ahead above; empty = none (cameras).
+  using Peek = std::function<const Frame*(std::size_t ahead)>;
+  void setPeek(Peek peek) { peek_ = std::move(peek); }
+  static constexpr int kLookahead = 2;
   // Tracker thread: one frame through `guided` (started); `t_ns` is the
   // frame's capture time (Frame::t_ns).
   TrackOutput track(detect::GuidedTracker& guided, const cv::Mat& image, int64_t index, int64_t t_ns = 0);
@@ -92,12 +112,23 @@ class EvidenceFeed {
   // Detections the tracker took as evidence (each counted once, however many
   // frames used it through the motion model) and their mean wall time.
   int64_t detectionsUsed() const { return used_; }
+  // Frames handed over ahead of the tracker (the look-ahead).
+  int64_t handedAhead() const { return ahead_; }
   double detectionMeanMs() const { return used_ > 0 ? used_ms_ / static_cast<double>(used_) : 0.0; }
 
  private:
   std::unique_ptr<detect::DetectorWorker> worker_;
   int every_ = 0, wait_ms_ = 0;
   int64_t tracked_ = 0;
+  // The hand-over of tracked frame n, decided on frame n - kLookahead.
+  struct Handover {
+    bool wanted = false;
+    std::optional<detect::HandRect> region;
+    bool done = false;  // handed over ahead already
+  };
+  Peek peek_;
+  std::map<int64_t, Handover> planned_;  // by tracked-frame count
+  int64_t ahead_ = 0;
   // kWaitWithinFramePeriod: the frames' capture-time intervals and the tracker's own ms per frame.
   int64_t last_t_ns_ = -1;
   std::deque<double> intervals_ms_;

@@ -1,6 +1,8 @@
 // The tracker side of `digiteyes track`; see track_session.hpp.
 #include "core/session/track_session.hpp"
 
+#include <thread>
+
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
@@ -59,6 +61,9 @@ void TrackSession::prepare() {
   // not when its keypoints would not be used (--evidence auto after a given pose).
   if (o_.detector && (init_from_detector_ || o_.guide.pose_start_trust != 0))
     evidence_.prepare(o_.detect_every, o_.detector_wait_ms, o_.detector_config);
+  evidence_.setPeek(o_.peek);
+  if (o_.tracker_threads_auto && evidence_.threaded() && o_.peek && std::thread::hardware_concurrency() <= 2)
+    cfg_.threads = 1;
   if (o_.refine_init && (init_from_detector_ || !o_.templates_in.empty()))
     throw InputError(init_from_detector_ ? "--refine-init refines a given start pose (--init FILE), not the detector's"
                                          : "--refine-init cannot go with --templates-in (captured at the pose as given)");
@@ -146,14 +151,15 @@ std::string TrackSession::summary(const RunFigures& ps) const {
     std::snprintf(buf, sizeof buf,
                   "digiteyes: hand detector: %s; %d re-acquisitions; %d frames before the hand was found; "
                   "%d detections ignored (NaN or outside the frame), %d not used (they read the other hand); %lld "
-                  "evidence detections, %.2f ms mean\n",
+                  "evidence detections, %.2f ms mean, %lld handed over ahead\n",
                   !init_from_detector_ ? (evidence_.threaded() ? "evidence (detector thread) and re-acquisition"
                                                                : "re-acquisition")
                   : !started()         ? not_started.c_str()
                   : evidence_.threaded() ? "started the tracker; evidence (detector thread)"
                                          : "started the tracker",
                   guided_ ? guided_->reacquisitions() : 0, waiting_, guided_ ? guided_->ignoredDetections() : 0,
-                  guided_ ? guided_->otherHandDetections() : 0, static_cast<long long>(evidence_.detectionsUsed()), evidence_.detectionMeanMs());
+                  guided_ ? guided_->otherHandDetections() : 0, static_cast<long long>(evidence_.detectionsUsed()), evidence_.detectionMeanMs(),
+                  static_cast<long long>(evidence_.handedAhead()));
     s += buf;
     if (guided_ && guided_->recrops() > 0)
       s += "digiteyes: hand detector: " + std::to_string(guided_->recrops()) +

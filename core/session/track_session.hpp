@@ -61,11 +61,18 @@ struct TrackSessionConfig {
   std::unique_ptr<ImageSink> overlay_video;  // --overlay-video (nullptr = none)
   int max_frames = 0;
   TrackerConfig tracker;
+  // tracker.threads was chosen automatically (--threads 0): on a machine of
+  // 2 cores or fewer the tracker takes 1 row band when the detector thread
+  // looks ahead (it has a core to itself; docs/performance.md, session 18).
+  bool tracker_threads_auto = false;
   // Completes the tracker's settings once the model is final (--order).
   std::function<void(TrackerConfig&, const HandModel&)> configure;
   bool detector = false;              // --detector on
   detect::DetectorConfig detector_config;
   int detect_every = 0, detector_wait_ms = 0;
+  // The pipeline's look at the coming frames (Pipeline::peekAhead, tracker
+  // thread): the detector thread's look-ahead (EvidenceFeed); empty = none.
+  EvidenceFeed::Peek peek;
   detect::GuideConfig guide;          // keep_side and detect_every are set here
   // Called after each line written (tracker thread): lines so far, their rate.
   std::function<void(int64_t lines, double fps)> progress;
