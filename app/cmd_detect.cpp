@@ -119,8 +119,9 @@ void addDetectCommand(CLI::App& app, Run& run) {
   c->add_option("--max-frames", o->max_frames, "Stop after N frames")
       ->check(numberIn(1, 1e9, "a number of frames, 1 or more", true));
   c->add_option("--detector-models", o->models,
-                 "Folder holding palm_detection.onnx and hand_landmark.onnx (default: the shipped "
-                 "data/models/mediapipe-hands)");
+                 "The hand detector's networks: full or lite (MediaPipe Hands' 2022 landmark networks, "
+                 "shipped), 2020 (the default, data/models/mediapipe-hands), or a folder holding "
+                 "palm_detection.onnx and hand_landmark.onnx");
   c->add_flag("--detector-flip", o->flip, kDetectorFlipHelp);
   c->add_flag("--no-track", o->no_track, "Run the palm detector on every frame (no crop from the last landmarks)");
   c->add_flag("--no-fit", o->no_fit, "No 3D fit even with a camera");

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include <nlohmann/json.hpp>
 
@@ -89,6 +90,32 @@ TEST(DetectCli, MissingOrCorruptModelsNameTheFile) {
               {d + "/hand_landmark.onnx", "convert-hand-models"});
   expectError(bin() + " track --source " + data("images/table.jpg") + " --fov 60 --detector-models " + d,
               {d + "/hand_landmark.onnx"});
+}
+
+// The shipped networks by name (--detector-models full / lite / 2020): each
+// reads the same frame its own way; 2020 is the default's reading; a name
+// that is not one of them is a folder, and a missing one is named.
+TEST(DetectCli, ShippedNetworksByName) {
+  const std::string s = synthFolder("stop-gesture", 1);
+  const std::string d = tmpDir("names");
+  std::map<std::string, double> presence;
+  for (const std::string name : {"", "2020", "full", "lite"}) {
+    const std::string out = d + "/k" + name + ".jsonl";
+    std::string log;
+    ASSERT_EQ(run(bin() + " detect --source " + s + (name.empty() ? "" : " --detector-models " + name) +
+                      " --out " + out + " --quiet",
+                  &log),
+              0)
+        << name << ": " << log;
+    const auto l = lines(out);
+    ASSERT_EQ(l.size(), 1u) << name;
+    presence[name] = l[0]["presence"].get<double>();
+  }
+  EXPECT_EQ(presence[""], presence["2020"]) << "2020 is the default";
+  EXPECT_NE(presence["full"], presence["2020"]);
+  EXPECT_NE(presence["lite"], presence["2020"]);
+  EXPECT_NE(presence["lite"], presence["full"]);
+  expectError(bin() + " detect --source " + s + " --detector-models fulll", {"fulll/palm_detection.onnx", "not found"});
 }
 
 TEST(DetectCli, BadOptions) {

@@ -222,8 +222,18 @@ HandDetection HandDetector::detect(const cv::Mat& image) {
   return best;
 }
 
+std::string shippedNetworksFolder(const std::string& name, const std::string& data_dir) {
+  const std::filesystem::path models = std::filesystem::path(data_dir) / "models";
+  if (name == "2020") return (models / "mediapipe-hands").string();
+  if (name == "full" || name == "lite") return (models / ("mediapipe-hands-" + name)).string();
+  return "";
+}
+
 DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir, bool flip_average) {
-  DetectorConfig c = folder.empty() ? defaultDetectorConfig(data_dir) : detectorConfigIn(folder);
+  const std::string shipped = shippedNetworksFolder(folder, data_dir);
+  DetectorConfig c = folder.empty()      ? defaultDetectorConfig(data_dir)
+                     : !shipped.empty() ? detectorConfigIn(shipped)
+                                        : detectorConfigIn(folder);
   c.flip_average = flip_average;
   return c;
 }

@@ -102,6 +102,11 @@ inline HandRect nextRect(const std::array<Eigen::Vector2d, 21>& kp) { return rec
 
 // The networks in `folder` (--detector-models) when it is given, else the
 // shipped ones under `data_dir`; `flip_average` as DetectorConfig's (--detector-flip).
+// The shipped networks by name: "2020" (data/models/mediapipe-hands, the
+// default), "full" and "lite" (mediapipe-hands-full / -lite); "" for any
+// other name.
+std::string shippedNetworksFolder(const std::string& name, const std::string& data_dir);
+// `folder` a name of the shipped networks (above), a folder, or "" (the default).
 DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir, bool flip_average = false);
 
 }  // namespace digiteyes::detect
