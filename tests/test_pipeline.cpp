@@ -84,6 +84,47 @@ TEST(Pipeline, FolderEveryFrameInOrderThenFlush) {
   EXPECT_NE(s.text().find("40 processed"), std::string::npos) << s.text();
 }
 
+// peekAhead inside `process` (the detector thread's look-ahead): on a file's
+// blocking ring the coming frames, whole and in order, while the capture
+// thread writes the ones after them (run under TSan too); never the
+// end-of-stream marker; nothing on a latest-wins ring.
+TEST(Pipeline, PeekAheadSeesTheComingFramesOfAFile) {
+  TempDir dir;
+  writeFolder(dir.path, 40);
+  for (const RingPolicy policy : {RingPolicy::kBlocking, RingPolicy::kLatestWins}) {
+    PipelineConfig pc;
+    pc.handle_signals = false;
+    pc.policy = policy;
+    Pipeline<int>* self = nullptr;
+    int peeked = 0, bad = 0;
+    int64_t last_index = -1;
+    Pipeline<int> p(openSource(dir.path.string(), {}), pc, [&](const Frame& f) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));  // slower than decoding: the ring fills
+      for (std::size_t k = 0; k < 3; ++k) {
+        const Frame* n = self->peekAhead(k);
+        if (!n) break;
+        ++peeked;
+        const int64_t want = f.index + 1 + static_cast<int64_t>(k);
+        if (n->index != want || n->end_of_stream || n->image.at<cv::Vec3b>(0, 0)[0] != want) ++bad;
+        last_index = std::max(last_index, n->index);
+      }
+      return 0;
+    });
+    self = &p;
+    p.start();
+    const PipelineSummary s = p.wait();
+    EXPECT_EQ(bad, 0);
+    if (policy == RingPolicy::kBlocking) {
+      EXPECT_EQ(s.processed, 40);
+      EXPECT_GT(peeked, 0) << "the capture thread decodes ahead of a 2 ms step";
+      EXPECT_LE(last_index, 39) << "nothing past the last frame";
+    } else {
+      EXPECT_GE(s.processed, 1);
+      EXPECT_EQ(peeked, 0) << "latest wins: no look into a ring whose frames may be dropped";
+    }
+  }
+}
+
 std::unique_ptr<FrameSource> endlessLive(double rate_hz) {
   return std::make_unique<FunctionSource>(
       "endless",
