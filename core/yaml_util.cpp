@@ -152,9 +152,8 @@ cv::FileStorage openYamlText(const std::string& text, const std::string& origin)
     // The number is OpenCV's line, but the message may quote the input, and
     // the input may hold any digits (tests/fuzz regression
     // stoi-huge-line-number-in-message): a number that is no line is left out.
-    long line = 0;
     if (std::regex_search(msg, m, re) && m[1].length() <= 9) {
-      line = std::stol(m[1].str()) - line_shift;
+      const long line = std::stol(m[1].str()) - line_shift;
       if (line >= 1)
         throw InputError(origin + ": line " + std::to_string(line) + ": YAML syntax error: " + m[2].str());
     }

@@ -111,10 +111,10 @@ TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& im
     // The frame kLookahead ahead: decided now, handed over now if it is
     // decoded (and every frame up to it: a skipped one makes no call).
     const int64_t ahead = tracked_ + kLookahead;
-    Handover& later = planned_[ahead] = now;
-    if (peek_ && ahead % every_ == 0 && now.wanted) {
+    if (ahead % every_ == 0) {  // only the detector's turns are decided
+      Handover& later = planned_[ahead] = now;
       const Frame* f = nullptr;
-      for (std::size_t k = 0; k < static_cast<std::size_t>(kLookahead); ++k) {
+      for (std::size_t k = 0; peek_ && now.wanted && k < static_cast<std::size_t>(kLookahead); ++k) {
         f = peek_(k);
         if (!f || f->skipped || f->image.empty() || f->image.size() != image.size() ||
             f->image.type() != image.type()) {

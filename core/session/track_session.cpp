@@ -1,11 +1,10 @@
 // The tracker side of `digiteyes track`; see track_session.hpp.
 #include "core/session/track_session.hpp"
 
-#include <thread>
-
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
+#include <thread>
 
 #include <opencv2/imgproc.hpp>
 
