@@ -27,6 +27,9 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
+# libdeflate: gzip'd template files (core/templates.cpp) and the PNG fast path (capture/png_decode.cpp)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET GLOBAL libdeflate)
 
 set(DIGITEYES_DATA_DIR "${CMAKE_SOURCE_DIR}/data")
 

@@ -10,7 +10,6 @@
 # (core/session) are handed to the pipeline as callbacks by app.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBCAMERA REQUIRED IMPORTED_TARGET libcamera)
-pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 add_library(digiteyes_capture STATIC
   capture_thread.cpp
   pipeline.cpp

@@ -1,12 +1,56 @@
 #include "core/templates.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <new>
+#include <string>
+
+#include <libdeflate.h>
 
 #include "core/error.hpp"
 #include "core/output_file.hpp"
 #include "core/yaml_util.hpp"
 
 namespace digiteyes {
+
+namespace {
+
+// The text of a gzip file (what OpenCV writes for a ".gz" name), so that it
+// is checked (checkYamlShape) before OpenCV parses it as any other file is.
+std::string gunzipFile(const std::string& path) {
+  const std::string packed = readTextFile(path);
+  constexpr size_t kMaxText = size_t{1} << 30;
+  // The trailer's last 4 bytes: the text's size modulo 2^32, a first guess.
+  size_t guess = 1 << 16;
+  if (packed.size() >= 18) {
+    const auto* t = reinterpret_cast<const unsigned char*>(packed.data() + packed.size() - 4);
+    guess = std::max<size_t>(guess, t[0] | (t[1] << 8) | (t[2] << 16) | (uint32_t{t[3]} << 24));
+  }
+  guess = std::min(guess, packed.size() * 1100);  // deflate packs 1032:1 at most: a lying trailer allocates no more
+
+  libdeflate_decompressor* d = libdeflate_alloc_decompressor();
+  if (!d) throw std::bad_alloc();
+  std::string text;
+  for (size_t cap = std::min(guess, kMaxText);; cap = std::min(2 * cap, kMaxText)) {
+    text.resize(cap);
+    size_t n = 0;
+    const libdeflate_result r = libdeflate_gzip_decompress(d, packed.data(), packed.size(), text.data(), cap, &n);
+    if (r == LIBDEFLATE_SUCCESS) {
+      text.resize(n);
+      break;
+    }
+    if (r != LIBDEFLATE_INSUFFICIENT_SPACE || cap == kMaxText) {
+      libdeflate_free_decompressor(d);
+      throw InputError(path + (r == LIBDEFLATE_INSUFFICIENT_SPACE ? ": unpacks to more than 1 GiB"
+                                                                  : ": not a gzip file, or a damaged one"));
+    }
+  }
+  libdeflate_free_decompressor(d);
+  return text;
+}
+
+}  // namespace
 
 bool LinkTemplate::sample(const Eigen::Vector2d& s, float& v, Eigen::Vector2d* grad) const {
   const double fx = (s.x() - origin_uv.x()) / texel_mm;
@@ -66,19 +110,16 @@ void saveTemplates(const TemplateSet& t, const std::string& path) {
 TemplateSet loadTemplates(const std::string& path) {
   TemplateSet t;
   try {
-    // Uncompressed files are checked before OpenCV parses them (checkYamlShape)
-    // and parsed as YAML only: OpenCV would otherwise pick its XML or JSON
-    // parser from the content.
+    // The text (unpacked when the name ends in ".gz") is checked before OpenCV
+    // parses it (checkYamlShape) and parsed as YAML only: OpenCV would
+    // otherwise pick its XML or JSON parser from the content.
     cv::FileStorage fs;
-    if (path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0) {
-      fs.open(path, cv::FileStorage::READ);
-    } else {
-      const std::string text = readTextFile(path);
-      if (text.rfind("%YAML", 0) != 0)
-        throw InputError(path + ": not a digiteyes template file (expected the YAML that --templates-out writes)");
-      checkYamlShape(text, path);
-      fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
-    }
+    const bool packed = path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0;
+    const std::string text = packed ? gunzipFile(path) : readTextFile(path);
+    if (text.rfind("%YAML", 0) != 0)
+      throw InputError(path + ": not a digiteyes template file (expected the YAML that --templates-out writes)");
+    checkYamlShape(text, path);
+    fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
     if (!fs.isOpened()) throw InputError(path + ": cannot open template file");
     if (fs["digiteyes_templates"].empty()) throw InputError(path + ": not a digiteyes template file");
     fs["model"] >> t.model_name;

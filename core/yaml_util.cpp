@@ -1,5 +1,6 @@
 #include "core/yaml_util.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <cstdlib>
 #include <fstream>
@@ -22,40 +23,26 @@ std::string readTextFile(const std::string& path) {
   return ss.str();
 }
 
-namespace {
-
-// A quote opens a quoted scalar only where a value starts (after ':', '-',
-// '[', '{', ',' or at the line's start); inside a plain scalar ("ba'c") it
-// is a character, and OpenCV goes on reading the line's structure after it.
-bool quoteOpensAt(std::string_view line, size_t i) {
-  size_t j = i;
-  while (j > 0 && (line[j - 1] == ' ' || line[j - 1] == '\t')) --j;
-  if (j == 0) return true;
-  const char p = line[j - 1];
-  // A '-' starts an entry only with a blank after it ("- 'x'"); in "--'" it
-  // is part of a plain scalar (tests/fuzz/regressions/templates/dash-quote-nesting.yml).
-  if (p == '-') return j < i;
-  return p == ':' || p == '[' || p == '{' || p == ',';
-}
-
-}  // namespace
-
 void checkYamlShape(const std::string& text, const std::string& origin) {
   // Found by tests/fuzz (inputs kept in tests/fuzz/regressions/model): after
   // the first document ends, OpenCV's top-level loop spins forever on a line
   // starting with '-', and each nested '[' or '{' is one recursion.
   // tests/fuzz/regressions/templates: so is each block level, and OpenCV
   // opens one per '-' entry and per ':' on a line ("- - - x", "-----",
-  // "a: b: c: 1", "a:a:a:1"); 40000 of them overflowed the stack. Block
-  // depth is counted from the indentation: a line's depth is that of the
-  // nearest less-indented line above it plus its own entries and colons
-  // (an overestimate: "{a: 1, b: 2}" counts 2). Quotes inside a plain
-  // scalar hide nothing ("ba''''x:---" was the third crash).
-  constexpr int kMaxFlowDepth = 64;
-  constexpr int kMaxBlockDepth = 64;
+  // "a: b: c: 1", "a:a:a:1"); 40000 of them overflowed the stack.
+  //
+  // Modelling where OpenCV's parser takes a quote or a '{' as one kept
+  // failing (five crash inputs, the last a quote opening a line after
+  // "X{---"), so the count is blind to them and over-estimates instead: every
+  // '-' before a blank or another '-', every ':' and every '[' '{' counts,
+  // in quotes and trailing comments too. A line's depth is the block depth of
+  // the nearest less-indented line above it, plus its own entries and colons,
+  // plus the deepest flow nesting reached on it (open brackets carry over
+  // from the lines above). Real parameter files nest a dozen levels at most.
+  constexpr int kMaxDepth = 64;
   bool content = false, flow_root_open = false, flow_root_closed = false;
   bool started = false;  // a "---" or content seen: no directive any more
-  int depth = 0, line_no = 0;
+  int depth = 0, line_no = 0;  // depth: flow brackets open
   std::vector<std::pair<size_t, int>> blocks;  // (indent, block depth after the line), indents increasing
   size_t start = 0;
   while (start <= text.size()) {
@@ -94,41 +81,32 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
     if (!content) flow_root_open = line[0] == '{' || line[0] == '[';
     content = true;
     started = true;
-    const bool block_line = depth == 0;  // not inside a flow collection continued from above
-    int opened = 0;                      // block levels this line opens
+    int opened = 0;          // block levels this line opens
+    int deepest_flow = depth;  // the most brackets open at any point of the line
     const auto blank = [&](size_t i) {
       return i >= line.size() || line[i] == ' ' || line[i] == '\t' || line[i] == '\r';
     };
-    char quote = 0;
     for (size_t i = first; i < line.size(); ++i) {
       const char c = line[i];
-      if (quote) {
-        if (c == quote) quote = 0;
-      } else if ((c == '\'' || c == '"') && quoteOpensAt(line, i)) {
-        quote = c;
-      } else if (c == '#' && (i == 0 || line[i - 1] == ' ' || line[i - 1] == '\t')) {
-        break;
-      } else if (flow_root_closed && !blank(i)) {
+      if (flow_root_closed && !blank(i) && c != '#') {
         throw at("text after the top-level collection");
-      } else if (c == '-' && (i == first || blank(i - 1) || line[i - 1] == '-') &&
-                 (blank(i + 1) || line[i + 1] == '-')) {
-        // A block sequence entry (not the sign of a number); counted inside
-        // flow brackets too, since a '{' or '[' within a plain scalar
-        // ("x{---") opens nothing for OpenCV.
-        ++opened;
+      } else if (flow_root_closed) {
+        break;  // a comment after the top-level collection
+      } else if (c == '-' && (blank(i + 1) || line[i + 1] == '-')) {
+        ++opened;  // a block sequence entry (not a number's sign), wherever it is
       } else if (c == ':') {
         ++opened;  // a key: OpenCV takes "a:b:c:" as three nested keys
       } else if (c == '[' || c == '{') {
-        if (++depth > kMaxFlowDepth) throw at("collections nested more than 64 levels deep");
+        deepest_flow = std::max(deepest_flow, ++depth);
       } else if ((c == ']' || c == '}') && depth > 0) {
         if (--depth == 0 && flow_root_open) flow_root_closed = true;
       }
+      if (opened + deepest_flow > kMaxDepth) throw at("collections nested more than 64 levels deep");
     }
-    if (block_line)
-      while (!blocks.empty() && blocks.back().first >= first) blocks.pop_back();
-    const int line_depth = (blocks.empty() ? 0 : blocks.back().second) + opened;
-    if (line_depth > kMaxBlockDepth) throw at("collections nested more than 64 levels deep");
-    if (block_line) blocks.emplace_back(first, line_depth);
+    while (!blocks.empty() && blocks.back().first >= first) blocks.pop_back();
+    const int block_depth = (blocks.empty() ? 0 : blocks.back().second) + opened;
+    if (block_depth + deepest_flow > kMaxDepth) throw at("collections nested more than 64 levels deep");
+    blocks.emplace_back(first, block_depth);
   }
 }
 

@@ -46,6 +46,7 @@ target_compile_definitions(test_align_refine PRIVATE DIGITEYES_SHARED_DIR="${PRO
 # Reliability (docs/reliability.md): fuzz-found inputs replayed with the fuzz targets' code.
 digiteyes_test(test_regressions test_regressions.cpp fuzz/fuzz_targets.cpp)
 target_compile_definitions(test_regressions PRIVATE DIGITEYES_FUZZ_DIR="${CMAKE_CURRENT_SOURCE_DIR}/fuzz")
+target_link_libraries(test_regressions PRIVATE PkgConfig::LIBDEFLATE)  # writes gzip'd inputs
 digiteyes_test(test_guards test_guards.cpp)
 digiteyes_test(test_faults test_faults.cpp)
 target_link_libraries(test_faults PRIVATE digiteyes_capture opencv_videoio)

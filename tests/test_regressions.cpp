@@ -6,6 +6,7 @@
 // accepted. Then the messages of the fixed loaders are checked one by one.
 // Under the asan preset this runs with AddressSanitizer + UBSan as well.
 #include <gtest/gtest.h>
+#include <libdeflate.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -214,15 +215,27 @@ TEST(LoaderMessages, DeepBlockNestingIsRejected) {
   // A '{' or a quote inside a plain scalar opens nothing: what follows still counts.
   EXPECT_EQ(messageOf([&] { parseModel("a:\n   x{" + std::string(40000, '-') + "\n", "m.yaml"); }), deep);
   EXPECT_EQ(messageOf([&] { parseModel("a:\n ba'" + repeat("b:", 40000) + "1\n", "m.yaml"); }), deep);
+  // fuzz_templates (stack-overflow-quote-opening-a-line-5a95c8e9): a quote at
+  // the start of a line after "X{---" hid 40 KB of dashes from a count that
+  // modelled quotes; quotes and brackets now hide nothing.
+  EXPECT_EQ(messageOf([&] { parseModel("a:\n   -X{--\n'\"" + std::string(40000, '-') + "\n", "m.yaml"); }),
+            "m.yaml: line 3: collections nested more than 64 levels deep");
+  EXPECT_EQ(messageOf([&] { parseModel("a: '" + repeat("- ", 40) + "'\nb: '" + repeat("c: ", 70) + "'\n", "m.yaml"); }),
+            "m.yaml: line 2: collections nested more than 64 levels deep");
   // 13 lines of 5 keys each, each line indented one more: 65 levels by line 13.
   std::string stairs = "a:\n";
   for (int i = 1; i <= 13; ++i) stairs += std::string(i, ' ') + repeat("k: ", 5) + "\n";
   EXPECT_EQ(messageOf([&] { checkYamlShape(stairs, "s.yaml"); }),
             "s.yaml: line 14: collections nested more than 64 levels deep");
-  // 64 levels by indentation pass; numbers with signs and dashes inside values are no levels.
+  // 64 levels pass (62 by indentation, a key and its flow list); numbers with
+  // signs and dashes inside values are no levels.
   std::string ok;
-  for (int i = 0; i < 63; ++i) ok += std::string(i, ' ') + "k" + std::to_string(i) + ":\n";
-  ok += std::string(63, ' ') + "v: [-1, -2e-3, " + repeat("-4, ", 100) + "5]\n";
+  for (int i = 0; i < 62; ++i) ok += std::string(i, ' ') + "k" + std::to_string(i) + ":\n";
+  ok += std::string(62, ' ') + "v: [-1, -2e-3, " + repeat("-4, ", 100) + "5]\n";
+  EXPECT_NO_THROW(checkYamlShape(ok, "ok.yaml"));
+  // One more is one too many: flow brackets add to the block levels.
+  EXPECT_EQ(messageOf([&] { checkYamlShape(ok + std::string(62, ' ') + "w: [[1]]\n", "ok.yaml"); }),
+            "ok.yaml: line 64: collections nested more than 64 levels deep");
   ok += "name: a-b-c " + repeat("x-y ", 100) + "\n";
   EXPECT_NO_THROW(checkYamlShape(ok, "ok.yaml"));
 }
@@ -304,6 +317,55 @@ TEST(LoaderMessages, TemplateFileChecks) {
             std::string::npos);
   TempFile hang("h.yml", "%YAML:1.0\ndigiteyes_templates: 1\n...\n-x\n");
   EXPECT_NE(messageOf([&] { loadTemplates(hang.path.string()); }).find("only one YAML document"), std::string::npos);
+}
+
+namespace {
+std::string gzipped(const std::string& text) {
+  libdeflate_compressor* c = libdeflate_alloc_compressor(6);
+  std::string out(libdeflate_gzip_compress_bound(c, text.size()), '\0');
+  out.resize(libdeflate_gzip_compress(c, text.data(), text.size(), out.data(), out.size()));
+  libdeflate_free_compressor(c);
+  return out;
+}
+}  // namespace
+
+// A ".gz" template file (what the live view saves) went to OpenCV unchecked:
+// gzip'd, any of the shapes above overflowed its stack. Now it is unpacked and
+// checked as the plain text is.
+TEST(LoaderMessages, GzippedTemplateFilesAreCheckedToo) {
+  TemplateSet t;
+  t.model_name = "two-finger";
+  t.image_width = 8;
+  t.image_height = 6;
+  LinkTemplate v;
+  v.link = 0;
+  v.texel_mm = 0.5;
+  v.origin_uv = {-1, -2};
+  v.view_dir_link = {0, 0, -1};
+  v.value = (cv::Mat_<float>(2, 3) << 1, -2, 3, -4.5f, 5, 6);
+  v.valid = cv::Mat(2, 3, CV_8U, cv::Scalar(1));
+  t.levels.resize(1);
+  t.levels[0].views = {{v}};
+  const fs::path out = fs::temp_directory_path() / ("digiteyes-regression-" + std::to_string(::getpid()) + "-t.yml.gz");
+  saveTemplates(t, out.string());
+  const TemplateSet back = loadTemplates(out.string());
+  fs::remove(out);
+  ASSERT_EQ(back.levels.size(), 1u);
+  ASSERT_EQ(back.levels[0].views.size(), 1u);
+  EXPECT_EQ(back.model_name, "two-finger");
+  EXPECT_EQ(cv::norm(back.levels[0].views[0][0].value, v.value, cv::NORM_INF), 0.0);
+
+  Watchdog dog(std::chrono::seconds(30));
+  TempFile deep("deep.yml.gz", gzipped("%YAML:1.0\ndigiteyes_templates: 1\nlevels:\n   -" + std::string(40000, '-') + "\n"));
+  EXPECT_EQ(messageOf([&] { loadTemplates(deep.path.string()); }),
+            deep.path.string() + ": line 4: collections nested more than 64 levels deep");
+  TempFile plain("plain.yml.gz", "%YAML:1.0\ndigiteyes_templates: 1\n");
+  EXPECT_EQ(messageOf([&] { loadTemplates(plain.path.string()); }),
+            plain.path.string() + ": not a gzip file, or a damaged one");
+  std::string cut = gzipped("%YAML:1.0\ndigiteyes_templates: 1\n");
+  TempFile truncated("cut.yml.gz", cut.substr(0, cut.size() - 6));
+  EXPECT_EQ(messageOf([&] { loadTemplates(truncated.path.string()); }),
+            truncated.path.string() + ": not a gzip file, or a damaged one");
 }
 
 // Sampling far outside the grid (a state gone wild, a tiny texel) converted an

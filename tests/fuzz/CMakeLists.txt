@@ -9,7 +9,7 @@ set(DIGITEYES_FUZZ_CORE camera.cpp init.cpp kinematics.cpp model.cpp output_file
 list(TRANSFORM DIGITEYES_FUZZ_CORE PREPEND ${PROJECT_SOURCE_DIR}/core/)
 add_library(digiteyes_fuzz_targets STATIC fuzz_targets.cpp ${DIGITEYES_FUZZ_CORE})
 target_include_directories(digiteyes_fuzz_targets PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(digiteyes_fuzz_targets PUBLIC Eigen3::Eigen opencv_core opencv_imgcodecs PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(digiteyes_fuzz_targets PUBLIC Eigen3::Eigen opencv_core opencv_imgcodecs PRIVATE nlohmann_json::nlohmann_json PkgConfig::LIBDEFLATE)
 target_compile_options(digiteyes_fuzz_targets PUBLIC -Wno-deprecated-enum-enum-conversion)
 target_compile_definitions(digiteyes_fuzz_targets PRIVATE DIGITEYES_DATA_DIR="${DIGITEYES_DATA_DIR}")
 digiteyes_warnings(digiteyes_fuzz_targets)
