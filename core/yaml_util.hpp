@@ -17,9 +17,10 @@ cv::FileStorage openYamlText(const std::string& text, const std::string& origin)
 // Rejects (InputError "<origin>: line N: ...") the shapes of text that make
 // OpenCV 4.6's YAML parser hang or overflow its stack instead of failing: a
 // second document or "..." end marker, a top level not starting at column 0,
-// collections nested deeper than 64 (flow, or block levels: "- " entries and
-// keys, counted over the indentation). openYamlText calls it; loaders that
-// open FileStorage themselves call it on the text first.
+// collections nested deeper than 64 (block levels, "- " entries and keys
+// counted over the indentation, plus flow brackets; quotes hide none of them,
+// an over-estimate). openYamlText calls it; loaders that open FileStorage
+// themselves call it on the text first.
 void checkYamlShape(const std::string& text, const std::string& origin);
 cv::FileStorage openYamlFile(const std::string& path);
 std::string readTextFile(const std::string& path);  // throws InputError if unreadable
