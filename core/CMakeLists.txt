@@ -36,7 +36,9 @@ add_library(digiteyes_core STATIC
 )
 digiteyes_library(digiteyes_core core)
 target_link_libraries(digiteyes_core PUBLIC Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs
-  PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json> PkgConfig::LIBDEFLATE)
+  PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json>
+  # libdeflate by name once installed: the package config finds no pkg-config targets
+  $<BUILD_INTERFACE:PkgConfig::LIBDEFLATE> $<INSTALL_INTERFACE:deflate>)
 target_compile_options(digiteyes_core PUBLIC -Wno-deprecated-enum-enum-conversion)
 # Where core/data_dir.cpp looks for the shipped data (its header says in which order):
 # the source tree's data/ for code in this build tree, share/digiteyes relative
