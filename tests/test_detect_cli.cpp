@@ -321,28 +321,31 @@ TEST(DetectCli, DetectorOffIsThePureMethod) {
 TEST(DetectCli, TheDetectorsLookAheadLeavesTheLinesAsTheyAre) {
   const std::string s = synthFolder("clutter", 240);
   const std::string d = tmpDir("ahead");
-  const std::string cmd = bin() + " track --source " + s + " --init detect --max-frames 90";
-  std::string ahead, turns;
-  ASSERT_EQ(run(cmd + " --out " + d + "/ahead.jsonl", &ahead), 0) << ahead;
-  ASSERT_EQ(run(cmd + " --no-detector-ahead --out " + d + "/turns.jsonl",
-                &turns),
-            0)
-      << turns;
   const auto count = [](const std::string& out) {
     const size_t at = out.find(" handed over ahead");
     if (at == std::string::npos) return -1L;
     const size_t from = out.rfind(' ', at - 1);
     return std::stol(out.substr(from + 1, at - from - 1));
   };
-  EXPECT_GT(count(ahead), 0) << "a PNG folder decodes faster than the tracker tracks: " << ahead;
-  EXPECT_EQ(count(turns), 0) << turns;
-  const auto a = lines(d + "/ahead.jsonl"), t = lines(d + "/turns.jsonl");
-  ASSERT_EQ(a.size(), 90u);
-  ASSERT_EQ(t.size(), a.size());
-  for (size_t i = 0; i < a.size(); ++i)
-    for (const char* k : {"state", "keypoints2d", "keypoints3d", "links", "lost", "confidence", "residual",
-                          "evidence_px", "presence"})
-      EXPECT_EQ(a[i].value(k, nlohmann::json()), t[i].value(k, nlohmann::json())) << "frame " << i << ": " << k;
+  // The default (evidence on every other frame), and on every frame: there
+  // frames 1 and 2 are both turns, and frame 2 once went to the detector
+  // before frame 1 (the lines differed from frame 3 on).
+  for (const std::string every : {"", " --detect-every 1"}) {
+    SCOPED_TRACE(every.empty() ? "default" : every);
+    const std::string cmd = bin() + " track --source " + s + " --init detect --max-frames 90" + every;
+    std::string ahead, turns;
+    ASSERT_EQ(run(cmd + " --out " + d + "/ahead.jsonl", &ahead), 0) << ahead;
+    ASSERT_EQ(run(cmd + " --no-detector-ahead --out " + d + "/turns.jsonl", &turns), 0) << turns;
+    EXPECT_GT(count(ahead), 0) << "a PNG folder decodes faster than the tracker tracks: " << ahead;
+    EXPECT_EQ(count(turns), 0) << turns;
+    const auto a = lines(d + "/ahead.jsonl"), t = lines(d + "/turns.jsonl");
+    ASSERT_EQ(a.size(), 90u);
+    ASSERT_EQ(t.size(), a.size());
+    for (size_t i = 0; i < a.size(); ++i)
+      for (const char* k : {"state", "keypoints2d", "keypoints3d", "links", "lost", "confidence", "residual",
+                            "evidence_px", "presence", "events"})
+        EXPECT_EQ(a[i].value(k, nlohmann::json()), t[i].value(k, nlohmann::json())) << "frame " << i << ": " << k;
+  }
 }
 
 // Outputs never destroy inputs (issue 18 item 2, for detect and track): an

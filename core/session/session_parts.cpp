@@ -108,25 +108,29 @@ TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& im
     if (const auto it = planned_.find(tracked_); it != planned_.end()) mine = it->second;
     planned_.erase(planned_.begin(), planned_.upper_bound(tracked_));
     if (turn && mine.wanted && !mine.done) worker_->submit(index, image, mine.region);
-    // The frame kLookahead ahead: decided now, handed over now if it is
-    // decoded (and every frame up to it: a skipped one makes no call).
+    // The frame kLookahead ahead: decided now (only the detector's turns).
     const int64_t ahead = tracked_ + kLookahead;
-    if (ahead % every_ == 0) {  // only the detector's turns are decided
-      Handover& later = planned_[ahead] = now;
-      const Frame* f = nullptr;
-      for (std::size_t k = 0; peek_ && now.wanted && k < static_cast<std::size_t>(kLookahead); ++k) {
-        f = peek_(k);
-        if (!f || f->skipped || f->image.empty() || f->image.size() != image.size() ||
-            f->image.type() != image.type()) {
-          f = nullptr;
-          break;
-        }
-      }
-      if (f) {
-        worker_->submit(f->index, f->image, now.region);
-        later.done = true;
-        ++ahead_;
-      }
+    if (ahead % every_ == 0) planned_[ahead] = now;
+    // Handed over now, in order, are the coming turns whose hand-over is
+    // decided and that the capture thread has decoded (and every frame up to
+    // them: a skipped one makes no call). The detector must see them in the
+    // frames' order (it crops from its last reading), so none goes past a
+    // turn still to be handed over at its own call: the first kLookahead
+    // frames are decided only then (with --detect-every 1, frame 2 went to
+    // the detector before frame 1 and the lines differed from taking turns).
+    for (int64_t k = 1; peek_ && k <= kLookahead; ++k) {
+      const Frame* f = peek_(static_cast<std::size_t>(k - 1));
+      if (!f || f->skipped || f->image.empty() || f->image.size() != image.size() ||
+          f->image.type() != image.type())
+        break;
+      const int64_t m = tracked_ + k;
+      if (m % every_ != 0) continue;
+      const auto plan = planned_.find(m);
+      if (plan == planned_.end()) break;  // decided at its own call
+      if (plan->second.done || !plan->second.wanted) continue;
+      worker_->submit(f->index, f->image, plan->second.region);
+      plan->second.done = true;
+      ++ahead_;
     }
     // While the detector's trust is undecided (--evidence judge), the
     // detection of this very frame is what it is judged on: waited for.
