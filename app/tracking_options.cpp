@@ -1,8 +1,6 @@
 #include "app/tracking_options.hpp"
 
-#include <algorithm>
 #include <charconv>
-#include <thread>
 
 #include "app/common.hpp"
 #include "core/error.hpp"
@@ -225,7 +223,7 @@ TrackerConfig TrackingOptions::config() const {
   else if (pass == "onepass") cfg.pass = PassKind::OnePass;
   else throw InputError("--pass: expected reference or onepass, got '" + pass + "'");
   if (threads < 0 || threads > 64) throw InputError("--threads: expected 0 (automatic) or 1..64");
-  cfg.threads = threads > 0 ? threads : std::clamp(static_cast<int>(std::thread::hardware_concurrency()), 1, 2);
+  cfg.threads = threads > 0 ? threads : automaticTrackerThreads(false);
   cfg.pass_config.boundary_term = !no_boundary;
   cfg.pass_config.windows = !no_windows;
   if (!(huber >= 0 && huber <= 1e6)) throw InputError("--huber: expected 0..1e6 LoG units");

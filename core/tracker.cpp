@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 #include <optional>
+#include <thread>
 
 #include <Eigen/Cholesky>
 #include <opencv2/imgproc.hpp>
@@ -13,6 +14,11 @@
 #include "core/kinematics.hpp"
 
 namespace digiteyes {
+
+int automaticTrackerThreads(bool detector_alongside) {
+  const int cores = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  return detector_alongside && cores <= 2 ? 1 : std::min(cores, 2);
+}
 
 namespace {
 

@@ -146,6 +146,12 @@ struct TrackerConfig {
       order_fn;
 };
 
+// --threads 0 (automatic): TrackerConfig::threads for this machine: as many
+// row bands as cores, at most 2; 1 on a machine of 2 cores or fewer when a
+// detector thread works beside the tracker all the time (the look-ahead on
+// files: it then has a core to itself; docs/performance.md, session 18).
+int automaticTrackerThreads(bool detector_alongside);
+
 struct TrackTimings {
   double filter_ms = 0, order_ms = 0, pass_ms = 0, solve_ms = 0, total_ms = 0;
 };

@@ -4,7 +4,6 @@
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
-#include <thread>
 
 #include <opencv2/imgproc.hpp>
 
@@ -61,8 +60,7 @@ void TrackSession::prepare() {
   if (o_.detector && (init_from_detector_ || o_.guide.pose_start_trust != 0))
     evidence_.prepare(o_.detect_every, o_.detector_wait_ms, o_.detector_config);
   evidence_.setPeek(o_.peek);
-  if (o_.tracker_threads_auto && evidence_.threaded() && o_.peek && std::thread::hardware_concurrency() <= 2)
-    cfg_.threads = 1;
+  if (o_.tracker_threads_auto) cfg_.threads = automaticTrackerThreads(evidence_.threaded() && o_.peek);
   if (o_.refine_init && (init_from_detector_ || !o_.templates_in.empty()))
     throw InputError(init_from_detector_ ? "--refine-init refines a given start pose (--init FILE), not the detector's"
                                          : "--refine-init cannot go with --templates-in (captured at the pose as given)");

@@ -61,9 +61,9 @@ struct TrackSessionConfig {
   std::unique_ptr<ImageSink> overlay_video;  // --overlay-video (nullptr = none)
   int max_frames = 0;
   TrackerConfig tracker;
-  // tracker.threads was chosen automatically (--threads 0): on a machine of
-  // 2 cores or fewer the tracker takes 1 row band when the detector thread
-  // looks ahead (it has a core to itself; docs/performance.md, session 18).
+  // --threads 0: tracker.threads is chosen again here by
+  // automaticTrackerThreads, which needs to know whether the detector thread
+  // looks ahead (only the session does).
   bool tracker_threads_auto = false;
   // Completes the tracker's settings once the model is final (--order).
   std::function<void(TrackerConfig&, const HandModel&)> configure;
