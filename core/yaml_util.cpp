@@ -101,11 +101,11 @@ void checkYamlShape(const std::string& text, const std::string& origin) {
       } else if ((c == ']' || c == '}') && depth > 0) {
         if (--depth == 0 && flow_root_open) flow_root_closed = true;
       }
-      if (opened + deepest_flow > kMaxDepth) throw at("collections nested more than 64 levels deep");
+      if (opened + deepest_flow > kMaxDepth) throw at("collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
     }
     while (!blocks.empty() && blocks.back().first >= first) blocks.pop_back();
     const int block_depth = (blocks.empty() ? 0 : blocks.back().second) + opened;
-    if (block_depth + deepest_flow > kMaxDepth) throw at("collections nested more than 64 levels deep");
+    if (block_depth + deepest_flow > kMaxDepth) throw at("collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
     blocks.emplace_back(first, block_depth);
   }
 }

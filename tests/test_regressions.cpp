@@ -188,7 +188,7 @@ TEST(LoaderMessages, YamlShapesThatHangOrOverflowOpenCvAreRejected) {
   EXPECT_EQ(messageOf([] { parseModel("{a: 1}\n-b\n", "m.yaml"); }),
             "m.yaml: line 2: text after the top-level collection");
   EXPECT_EQ(messageOf([] { parseModel("a: " + std::string(100000, '['), "m.yaml"); }),
-            "m.yaml: line 1: collections nested more than 64 levels deep");
+            "m.yaml: line 1: collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
   // What is allowed: a header, one leading '---', comments, quoted brackets.
   EXPECT_NO_THROW(checkYamlShape("%YAML:1.0\n---\n# c\na: \"[[[\"\nb: [1, [2, 3]]\n", "ok.yaml"));
   // The shipped files pass.
@@ -207,7 +207,7 @@ TEST(LoaderMessages, DeepBlockNestingIsRejected) {
     for (int i = 0; i < n; ++i) out += s;
     return out;
   };
-  const std::string deep = "m.yaml: line 2: collections nested more than 64 levels deep";
+  const std::string deep = "m.yaml: line 2: collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)";
   EXPECT_EQ(messageOf([&] { parseModel("a:\n   " + std::string(40000, '-') + "\n", "m.yaml"); }), deep);
   EXPECT_EQ(messageOf([&] { parseModel("a:\n  " + repeat("- ", 40000) + "x\n", "m.yaml"); }), deep);
   EXPECT_EQ(messageOf([&] { parseModel("a:\n " + repeat("b: ", 40000) + "1\n", "m.yaml"); }), deep);
@@ -219,14 +219,14 @@ TEST(LoaderMessages, DeepBlockNestingIsRejected) {
   // the start of a line after "X{---" hid 40 KB of dashes from a count that
   // modelled quotes; quotes and brackets now hide nothing.
   EXPECT_EQ(messageOf([&] { parseModel("a:\n   -X{--\n'\"" + std::string(40000, '-') + "\n", "m.yaml"); }),
-            "m.yaml: line 3: collections nested more than 64 levels deep");
+            "m.yaml: line 3: collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
   EXPECT_EQ(messageOf([&] { parseModel("a: '" + repeat("- ", 40) + "'\nb: '" + repeat("c: ", 70) + "'\n", "m.yaml"); }),
-            "m.yaml: line 2: collections nested more than 64 levels deep");
+            "m.yaml: line 2: collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
   // 13 lines of 5 keys each, each line indented one more: 65 levels by line 13.
   std::string stairs = "a:\n";
   for (int i = 1; i <= 13; ++i) stairs += std::string(i, ' ') + repeat("k: ", 5) + "\n";
   EXPECT_EQ(messageOf([&] { checkYamlShape(stairs, "s.yaml"); }),
-            "s.yaml: line 14: collections nested more than 64 levels deep");
+            "s.yaml: line 14: collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
   // 64 levels pass (62 by indentation, a key and its flow list); numbers with
   // signs and dashes inside values are no levels.
   std::string ok;
@@ -235,7 +235,7 @@ TEST(LoaderMessages, DeepBlockNestingIsRejected) {
   EXPECT_NO_THROW(checkYamlShape(ok, "ok.yaml"));
   // One more is one too many: flow brackets add to the block levels.
   EXPECT_EQ(messageOf([&] { checkYamlShape(ok + std::string(62, ' ') + "w: [[1]]\n", "ok.yaml"); }),
-            "ok.yaml: line 64: collections nested more than 64 levels deep");
+            "ok.yaml: line 64: collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
   ok += "name: a-b-c " + repeat("x-y ", 100) + "\n";
   EXPECT_NO_THROW(checkYamlShape(ok, "ok.yaml"));
 }
@@ -358,7 +358,7 @@ TEST(LoaderMessages, GzippedTemplateFilesAreCheckedToo) {
   Watchdog dog(std::chrono::seconds(30));
   TempFile deep("deep.yml.gz", gzipped("%YAML:1.0\ndigiteyes_templates: 1\nlevels:\n   -" + std::string(40000, '-') + "\n"));
   EXPECT_EQ(messageOf([&] { loadTemplates(deep.path.string()); }),
-            deep.path.string() + ": line 4: collections nested more than 64 levels deep");
+            deep.path.string() + ": line 4: collections nested more than 64 levels deep (every '- ', ':' and bracket counts, in quotes and comments too)");
   TempFile plain("plain.yml.gz", "%YAML:1.0\ndigiteyes_templates: 1\n");
   EXPECT_EQ(messageOf([&] { loadTemplates(plain.path.string()); }),
             plain.path.string() + ": not a gzip file, or a damaged one");
