@@ -71,9 +71,10 @@ IkResult startFromInit(const HandModel& model, const Camera& camera, const InitS
 // none. every = 0: no thread, the guided tracker tracks alone.
 //
 // Look-ahead (files: setPeek, the pipeline's blocking ring): on the frame
-// it tracks, the feed also hands over the frame kLookahead places ahead
-// when that one's turn comes and the capture thread has decoded it, so that
-// the detector works on it while the tracker is on the frames before it
+// it tracks, the feed also hands over the coming turns up to kLookahead
+// places ahead that the capture thread has decoded, in the frames' order
+// (never past a turn decided only at its own call), so that the detector
+// works on them while the tracker is on the frames before them
 // (without it the tracker waits for every detection: tracker and detector
 // take turns). Every hand-over, ahead or not, is decided kLookahead frames
 // before its own (whether the detector is wanted, and its crop: the
