@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <memory>
 #include <new>
 #include <string>
 
@@ -29,24 +30,22 @@ std::string gunzipFile(const std::string& path) {
   }
   guess = std::min(guess, packed.size() * 1100);  // deflate packs 1032:1 at most: a lying trailer allocates no more
 
-  libdeflate_decompressor* d = libdeflate_alloc_decompressor();
+  const std::unique_ptr<libdeflate_decompressor, decltype(&libdeflate_free_decompressor)> d(
+      libdeflate_alloc_decompressor(), &libdeflate_free_decompressor);
   if (!d) throw std::bad_alloc();
   std::string text;
   for (size_t cap = std::min(guess, kMaxText);; cap = std::min(2 * cap, kMaxText)) {
     text.resize(cap);
     size_t n = 0;
-    const libdeflate_result r = libdeflate_gzip_decompress(d, packed.data(), packed.size(), text.data(), cap, &n);
+    const libdeflate_result r = libdeflate_gzip_decompress(d.get(), packed.data(), packed.size(), text.data(), cap, &n);
     if (r == LIBDEFLATE_SUCCESS) {
       text.resize(n);
       break;
     }
-    if (r != LIBDEFLATE_INSUFFICIENT_SPACE || cap == kMaxText) {
-      libdeflate_free_decompressor(d);
+    if (r != LIBDEFLATE_INSUFFICIENT_SPACE || cap == kMaxText)
       throw InputError(path + (r == LIBDEFLATE_INSUFFICIENT_SPACE ? ": unpacks to more than 1 GiB"
                                                                   : ": not a gzip file, or a damaged one"));
-    }
   }
-  libdeflate_free_decompressor(d);
   return text;
 }
 
