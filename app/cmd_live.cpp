@@ -66,6 +66,7 @@ void addLiveCommand(CLI::App& app, Run& run) {
     run = [all]() {
       all->view.detector = all->tracking.detectorOn();  // InputError unless on|off
       all->view.detector_models = all->tracking.detector_models;
+      all->view.evidence_models = all->tracking.evidence_models;
       all->view.detector_flip = all->tracking.detector_flip;
       if (all->view.detector) {
         all->view.detect_every = all->tracking.detectEvery();  // InputError outside 0..1000

@@ -99,7 +99,7 @@ int runTrack(const TrackOpts& o) {
 
   // Outputs never destroy inputs (the source folder or file, the files the run reads).
   const std::vector<std::string> inputs = {o.source, o.camera, o.model, o.init, o.templates_in,
-                                           o.tracking.detector_models};
+                                           o.tracking.detector_models, o.tracking.evidence_models};
   for (const auto& out : o.out) refuseOverwritingInputs("--out", out, inputs);
   for (const auto& [opt, path] : {std::pair<const char*, const std::string&>{"--overlay-dir", o.overlay_dir},
                                   {"--overlay-video", o.overlay_video},
@@ -137,6 +137,8 @@ int runTrack(const TrackOpts& o) {
   sc.detector = o.tracking.detectorOn();  // InputError unless on|off
   if (sc.detector) {
     sc.detector_config = detectorConfig(o.tracking.detector_models, o.tracking.detector_flip);
+    sc.evidence_config = detectorConfig(
+        detect::evidenceNetworks(o.tracking.evidence_models, o.tracking.detector_models), o.tracking.detector_flip);
     sc.detect_every = o.tracking.detectEvery();  // InputError outside 0..1000
     sc.detector_wait_ms = o.tracking.detectorWaitMs(live);  // files wait for each frame's own detection
   }

@@ -271,7 +271,11 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.tracker = std::move(tracker_cfg);
   sc.configure = std::move(configure);
   sc.detector = o.detector;
-  if (o.detector) sc.detector_config = detectorConfig(o.detector_models, o.detector_flip);
+  if (o.detector) {
+    sc.detector_config = detectorConfig(o.detector_models, o.detector_flip);
+    sc.evidence_config =
+        detectorConfig(detect::evidenceNetworks(o.evidence_models, o.detector_models), o.detector_flip);
+  }
   sc.detect_every = o.detect_every;
   sc.detector_wait_ms = o.detector_wait_ms;
   sc.guide = o.guide;

@@ -27,6 +27,7 @@ struct LiveViewOptions {
   bool exit_at_end = false;
   bool detector = true;  // --detector on: auto-alignment (a, and at the start) and re-acquisition
   std::string detector_models;  // --detector-models ("" = the shipped networks)
+  std::string evidence_models;  // --evidence-models ("" = detect::evidenceNetworks' default)
   bool detector_flip = false;   // --detector-flip
   int detect_every = 0, detector_wait_ms = 0;  // --detect-every, --detector-wait (as `track`)
   detect::GuideConfig guide;                   // --evidence, --trust-frames, --shape-rate (as `track`)

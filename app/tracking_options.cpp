@@ -155,9 +155,13 @@ void TrackingOptions::add(CLI::App& c) {
       ->capture_default_str()
       ->check(numberIn(-1, 1, "a correlation in -1..1", false));
   c.add_option("--detector-models", detector_models,
-               "The hand detector's networks: full or lite (MediaPipe Hands' 2022 landmark networks, "
-               "shipped), 2020 (the default, data/models/mediapipe-hands), or a folder holding "
-               "palm_detection.onnx and hand_landmark.onnx");
+               "The hand detector's networks for starts and re-acquisitions: full or lite (MediaPipe Hands' "
+               "2022 landmark networks, shipped), 2020 (the default, data/models/mediapipe-hands), or a folder "
+               "holding palm_detection.onnx and hand_landmark.onnx");
+  c.add_option("--evidence-models", evidence_models,
+               "The networks whose keypoints are evidence (--detect-every; the detector thread): as "
+               "--detector-models, or same (its networks). Default: full with the default --detector-models, "
+               "else same");
   c.add_flag("--detector-flip", detector_flip, kDetectorFlipHelp);
   c.add_option("--optimizer", optimizer, "gd (the report's gradient descent), gn or lm")->capture_default_str();
   c.add_option("--iterations", iterations, "Iterations per frame at full resolution (default: gd 2, gn/lm 5)")

@@ -38,6 +38,7 @@ struct TrackingOptions {
   std::string detector = "on";  // the hand detector (core/detect): start, re-acquire; off = the pure method
 
   std::string detector_models;  // folder of palm_detection.onnx and hand_landmark.onnx ("" = shipped)
+  std::string evidence_models;  // --evidence-models ("" = detect::evidenceNetworks' default)
   bool detector_flip = false;   // --detector-flip: DetectorConfig::flip_average
   // Keypoint evidence on every N-th frame (from the detector thread); 0 = the
   // detector only starts and re-acquires. Whether it is used after a given

@@ -348,6 +348,57 @@ TEST(DetectCli, TheDetectorsLookAheadLeavesTheLinesAsTheyAre) {
   }
 }
 
+// Two networks (docs/detection.md "Two networks"): the start and the
+// re-acquisitions from --detector-models' (2020 by default), the keypoint
+// evidence from --evidence-models' (full by default; `same`: the
+// --detector-models ones, the default when those are chosen). Each choice
+// changes the lines only where it should: the start is the same whatever the
+// evidence networks; a missing evidence network is named before any frame.
+TEST(DetectCli, TheEvidenceNetworksAreTheirOwnChoice) {
+  const std::string s = synthFolder("stop-gesture", 24);
+  const std::string d = tmpDir("evidence_models");
+  std::map<std::string, std::vector<nlohmann::json>> l;
+  for (const auto& [name, opts] : std::vector<std::pair<std::string, std::string>>{
+           {"default", ""},
+           {"full", " --evidence-models full"},
+           {"same", " --evidence-models same"},
+           {"2020", " --evidence-models 2020"},
+           {"lite", " --detector-models lite"},
+           {"lite-same", " --detector-models lite --evidence-models same"},
+           {"lite-full", " --detector-models lite --evidence-models full"}}) {
+    std::string log;
+    ASSERT_EQ(run(bin() + " track --source " + s + " --init detect --no-detector-ahead --out " + d + "/" + name +
+                      ".jsonl --quiet" + opts,
+                  &log),
+              0)
+        << name << ": " << log;
+    l[name] = lines(d + "/" + name + ".jsonl");
+    ASSERT_EQ(l[name].size(), 24u) << name;
+  }
+  const auto same = [&](const std::string& a, const std::string& b) {
+    for (size_t i = 0; i < l[a].size(); ++i)
+      for (const char* k : {"state", "keypoints2d", "evidence_px", "presence", "lost"})
+        if (l[a][i].value(k, nlohmann::json()) != l[b][i].value(k, nlohmann::json())) return false;
+    return true;
+  };
+  EXPECT_TRUE(same("default", "full")) << "the full network is the default evidence";
+  EXPECT_TRUE(same("same", "2020")) << "same: the default --detector-models, 2020";
+  EXPECT_TRUE(same("lite", "lite-same")) << "chosen --detector-models are the evidence too";
+  EXPECT_FALSE(same("default", "same")) << "the evidence networks change the track";
+  EXPECT_FALSE(same("lite", "lite-full"));
+  // The start (from --detector-models' networks) is the same whatever the evidence's.
+  for (const std::string n : {"full", "same"}) {
+    ASSERT_FALSE(l[n][0]["lost"].get<bool>()) << n;
+  }
+  EXPECT_EQ(l["full"][0]["events"], l["same"][0]["events"]);
+  expectError(bin() + " track --source " + s + " --init detect --evidence-models /nonexistent/ev",
+              {"/nonexistent/ev/palm_detection.onnx", "not found"});
+  // live (no --quiet): named before the window opens.
+  std::string log;
+  EXPECT_EQ(run(bin() + " live --source " + s + " --evidence-models fulll", &log), 2) << log;
+  EXPECT_NE(log.find("fulll/palm_detection.onnx: palm detection model file not found"), std::string::npos) << log;
+}
+
 // Outputs never destroy inputs (issue 18 item 2, for detect and track): an
 // overlay folder or an output file in the source folder, or equal to a file
 // the run reads, is refused before anything is written.

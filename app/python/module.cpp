@@ -166,7 +166,7 @@ class PyTracker {
   PyTracker(const py::object& camera, const py::object& fov, const py::object& size,
             const py::object& model, const py::object& init, bool detector,
             const py::object& detector_models, int threads, int detect_every, const py::object& hand,
-            bool detector_flip) {
+            bool detector_flip, const py::object& evidence_models) {
     cam_ = cameraArg(camera, fov, size);
     if (detect_every < 0 || detect_every > 1000)
       throw InputError("detect_every: expected 0..1000 frames, got " + std::to_string(detect_every));
@@ -213,6 +213,15 @@ class PyTracker {
         detector ? std::make_unique<detect::HandDetector>(detectorConfig(detector_models, detector_flip))
                  : nullptr,
         guide);
+    // The evidence's networks (`track --evidence-models`): "full" unless detector_models is given.
+    if (detector && detect_every > 0) {
+      const auto name = [](const py::object& o, const char* what) {
+        return o.is_none() ? std::string() : castArg<std::string>(o, what, "a name or a folder path");
+      };
+      const std::string ev =
+          detect::evidenceNetworks(name(evidence_models, "evidence_models"), name(detector_models, "detector_models"));
+      guided_->setEvidenceDetector(std::make_unique<detect::HandDetector>(detectorConfig(py::str(ev), detector_flip)));
+    }
   }
 
   py::object track(const py::handle& frame, const py::object& t) {
@@ -373,14 +382,17 @@ PYBIND11_MODULE(digiteyes, m) {
       "detector=False; when it started the track, its keypoints are evidence on every "
       "detect_every-th frame, as `digiteyes track`'s defaults; 0: never); hand: 'left' or "
       "'right' to fix the model's hand (default None: the init's keypoints or the detector choose); "
-      "detector_flip: as --detector-flip (the landmark network also on the mirrored crop).")
+      "detector_flip: as --detector-flip (the landmark network also on the mirrored crop); "
+      "evidence_models: the networks of the keypoint evidence, as --evidence-models (default None: "
+      "'full' unless detector_models is given, then those).")
       .def(py::init<py::object, py::object, py::object, py::object, py::object, bool, py::object,
-                    int, int, py::object, bool>(),
+                    int, int, py::object, bool, py::object>(),
            py::arg("camera") = py::none(), py::kw_only(), py::arg("fov") = py::none(),
            py::arg("size") = py::none(), py::arg("model") = py::none(),
            py::arg("init") = py::none(), py::arg("detector") = true,
            py::arg("detector_models") = py::none(), py::arg("threads") = 1,
-           py::arg("detect_every") = 2, py::arg("hand") = py::none(), py::arg("detector_flip") = false)
+           py::arg("detect_every") = 2, py::arg("hand") = py::none(), py::arg("detector_flip") = false,
+           py::arg("evidence_models") = py::none())
       .def("track", &PyTracker::track, py::arg("frame"), py::arg("t") = py::none(),
            "Tracks one frame; returns its record (the JSON line's fields: frame, t, state, "
            "keypoints2d, keypoints3d, keypoints_visible, links, visibility_order, residual, "

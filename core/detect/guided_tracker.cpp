@@ -462,12 +462,13 @@ TrackOutput GuidedTracker::track(const cv::Mat& image) {
       detector_ && guide_.detect_every > 0 && trust_ != 0 && frames_ % guide_.detect_every == 0;
   std::optional<HandDetection> d;
   if (evidence) {
-    if (!detector_->region()) {
+    HandDetector& ev = evidence_detector_ ? *evidence_detector_ : *detector_;
+    if (!ev.region()) {
       // The detector lost the hand: its next crop from the tracker's state, before the palm detector.
       std::array<Eigen::Vector2d, 21> kp;
-      if (projectedKeypoints(model_, camera_, tracker_->state(), kp)) detector_->setRegion(nextRect(kp));
+      if (projectedKeypoints(model_, camera_, tracker_->state(), kp)) ev.setRegion(nextRect(kp));
     }
-    d = detector_->detect(image);
+    d = ev.detect(image);
   }
   return trackWith(image, std::move(d));
 }

@@ -214,6 +214,10 @@ class GuidedTracker {
   const HandModel& model() const { return model_; }  // as started (mirrored to the detected hand)
   const Camera& camera() const { return camera_; }
   HandDetector* detector() { return detector_.get(); }
+  // track()'s keypoint evidence (every detect_every-th frame) from these
+  // networks instead of the start and re-acquisition detector's
+  // (--evidence-models; null: that detector).
+  void setEvidenceDetector(std::unique_ptr<HandDetector> d) { evidence_detector_ = std::move(d); }
   int reacquisitions() const { return reacquisitions_; }
   // Of them, those read again where the hand was last seen well (GuideConfig::recrop_depth_ratio).
   int recrops() const { return recrops_; }
@@ -242,6 +246,7 @@ class GuidedTracker {
   Camera camera_;
   TrackerConfig cfg_;
   std::unique_ptr<HandDetector> detector_;
+  std::unique_ptr<HandDetector> evidence_detector_;  // null: detector_
   GuideConfig guide_;
   std::unique_ptr<Tracker> tracker_;
   bool side_fixed_ = false;  // after the first start, the hand's side stays

@@ -238,4 +238,10 @@ DetectorConfig detectorConfigFor(const std::string& folder, const std::string& d
   return c;
 }
 
+std::string evidenceNetworks(const std::string& evidence, const std::string& detector) {
+  if (evidence == "same") return detector;
+  if (!evidence.empty()) return evidence;
+  return detector.empty() ? "full" : detector;
+}
+
 }  // namespace digiteyes::detect

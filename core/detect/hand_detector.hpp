@@ -109,4 +109,13 @@ std::string shippedNetworksFolder(const std::string& name, const std::string& da
 // `folder` a name of the shipped networks (above), a folder, or "" (the default).
 DetectorConfig detectorConfigFor(const std::string& folder, const std::string& data_dir, bool flip_average = false);
 
+// The networks of the keypoint evidence (the detector thread's, or every
+// `detect_every`-th frame's; --evidence-models): `evidence` when given
+// ("same": `detector`'s), else, with the default networks for starts and
+// re-acquisitions (`detector` ""), MediaPipe's full landmark network ("full":
+// better keypoints on asl-hand and on the renderer's hands; docs/detection.md
+// "Two networks"), else `detector` (a user who chose the networks gets them
+// for both). Returned as detectorConfigFor's `folder`.
+std::string evidenceNetworks(const std::string& evidence, const std::string& detector);
+
 }  // namespace digiteyes::detect

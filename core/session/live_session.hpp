@@ -159,6 +159,8 @@ struct LiveSessionConfig {
   // and re-acquisition while tracking. Off: the pure method, as before.
   bool detector = false;
   detect::DetectorConfig detector_config;  // the networks (--detector-models, else the shipped ones)
+  // The detector thread's networks (--evidence-models); nullopt: detector_config's.
+  std::optional<detect::DetectorConfig> evidence_config;
   // Keypoint evidence from a detector thread on every N-th tracked frame
   // (--detect-every, session_parts.hpp EvidenceFeed); 0 = none.
   int detect_every = 0, detector_wait_ms = 0;

@@ -68,7 +68,9 @@ struct TrackSessionConfig {
   // Completes the tracker's settings once the model is final (--order).
   std::function<void(TrackerConfig&, const HandModel&)> configure;
   bool detector = false;              // --detector on
-  detect::DetectorConfig detector_config;
+  detect::DetectorConfig detector_config;   // starts and re-acquisitions (--detector-models)
+  // The detector thread's networks (--evidence-models); nullopt: detector_config's.
+  std::optional<detect::DetectorConfig> evidence_config;
   int detect_every = 0, detector_wait_ms = 0;
   // The pipeline's look at the coming frames (Pipeline::peekAhead, tracker
   // thread): the detector thread's look-ahead (EvidenceFeed); empty = none.

@@ -120,6 +120,25 @@ def test_evidence_only_when_the_detector_started_the_track(full_hand):
         digiteyes.Tracker(seq.camera, detect_every=-1)
 
 
+def test_evidence_networks_are_their_own_choice(full_hand):
+    # As `track --evidence-models`: the evidence from MediaPipe's full network
+    # by default, the start from the 2020 one; "same" (or detector_models
+    # given) takes the start's networks for both.
+    seq, frames = full_hand
+    runs = {}
+    for name, kw in {"default": {}, "full": {"evidence_models": "full"}, "same": {"evidence_models": "same"},
+                     "2020": {"detector_models": "2020"}}.items():
+        t = digiteyes.Tracker(seq.camera, **kw)
+        runs[name] = [t.track(image, t=i / 30)["keypoints2d"] for i, (image, _) in enumerate(frames[:6])]
+    assert runs["default"] == runs["full"]
+    assert runs["same"] == runs["2020"]
+    assert runs["default"] != runs["same"]
+    with pytest.raises(digiteyes.Error, match="/nonexistent/ev/palm_detection.onnx"):
+        digiteyes.Tracker(seq.camera, evidence_models="/nonexistent/ev")
+    with pytest.raises(digiteyes.Error, match="evidence_models: expected a name or a folder path"):
+        digiteyes.Tracker(seq.camera, evidence_models=3)
+
+
 def test_hand_fixes_the_side(full_hand):
     # hand= as `track --hand`: the model mirrored to that hand and kept so.
     seq, frames = full_hand
