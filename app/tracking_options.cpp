@@ -78,9 +78,9 @@ void TrackingOptions::add(CLI::App& c) {
       ->capture_default_str();
   c.add_option("--detector-wait", detector_wait,
                "With --detect-every: how long (ms) the tracker waits for the detection of the frame it tracks "
-               "before it uses an older one; 0: never waits; frame: as long as the source's frame period "
-               "leaves after the tracker's own time, so that it keeps the camera's rate (the default for "
-               "cameras and --realtime); default for files 1000, so that a file gives the same output on "
+               "before it uses an older one; 0: never waits; frame: as long as the frame periods of a "
+               "--detect-every cycle leave after the tracker's own time on its frames, so that it keeps the "
+               "camera's rate (the default for cameras and --realtime); default for files 1000, so that a file gives the same output on "
                "every run");
   c.add_flag("--propose", propose,
              "With --detect-every: the model fitted to each detection is proposed to the tracker (whole and per "

@@ -53,9 +53,9 @@
 // core/session/session_parts.hpp EvidenceFeed). The tracker
 // uses the detection of the frame it tracks if it has arrived (waiting at
 // most --detector-wait ms: 1000 for files, so that a file gives the same lines
-// on every run; for cameras and --realtime as long as the frame period leaves
-// after the tracker's own time, so that its rate does not fall to the
-// detector's), else the newest of the last 4 frames moved through the motion
+// on every run; for cameras and --realtime as long as the frame periods of a
+// --detect-every cycle leave after the tracker's own time on its frames, so
+// that its rate does not fall to the detector's), else the newest of the last 4 frames moved through the motion
 // model, else none. The
 // detector thread is stopped in `flush` (step 4 below), after the tracker
 // thread has ended and before the sinks close; a detection in hand is

@@ -158,3 +158,6 @@ target_link_libraries(test_streams PRIVATE digiteyes_capture opencv_videoio)
 add_test(NAME readme_udp_example COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/readme_udp_example.sh ${PROJECT_SOURCE_DIR}
   $<TARGET_FILE_DIR:digiteyes>)
 set_tests_properties(readme_udp_example PROPERTIES TIMEOUT 300)
+# core/session's pure parts (the camera's detector wait).
+digiteyes_test(test_session_parts test_session_parts.cpp)
+target_link_libraries(test_session_parts PRIVATE digiteyes_session)

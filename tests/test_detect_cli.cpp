@@ -257,7 +257,7 @@ TEST(DetectCli, DetectorFlipChangesTheReadingInDetectAndTrack) {
 // does not wait for the detector as it does for a file), and the camera's
 // default --detector-wait (frame): on the frames handed to the detector
 // (every 2nd) the tracker waits for that frame's detection as long as the
-// 200 ms frame period leaves, so about half the lines use an older frame's
+// two 200 ms frame periods of the cycle leave, so about half the lines use an older frame's
 // detection (through the motion model); with --detector-wait 0 nearly all do.
 TEST(DetectCli, RealtimeFolderIsACameraAndTheTrackerWaitsWithinTheFramePeriod) {
   const std::string s = synthFolder("full-hand", 12);

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <optional>
 #include <vector>
@@ -83,8 +84,15 @@ int EvidenceFeed::waitBudgetMs() const {
   if (intervals_ms_.size() < 2 || own_ms_ < 0) return 0;  // the period or the tracker's time not known yet
   std::vector<double> v(intervals_ms_.begin(), intervals_ms_.end());
   std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
-  const double period = v[v.size() / 2];
-  return static_cast<int>(std::clamp(period - own_ms_ - 2.0, 0.0, 1000.0));
+  return cycleWaitBudgetMs(v[v.size() / 2], own_ms_, every_);
+}
+
+int cycleWaitBudgetMs(double period_ms, double own_ms, int every) {
+  // The N frames of a cycle (one turn, N - 1 without a detection) take the
+  // tracker N t of its own; the camera gives N p: the turn may wait the rest.
+  const double n = static_cast<double>(std::max(every, 1));
+  const double w = n * (period_ms - own_ms) - 2.0;
+  return std::isfinite(w) ? static_cast<int>(std::clamp(w, 0.0, 1000.0)) : 0;
 }
 
 TrackOutput EvidenceFeed::track(detect::GuidedTracker& guided, const cv::Mat& image,

@@ -66,7 +66,7 @@ IkResult startFromInit(const HandModel& model, const Camera& camera, const InitS
 // `every`-th tracked frame the frame is handed over (copied; latest wins);
 // the tracker uses the detection of the frame it tracks if it has arrived
 // (waiting at most `wait_ms`; 0 = never; kWaitWithinFramePeriod: as long as
-// the source's frame period leaves after the tracker's own time, below),
+// the frame periods of a cycle leave after the tracker's own time, below),
 // else the newest of the last 4 frames moved through the motion model, else
 // none. every = 0: no thread, the guided tracker tracks alone.
 //
@@ -85,11 +85,18 @@ IkResult startFromInit(const HandModel& model, const Camera& camera, const InitS
 // kWaitWithinFramePeriod (cameras, by default): a camera delivers a frame
 // every period p (measured from the frames' capture times, the median of the
 // last 9 intervals); the tracker takes t ms of its own per frame (a running
-// mean); it waits for this frame's detection at most p - t - 2 ms, so that it
-// is ready before the next frame arrives and the tracker keeps the camera's
-// rate (it never falls to the detector's); a detection later than that is
-// used on the next frames through the motion model.
+// mean); on a turn it waits for this frame's detection at most
+// N (p - t) - 2 ms (N = `every`): the N frames of a cycle then take at most
+// the N periods in which the camera delivers them (the frames that come
+// while it waits are held by the ring, and the N - 1 frames without a
+// detection catch up), so the tracker keeps the camera's rate (it never
+// falls to the detector's); a detection later than that is used on the next
+// frames through the motion model. (It was p - t - 2 until 2026-12-25: with
+// the full landmark network on 2 cores most detections then came too late;
+// docs/detection.md "Two networks", as a camera.)
 constexpr int kWaitWithinFramePeriod = -1;
+// That wait, in whole ms within 0..1000: N (p - t) - 2 (0 when not finite).
+int cycleWaitBudgetMs(double period_ms, double own_ms, int every);
 
 class EvidenceFeed {
  public:
