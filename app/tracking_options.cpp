@@ -80,8 +80,8 @@ void TrackingOptions::add(CLI::App& c) {
                "With --detect-every: how long (ms) the tracker waits for the detection of the frame it tracks "
                "before it uses an older one; 0: never waits; frame: as long as the frame periods of a "
                "--detect-every cycle leave after the tracker's own time on its frames, so that it keeps the "
-               "camera's rate (the default for cameras and --realtime); default for files 1000, so that a file gives the same output on "
-               "every run");
+               "camera's rate (the default for cameras and --realtime); default for files 1000, so that a "
+               "file gives the same output on every run");
   c.add_flag("--propose", propose,
              "With --detect-every: the model fitted to each detection is proposed to the tracker (whole and per "
              "finger) and taken only where the templates give it a lower error");

@@ -218,9 +218,10 @@ class PyTracker {
       const auto name = [](const py::object& o, const char* what) {
         return o.is_none() ? std::string() : castArg<std::string>(o, what, "a name or a folder path");
       };
-      const std::string ev =
-          detect::evidenceNetworks(name(evidence_models, "evidence_models"), name(detector_models, "detector_models"));
-      guided_->setEvidenceDetector(std::make_unique<detect::HandDetector>(detectorConfig(py::str(ev), detector_flip)));
+      const std::string ev = detect::evidenceNetworks(name(evidence_models, "evidence_models"),
+                                                      name(detector_models, "detector_models"));
+      guided_->setEvidenceDetector(
+          std::make_unique<detect::HandDetector>(detectorConfig(py::str(ev), detector_flip)));
     }
   }
 

@@ -65,7 +65,8 @@ LiveSession::LiveSession(LiveSessionConfig cfg) : cfg_(std::move(cfg)) {
   // file is an error before the window opens); used on the tracker thread only.
   if (cfg_.detector) {
     detector_ = std::make_unique<detect::HandDetector>(cfg_.detector_config);
-    evidence_.prepare(cfg_.detect_every, cfg_.detector_wait_ms, cfg_.evidence_config.value_or(cfg_.detector_config));
+    evidence_.prepare(cfg_.detect_every, cfg_.detector_wait_ms,
+                      cfg_.evidence_config.value_or(cfg_.detector_config));
   }
 }
 LiveSession::~LiveSession() = default;

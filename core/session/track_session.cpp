@@ -56,7 +56,8 @@ void TrackSession::prepare() {
   }
   // Evidence on every N-th frame comes from a detector thread of its own (a
   // second detector, with networks of its own, --evidence-models: the first
-  // starts and re-acquires on the tracker thread); not when its keypoints would not be used (--evidence auto after a given pose).
+  // starts and re-acquires on the tracker thread); not when its keypoints
+  // would not be used (--evidence auto after a given pose).
   if (o_.detector && (init_from_detector_ || o_.guide.pose_start_trust != 0))
     evidence_.prepare(o_.detect_every, o_.detector_wait_ms, o_.evidence_config.value_or(o_.detector_config));
   evidence_.setPeek(o_.peek);
