@@ -393,6 +393,9 @@ TEST(DetectCli, TheEvidenceNetworksAreTheirOwnChoice) {
   EXPECT_EQ(l["full"][0]["events"], l["same"][0]["events"]);
   expectError(bin() + " track --source " + s + " --init detect --evidence-models /nonexistent/ev",
               {"/nonexistent/ev/palm_detection.onnx", "not found"});
+  // Also where the evidence is not used (the folder's truth starts the track).
+  expectError(bin() + " track --source " + s + " --evidence-models /nonexistent/ev",
+              {"/nonexistent/ev/palm_detection.onnx", "not found"});
   // live (no --quiet): named before the window opens.
   std::string log;
   EXPECT_EQ(run(bin() + " live --source " + s + " --evidence-models fulll", &log), 2) << log;

@@ -22,14 +22,20 @@ double msSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
-cv::dnn::Net loadNet(const std::string& path, const char* what) {
-  const char* how =
-      " (the rewritten MediaPipe Hands model shipped in data/models/mediapipe-hands/; "
-      "scripts/convert-hand-models makes it from the upstream ONNX file)";
-  if (path.empty()) throw InputError(std::string("no ") + what + " model file given" + how);
+const char* const kModelHow =
+    " (the rewritten MediaPipe Hands model shipped in data/models/mediapipe-hands/; "
+    "scripts/convert-hand-models makes it from the upstream ONNX file)";
+
+void requireModelFile(const std::string& path, const char* what) {
+  if (path.empty()) throw InputError(std::string("no ") + what + " model file given" + kModelHow);
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec))
-    throw InputError(path + ": " + what + " model file not found" + how);
+    throw InputError(path + ": " + what + " model file not found" + kModelHow);
+}
+
+cv::dnn::Net loadNet(const std::string& path, const char* what) {
+  const char* how = kModelHow;
+  requireModelFile(path, what);
   cv::dnn::Net net;
   try {
     net = cv::dnn::readNetFromONNX(path);
@@ -236,6 +242,11 @@ DetectorConfig detectorConfigFor(const std::string& folder, const std::string& d
                                         : detectorConfigIn(folder);
   c.flip_average = flip_average;
   return c;
+}
+
+void checkNetworkFiles(const DetectorConfig& cfg) {
+  requireModelFile(cfg.palm_model, "palm detection");
+  requireModelFile(cfg.landmark_model, "hand landmark");
 }
 
 std::string evidenceNetworks(const std::string& evidence, const std::string& detector) {

@@ -118,4 +118,9 @@ DetectorConfig detectorConfigFor(const std::string& folder, const std::string& d
 // for both). Returned as detectorConfigFor's `folder`.
 std::string evidenceNetworks(const std::string& evidence, const std::string& detector);
 
+// InputError, with the loader's message, when a network file of `cfg` is
+// missing (not loaded: for networks a run may not need, e.g. the evidence's
+// after a given pose).
+void checkNetworkFiles(const DetectorConfig& cfg);
+
 }  // namespace digiteyes::detect

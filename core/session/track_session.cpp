@@ -60,6 +60,8 @@ void TrackSession::prepare() {
   // would not be used (--evidence auto after a given pose).
   if (o_.detector && (init_from_detector_ || o_.guide.pose_start_trust != 0))
     evidence_.prepare(o_.detect_every, o_.detector_wait_ms, o_.evidence_config.value_or(o_.detector_config));
+  else if (o_.detector && o_.evidence_config)
+    detect::checkNetworkFiles(*o_.evidence_config);  // a missing one is named even when unused
   evidence_.setPeek(o_.peek);
   if (o_.tracker_threads_auto) cfg_.threads = automaticTrackerThreads(evidence_.threaded() && o_.peek);
   if (o_.refine_init && (init_from_detector_ || !o_.templates_in.empty()))
