@@ -137,8 +137,8 @@ int runTrack(const TrackOpts& o) {
   sc.detector = o.tracking.detectorOn();  // InputError unless on|off
   if (sc.detector) {
     sc.detector_config = detectorConfig(o.tracking.detector_models, o.tracking.detector_flip);
-    sc.evidence_config = detectorConfig(
-        detect::evidenceNetworks(o.tracking.evidence_models, o.tracking.detector_models), o.tracking.detector_flip);
+    sc.evidence_config =
+        evidenceConfig(o.tracking.evidence_models, o.tracking.detector_models, o.tracking.detector_flip);
     sc.detect_every = o.tracking.detectEvery();  // InputError outside 0..1000
     sc.detector_wait_ms = o.tracking.detectorWaitMs(live);  // files wait for each frame's own detection
   }

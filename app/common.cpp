@@ -89,6 +89,10 @@ detect::DetectorConfig detectorConfig(const std::string& folder, bool flip_avera
   return detect::detectorConfigFor(folder, dataPath(""), flip_average);
 }
 
+detect::DetectorConfig evidenceConfig(const std::string& evidence, const std::string& detector, bool flip_average) {
+  return detectorConfig(detect::evidenceNetworks(evidence, detector), flip_average);
+}
+
 std::string folderFile(const std::string& source, const std::string& name) {
   const std::filesystem::path p(source);
   std::error_code ec;

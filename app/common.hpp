@@ -28,6 +28,8 @@ namespace digiteyes::app {
 // (--detector-models), or the shipped ones when it is "" (the app's data
 // folder bound to detect::detectorConfigFor).
 detect::DetectorConfig detectorConfig(const std::string& folder, bool flip_average = false);
+// The evidence's networks (--evidence-models, detect::evidenceNetworks) beside --detector-models'.
+detect::DetectorConfig evidenceConfig(const std::string& evidence, const std::string& detector, bool flip_average);
 // --detector-flip's help (track, live, detect).
 inline constexpr const char* kDetectorFlipHelp =
     "Also run the landmark network on the crop mirrored left to right and average the two readings "

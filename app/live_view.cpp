@@ -273,8 +273,7 @@ int runLiveView(const LiveViewOptions& o, std::shared_ptr<const TrackerConfig> t
   sc.detector = o.detector;
   if (o.detector) {
     sc.detector_config = detectorConfig(o.detector_models, o.detector_flip);
-    sc.evidence_config =
-        detectorConfig(detect::evidenceNetworks(o.evidence_models, o.detector_models), o.detector_flip);
+    sc.evidence_config = evidenceConfig(o.evidence_models, o.detector_models, o.detector_flip);
   }
   sc.detect_every = o.detect_every;
   sc.detector_wait_ms = o.detector_wait_ms;

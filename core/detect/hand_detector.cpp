@@ -34,15 +34,14 @@ void requireModelFile(const std::string& path, const char* what) {
 }
 
 cv::dnn::Net loadNet(const std::string& path, const char* what) {
-  const char* how = kModelHow;
   requireModelFile(path, what);
   cv::dnn::Net net;
   try {
     net = cv::dnn::readNetFromONNX(path);
   } catch (const cv::Exception& e) {
-    throw InputError(path + ": not a loadable ONNX " + what + " model" + how);
+    throw InputError(path + ": not a loadable ONNX " + what + " model" + kModelHow);
   }
-  if (net.empty()) throw InputError(path + ": not a loadable ONNX " + what + " model" + how);
+  if (net.empty()) throw InputError(path + ": not a loadable ONNX " + what + " model" + kModelHow);
   net.setPreferableBackend(cv::dnn::DNN_BACKEND_OPENCV);
   net.setPreferableTarget(cv::dnn::DNN_TARGET_CPU);
   return net;
