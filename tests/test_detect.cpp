@@ -916,6 +916,55 @@ TEST(GuidedTracking, ALostFrameIsReacquiredFromItsOwnDetection) {
   EXPECT_LT(err[err.size() / 2], 25.0) << "re-acquired where the older detection put the hand";
 }
 
+// An older frame's detection (trackFrame, the detector thread's with
+// --detect-every 2) weighs as a fresh one while the hand is still
+// (GuideConfig::aged_sigma_hand): on a still frame with a detection 6 px off
+// the truth every second frame, the track settles where the two terms
+// balance and stays there; with the aged weight halved (sigma 0, the old
+// rule) that balance moves every frame, a saw-tooth the output shows as
+// jitter. A moving keypoint's aged weight falls as the motion model's
+// uncertainty grows.
+TEST(GuidedTracking, AnAgedDetectionOfAStillHandWeighsAsAFreshOne) {
+  EXPECT_DOUBLE_EQ(detect::agedEvidenceFactor(3, 0, 1), 1.0);
+  EXPECT_DOUBLE_EQ(detect::agedEvidenceFactor(3, 3, 1), 0.5);
+  EXPECT_NEAR(detect::agedEvidenceFactor(3, 3, 3), 0.1, 1e-12);
+  EXPECT_DOUBLE_EQ(detect::agedEvidenceFactor(0, 0, 1), 0.5);
+  EXPECT_DOUBLE_EQ(detect::agedEvidenceFactor(3, std::numeric_limits<double>::infinity(), 1), 0.0);
+  const SyntheticSequence seq("full-hand", {640, 480}, 1, DIGITEYES_DATA_DIR);
+  const cv::Mat still = seq.render(0).image;
+  const detect::HandDetection det = truthDetection(seq, 0, Eigen::Vector2d(6, 0));
+  auto sawtooth = [&](double sigma) {
+    detect::GuideConfig guide;
+    guide.pose_start_trust = 1;
+    guide.shape_rate = 0;
+    guide.aged_sigma_hand = sigma;
+    detect::GuidedTracker gt(seq.model(), seq.camera(), TrackerConfig{}, nullptr, guide);
+    gt.start(still, seq.frame(0).state);
+    std::vector<std::array<Eigen::Vector2d, 21>> kp;
+    for (int f = 1; f <= 16; ++f) {
+      const bool own = f % 2 == 0;
+      const TrackOutput out = gt.trackFrame(still, f, det, own ? f : f - 1);
+      const FrameRecord rec = gt.record(out, f, 0);
+      std::array<Eigen::Vector2d, 21> k;
+      const auto& conv = keypointConvention();
+      for (size_t i = 0; i < conv.size(); ++i) k[i] = *rec.keypoint2d(conv[i]);
+      kp.push_back(k);
+    }
+    // The last frames' mean |k(f+1) - 2 k(f) + k(f-1)| (the jitter of docs/detection.md).
+    double sum = 0;
+    int n = 0;
+    for (size_t f = kp.size() - 6; f + 1 < kp.size(); ++f)
+      for (size_t i = 0; i < 21; ++i, ++n) sum += (kp[f + 1][i] - 2 * kp[f][i] + kp[f - 1][i]).norm();
+    return sum / n;
+  };
+  const double steady = sawtooth(0.03), halved = sawtooth(0);
+  EXPECT_LT(steady, 0.3) << "the track keeps moving on a still frame";
+  EXPECT_GT(halved, 5 * steady) << "the old rule's saw-tooth is gone from the test's frames (so it cannot fail)";
+  RecordProperty("jitter_px", std::to_string(steady) + " (halved: " + std::to_string(halved) + ")");
+  std::printf("still frame, detection every 2nd frame: jitter %.4f px/frame^2 (aged weight halved: %.4f)\n", steady,
+              halved);
+}
+
 // A landmark crop shrunk onto the palm reads a hand of half the size, which
 // the metric model puts at twice the depth (GuideConfig::recrop_depth_ratio):
 // a re-acquisition from such a reading is read again by the detector on the

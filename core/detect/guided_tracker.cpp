@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 
 #include "core/detect/detection_fit.hpp"
 #include "core/error.hpp"
@@ -542,6 +543,13 @@ std::optional<HandRect> GuidedTracker::nextRegion() const {
   return started() ? cropAt(model_, camera_, tracker_->state()) : std::nullopt;
 }
 
+double agedEvidenceFactor(double sigma_px, double motion_px_per_frame, double age_frames) {
+  if (!(sigma_px > 0)) return 0.5;
+  const double u = motion_px_per_frame * age_frames;
+  const double f = sigma_px * sigma_px / (sigma_px * sigma_px + u * u);
+  return std::isfinite(f) ? f : 0.0;
+}
+
 TrackOutput GuidedTracker::trackFrame(const cv::Mat& image, int64_t index, std::optional<HandDetection> detection,
                                       int64_t detected_frame) {
   pending_evidence_.reset();
@@ -553,9 +561,18 @@ TrackOutput GuidedTracker::trackFrame(const cv::Mat& image, int64_t index, std::
       detection.reset();
     } else {
       KeypointEvidence e = correctedEvidence(*detection);
+      const auto& last = history_.back();
+      const auto* before = history_.size() >= 2 ? &history_[history_.size() - 2] : nullptr;
+      // The hand's size (wrist, 0, to middle MCP, 9, in keypointConvention order) and the keypoints' last
+      // motion per frame, in the image (GuideConfig::aged_sigma_hand).
+      const double sigma = guide_.aged_sigma_hand * (last.second[0] - last.second[9]).norm();
+      const bool by_motion = sigma > 0 && before && last.first > before->first;
+      const double age = static_cast<double>(index - detected_frame);
       for (size_t k = 0; k < e.px.size(); ++k) {
-        e.px[k] += history_.back().second[k] - then->second[k];
-        e.weight[k] *= 0.5;
+        e.px[k] += last.second[k] - then->second[k];
+        const double motion =
+            by_motion ? (last.second[k] - before->second[k]).norm() / static_cast<double>(last.first - before->first) : 0;
+        e.weight[k] *= agedEvidenceFactor(by_motion ? sigma : 0, motion, age);
       }
       pending_evidence_ = e;
       aged = true;

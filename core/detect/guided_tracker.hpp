@@ -135,7 +135,22 @@ struct GuideConfig {
   // Needs a model with all 21 keypoints (the crop is their box). 0 = off.
   double recrop_depth_ratio = 1.2;
   int recrop_frames = 15;
+  // An older frame's detection (trackFrame) moved by the model's keypoint
+  // motion is weighed as a fresh one would be, times s^2 / (s^2 + u^2): s this
+  // many hand sizes (wrist to middle MCP, in the image), u how far the model's
+  // keypoint moved in the last frame times the detection's age in frames
+  // (what the motion model cannot know). A still hand keeps the full weight;
+  // a constant factor (0.5 before session 21) alternates the weight between
+  // the frames with and without their own detection, and the pose with it
+  // (asl-hand's jitter 1.28 against 0.94: docs/detection.md "Aged
+  // detections"). 0 = the aged detection's weight halved.
+  double aged_sigma_hand = 0.03;
 };
+
+// The factor on an aged detection's keypoint weight (GuideConfig::aged_sigma_hand):
+// s^2 / (s^2 + u^2), s = sigma_px, u = motion_px_per_frame * age_frames;
+// 0.5 when sigma_px is not positive.
+double agedEvidenceFactor(double sigma_px, double motion_px_per_frame, double age_frames);
 
 class GuidedTracker {
  public:
