@@ -563,16 +563,16 @@ TrackOutput GuidedTracker::trackFrame(const cv::Mat& image, int64_t index, std::
       KeypointEvidence e = correctedEvidence(*detection);
       const auto& last = history_.back();
       const auto* before = history_.size() >= 2 ? &history_[history_.size() - 2] : nullptr;
-      // The hand's size (wrist, 0, to middle MCP, 9, in keypointConvention order) and the keypoints' last
-      // motion per frame, in the image (GuideConfig::aged_sigma_hand).
-      const double sigma = guide_.aged_sigma_hand * (last.second[0] - last.second[9]).norm();
-      const bool by_motion = sigma > 0 && before && last.first > before->first;
+      // GuideConfig::aged_sigma_hand: s from the hand's size (wrist, 0, to middle MCP, 9, in
+      // keypointConvention order), u from the keypoints' last motion per frame, in the image; with no
+      // motion known yet (one frame since the start) s is 0: the weight halved.
+      const double gap = before ? static_cast<double>(last.first - before->first) : 0;
+      const double sigma = gap > 0 ? guide_.aged_sigma_hand * (last.second[0] - last.second[9]).norm() : 0;
       const double age = static_cast<double>(index - detected_frame);
       for (size_t k = 0; k < e.px.size(); ++k) {
         e.px[k] += last.second[k] - then->second[k];
-        const double motion =
-            by_motion ? (last.second[k] - before->second[k]).norm() / static_cast<double>(last.first - before->first) : 0;
-        e.weight[k] *= agedEvidenceFactor(by_motion ? sigma : 0, motion, age);
+        const double motion = sigma > 0 ? (last.second[k] - before->second[k]).norm() / gap : 0;
+        e.weight[k] *= agedEvidenceFactor(sigma, motion, age);
       }
       pending_evidence_ = e;
       aged = true;
