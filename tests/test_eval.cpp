@@ -3,6 +3,7 @@
 // and `digiteyes eval` end to end on a synthesised sequence.
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <tuple>
 
 #include <gtest/gtest.h>
@@ -243,6 +244,60 @@ TEST(Eval, KeypointsOnlyTruthGivesTheKeypointErrors) {
   expectInputError(writeFile("bare.jsonl", "{\"frame\": 0}\n"),
                    writeFile("one.jsonl", oneLine(kTrack[0]) + "\n"),
                    {"bare.jsonl:1", "state: missing"});
+}
+
+// The 2D bias per keypoint, in the hand's terms: the wrist read 20 % of the
+// hand's size toward the fingers, the index PIP 10 % back toward its MCP, the
+// middle MCP 5 % to the side; the same in a frame at twice the size (the
+// percentages do not change). A keypoint whose parent the truth lacks (the
+// ring tip, its DIP absent) is not reported; without the middle MCP there is
+// no hand axis and no bias.
+TEST(Eval, KeypointBiasIsTheMedianOffsetAlongAndAcrossTheBoneInHandSizes) {
+  auto line = [](int f, double s, bool track) {
+    // Truth: wrist (100, 300), middle MCP (100, 200), index MCP (120, 205),
+    // index PIP (120, 155), ring tip (80, 100); scaled by s about (100, 300).
+    auto P = [&](double x, double y) {
+      return nlohmann::json::array({100 + s * (x - 100), 300 + s * (y - 300)});
+    };
+    nlohmann::json k;
+    k["wrist"] = track ? P(100, 280) : P(100, 300);
+    k["middle_finger_mcp"] = track ? P(105, 200) : P(100, 200);
+    k["index_finger_mcp"] = P(120, 205);
+    k["index_finger_pip"] = track ? P(120, 165) : P(120, 155);
+    k["ring_finger_tip"] = track ? P(80, 90) : P(80, 100);
+    nlohmann::json j{{"frame", f}, {"keypoints2d", k}, {"lost", false}};
+    if (track) j["state"] = {{"palm_tx", 0}};  // a track line has a state
+    return j.dump() + "\n";
+  };
+  const std::string tp = writeFile("bias_truth.jsonl", line(0, 1, false) + line(1, 2, false)),
+                    rp = writeFile("bias_track.jsonl", line(0, 1, true) + line(1, 2, true));
+  const EvalResult r = evaluateFiles(tp, rp);
+  std::map<std::string, KeypointBias> b;
+  for (const auto& x : r.kp2d_bias) b[x.name] = x;
+  ASSERT_EQ(b.size(), 4u);  // wrist, index MCP and PIP, middle MCP; not the ring tip
+  EXPECT_FALSE(b.count("ring_finger_tip"));
+  EXPECT_EQ(b["wrist"].count, 2);
+  EXPECT_NEAR(b["wrist"].along_pct, 20, 1e-9);
+  EXPECT_NEAR(b["wrist"].across_pct, 0, 1e-9);
+  EXPECT_NEAR(b["index_finger_pip"].along_pct, -10, 1e-9);  // toward the palm
+  EXPECT_NEAR(b["index_finger_pip"].across_pct, 0, 1e-9);
+  EXPECT_NEAR(b["index_finger_pip"].median_px, 15, 1e-9);   // 10 and 20 px
+  // The middle MCP's bone points up the image (-y); +across is 90 degrees
+  // counter-clockwise from it in the image's coordinates: +x.
+  EXPECT_NEAR(b["middle_finger_mcp"].across_pct, 5, 1e-9);
+  EXPECT_NEAR(b["middle_finger_mcp"].along_pct, 0, 1e-9);
+  EXPECT_NEAR(b["index_finger_mcp"].along_pct, 0, 1e-9);
+  const auto j = nlohmann::json::parse(evalToJson(r));
+  EXPECT_NEAR(j["keypoints2d_bias"]["wrist"]["along_pct"].get<double>(), 20, 1e-9);
+  EXPECT_NE(formatEvalTable(r).find("2D bias per keypoint"), std::string::npos);
+  // No middle MCP in the truth: no hand axis, no bias (and no table block).
+  std::string t2 = line(0, 1, false);
+  auto jt = nlohmann::json::parse(t2);
+  jt["keypoints2d"].erase("middle_finger_mcp");
+  const EvalResult r2 = evaluateFiles(writeFile("bias_truth2.jsonl", jt.dump() + "\n"),
+                                      writeFile("bias_track2.jsonl", line(0, 1, true)));
+  EXPECT_TRUE(r2.kp2d_bias.empty());
+  EXPECT_EQ(formatEvalTable(r2).find("2D bias per keypoint"), std::string::npos);
 }
 
 // A keypoint of design.md's 21 that the truth lacks (a detector's 21 against

@@ -60,6 +60,16 @@ bool quatOf(const FrameRecord& r, Eigen::Vector4d& q) {
   return true;
 }
 
+// The parent of each of design.md's 21 keypoints for KeypointBias (wrist: -1,
+// its bone is the wrist to the middle MCP).
+int biasParent(int k) {
+  if (k == 0) return -1;
+  if (k <= 4) return k - 1;             // thumb: cmc from the wrist, then along the chain
+  return (k - 5) % 4 == 0 ? 0 : k - 1;  // a finger's MCP from the wrist, then along the finger
+}
+
+double medianOf(std::vector<double> v) { return v.empty() ? kNaN : errorStats(std::move(v)).median; }
+
 double meanOf(const std::vector<double>& v) {
   if (v.empty()) return kNaN;
   double s = 0;
@@ -151,6 +161,8 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
   se.kp2d_occluded.assign(F, kNaN);
   se.kp3d_all.assign(F, kNaN);
   std::vector<bool> usable(F, false);
+  const size_t K = keypointConvention().size();
+  std::vector<std::vector<double>> bias_along(K), bias_across(K), bias_err(K);
 
   for (size_t i = 0; i < F; ++i) {
     const FrameRecord& t = truth[i].record;
@@ -216,6 +228,25 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     }
     ++r.evaluated_frames;
     usable[i] = true;
+    {
+      const auto& names = keypointConvention();
+      const Eigen::Vector2d* w = t.keypoint2d("wrist");
+      const Eigen::Vector2d* m = t.keypoint2d("middle_finger_mcp");
+      const double hand = w && m ? (*m - *w).norm() : 0;
+      for (size_t k = 0; hand > 1e-9 && k < names.size(); ++k) {
+        const Eigen::Vector2d* tv = t.keypoint2d(names[k]);
+        const Eigen::Vector2d* ev = e.keypoint2d(names[k]);
+        const int pk = biasParent(static_cast<int>(k));
+        const Eigen::Vector2d* from = pk < 0 ? w : t.keypoint2d(names[pk]);
+        const Eigen::Vector2d* to = pk < 0 ? m : tv;
+        if (!tv || !ev || !from || !to || (*to - *from).norm() < 1e-9) continue;
+        const Eigen::Vector2d u = (*to - *from).normalized(), nrm(-u.y(), u.x());
+        const Eigen::Vector2d d = *ev - *tv;
+        bias_along[k].push_back(100 * d.dot(u) / hand);
+        bias_across[k].push_back(100 * d.dot(nrm) / hand);
+        bias_err[k].push_back(d.norm());
+      }
+    }
     std::vector<double> fv, fo, f3;
     for (const auto& [n, ev] : e.keypoints2d) {
       const Eigen::Vector2d* tv = t.keypoint2d(n);
@@ -248,6 +279,10 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
   r.unscored_keypoints.assign(unscored.begin(), unscored.end());
   r.kp2d_px = {errorStats(e2_all), errorStats(e2_vis), errorStats(e2_occ)};
   r.kp3d_mm = {errorStats(e3_all), errorStats(e3_vis), errorStats(e3_occ)};
+  for (size_t k = 0; k < K; ++k)
+    if (!bias_along[k].empty())
+      r.kp2d_bias.push_back({keypointConvention()[k], static_cast<int>(bias_along[k].size()),
+                             medianOf(bias_along[k]), medianOf(bias_across[k]), medianOf(bias_err[k])});
   // Jitter: second differences over three consecutive usable frames.
   std::vector<double> j_all, j_vis, j_occ, tj_all, tj_vis, tj_occ;
   for (size_t i = 1; i + 1 < F; ++i) {
@@ -343,6 +378,18 @@ std::string formatEvalTable(const EvalResult& r) {
   block("3D keypoint error (mm)", r.kp3d_mm);
   block("jitter: keypoint acceleration of the track (px/frame^2; mean is the jitter)", r.jitter_px);
   block("the truth's own keypoint acceleration (px/frame^2), for reference", r.truth_jitter_px);
+  if (!r.kp2d_bias.empty()) {
+    o << "\n2D bias per keypoint (median offset along the bone into it, + distal, and across it,\n"
+         "in % of the wrist-to-middle-MCP distance; median 2D error in px)\n";
+    std::snprintf(line, sizeof line, "  %-18s %7s %9s %9s %9s\n", "", "count", "along %", "across %",
+                  "median px");
+    o << line;
+    for (const auto& b : r.kp2d_bias) {
+      std::snprintf(line, sizeof line, "  %-18s %7d %9s %9s %9s\n", b.name.c_str(), b.count,
+                    fmt(b.along_pct, 1).c_str(), fmt(b.across_pct, 1).c_str(), fmt(b.median_px, 2).c_str());
+      o << line;
+    }
+  }
   return o.str();
 }
 
@@ -362,6 +409,11 @@ std::string evalToJson(const EvalResult& r) {
   j["keypoints3d_mm"] = splitJson(r.kp3d_mm);
   j["jitter_px_per_frame2"] = splitJson(r.jitter_px);
   j["truth_jitter_px_per_frame2"] = splitJson(r.truth_jitter_px);
+  nlohmann::json b = nlohmann::json::object();
+  for (const auto& x : r.kp2d_bias)
+    b[x.name] = {{"count", x.count}, {"along_pct", x.along_pct}, {"across_pct", x.across_pct},
+                 {"median_px", x.median_px}};
+  j["keypoints2d_bias"] = b;
   return j.dump(2) + "\n";
 }
 

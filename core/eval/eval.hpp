@@ -40,6 +40,23 @@ struct EvalSeries {
   std::vector<double> kp3d_all;                      // mean 3D error per frame, mm
 };
 
+// A keypoint's systematic 2D offset from the truth, in the hand's own terms:
+// the median over the evaluated frames of the offset's component along the
+// bone into the keypoint (from its parent in design.md's 21-point convention:
+// the wrist's from the wrist toward the middle MCP; the MCPs' and the thumb
+// CMC's from the wrist; + = distal) and across it (+ = 90 degrees
+// counter-clockwise in the image from the bone's direction), each in percent
+// of the truth's wrist-to-middle-MCP distance in that frame. A detector that
+// reads a hand smaller than it is shows negative `along` on every finger
+// joint; a tracker bent by it the same. Only for keypoints the truth has with
+// their parent, the wrist and the middle MCP.
+struct KeypointBias {
+  std::string name;
+  int count = 0;
+  double along_pct = 0, across_pct = 0;
+  double median_px = 0;  // the keypoint's median 2D error
+};
+
 struct EvalResult {
   std::string truth_path, track_path;
   int frames = 0;            // frames in both files
@@ -47,6 +64,7 @@ struct EvalResult {
   int evaluated_frames = 0;  // the others: errors are over these
   std::vector<DofError> dofs;
   SplitStats kp2d_px, kp3d_mm;
+  std::vector<KeypointBias> kp2d_bias;  // in design.md's order; empty when the truth lacks the hand's axis
   // design.md keypoint names the track has and the truth lacks: not scored.
   std::vector<std::string> unscored_keypoints;
   SplitStats jitter_px;        // |k(f+1) - 2 k(f) + k(f-1)| of the track, px/frame^2
