@@ -5,7 +5,9 @@ full model on each frame, 325 x 21 x [x, y, z]) as keypoints-only truth lines,
 and what docs/detection.md reports of a run against it: lost frames, the 2D
 median and p95 over keypoints and frames, the worst frame's mean, frames
 whose mean is within the upstream 26 px, and the jitter where the reference
-is still.
+is still; and in 3D against MediaPipe's world landmarks
+(../shared/data/asl-hand/asl_hand_3d.full.json: metres, hand-centred, the
+camera's axes): the palm's orientation and the hand's centred shape (world_row).
 """
 import json
 import os
@@ -91,3 +93,57 @@ def track_row(truth, track):
             "worst_frame_mean_px": max(means) if means else float("nan"),
             "frames_within_26px": sum(1 for m in means if m <= 26),
             "still_jitter": still_jitter(truth, track)}
+
+
+def world_reference(path):
+    """MediaPipe's world landmarks per frame: {frame: [[x, y, z] mm] * 21} (the file is in metres)."""
+    with open(path) as f:
+        ref = json.load(f)
+    return {i: [[1000.0 * c for c in k[:3]] for k in fr] for i, fr in enumerate(ref)}
+
+
+def _sub(a, b):
+    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _norm(a):
+    return sum(x * x for x in a) ** 0.5
+
+
+def palm_normal(pts):
+    """The unit normal of the plane through the wrist, index MCP and pinky MCP (21-point order)."""
+    n = _cross(_sub(pts[5], pts[0]), _sub(pts[17], pts[0]))
+    length = _norm(n)
+    return [x / length for x in n] if length > 0 else None
+
+
+def world_row(world, track):
+    """A run's 3D figures against the world landmarks: the angle between the palm's normals
+    (median and 90th percentile over frames, degrees; either side of the palm: the plane's
+    tilt), and the mean distance of the 21 keypoints after each set is centred on its own
+    mean (median over frames, mm: shape, orientation and size, not the position). Frames
+    lost or without keypoints3d are left out; None when no frame has them."""
+    import math
+    angles, centred = [], []
+    for r in track:
+        k = r.get("keypoints3d")
+        if r.get("lost") or not k or r["frame"] not in world or any(n not in k for n in NAMES):
+            continue
+        p = [k[n] for n in NAMES]
+        w = world[r["frame"]]
+        a, b = palm_normal(p), palm_normal(w)
+        if a is None or b is None:
+            continue
+        d = min(1.0, abs(sum(x * y for x, y in zip(a, b))))
+        angles.append(math.degrees(math.acos(d)))
+        cp = [sum(q[i] for q in p) / 21 for i in range(3)]
+        cw = [sum(q[i] for q in w) / 21 for i in range(3)]
+        centred.append(sum(_norm(_sub(_sub(q, cp), _sub(v, cw))) for q, v in zip(p, w)) / 21)
+    if not angles:
+        return None
+    return {"frames_3d": len(angles), "palm_normal_median_deg": pct(angles, 0.5),
+            "palm_normal_p90_deg": pct(angles, 0.9), "centred_3d_median_mm": pct(centred, 0.5)}

@@ -133,6 +133,13 @@ add_test(NAME track_digests COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/track_digests.sh
 set_tests_properties(track_digests PROPERTIES TIMEOUT 600)
 # Issue 19: the tracker library links no renderer, scenario, evaluation or plotting code.
 add_test(NAME core_link_check COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/core_link_check.sh $<TARGET_FILE:digiteyes_core> ${PROJECT_SOURCE_DIR})
+# scripts/asl_metrics.py's 3D figures (palm normal, centred shape against MediaPipe's world
+# landmarks) on hand-made hands with known answers; python3 is a test package (scripts/packages-test.txt).
+find_program(DIGITEYES_PYTHON3 python3)
+if(DIGITEYES_PYTHON3)
+  add_test(NAME asl_metrics_3d COMMAND ${DIGITEYES_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/asl_metrics_test.py)
+  set_tests_properties(asl_metrics_3d PROPERTIES ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
+endif()
 # Issue 21: scripts/test runs every step after a failure and its summary says which failed (stub steps, real ctest).
 add_test(NAME scripts_test_runs_every_step COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts_test_runs_every_step.sh ${PROJECT_SOURCE_DIR})
 digiteyes_test(test_detect_cli test_detect_cli.cpp)
