@@ -282,8 +282,8 @@ TEST(Eval, KeypointBiasIsTheMedianOffsetAlongAndAcrossTheBoneInHandSizes) {
   EXPECT_NEAR(b["index_finger_pip"].along_pct, -10, 1e-9);  // toward the palm
   EXPECT_NEAR(b["index_finger_pip"].across_pct, 0, 1e-9);
   EXPECT_NEAR(b["index_finger_pip"].median_px, 15, 1e-9);   // 10 and 20 px
-  // The middle MCP's bone points up the image (-y); +across is 90 degrees
-  // counter-clockwise from it in the image's coordinates: +x.
+  // The middle MCP's bone points up the image (-y); +across is that turned 90
+  // degrees clockwise as the image is seen: +x.
   EXPECT_NEAR(b["middle_finger_mcp"].across_pct, 5, 1e-9);
   EXPECT_NEAR(b["middle_finger_mcp"].along_pct, 0, 1e-9);
   EXPECT_NEAR(b["index_finger_mcp"].along_pct, 0, 1e-9);

@@ -44,8 +44,8 @@ struct EvalSeries {
 // the median over the evaluated frames of the offset's component along the
 // bone into the keypoint (from its parent in design.md's 21-point convention:
 // the wrist's from the wrist toward the middle MCP; the MCPs' and the thumb
-// CMC's from the wrist; + = distal) and across it (+ = 90 degrees
-// counter-clockwise in the image from the bone's direction), each in percent
+// CMC's from the wrist; + = distal) and across it (+ = the bone's direction
+// turned 90 degrees clockwise as the image is seen, x right and y down), each in percent
 // of the truth's wrist-to-middle-MCP distance in that frame. A detector that
 // reads a hand smaller than it is shows negative `along` on every finger
 // joint; a tracker bent by it the same. Only for keypoints the truth has with
