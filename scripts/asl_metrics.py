@@ -10,6 +10,7 @@ is still; and in 3D against MediaPipe's world landmarks
 camera's axes): the palm's orientation and the hand's centred shape (world_row).
 """
 import json
+import math
 import os
 
 NAMES = ["wrist", "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip",
@@ -127,7 +128,6 @@ def world_row(world, track):
     tilt), and the mean distance of the 21 keypoints after each set is centred on its own
     mean (median over frames, mm: shape, orientation and size, not the position). Frames
     lost or without keypoints3d are left out; None when no frame has them."""
-    import math
     angles, centred = [], []
     for r in track:
         k = r.get("keypoints3d")

@@ -161,7 +161,8 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
   se.kp2d_occluded.assign(F, kNaN);
   se.kp3d_all.assign(F, kNaN);
   std::vector<bool> usable(F, false);
-  const size_t K = keypointConvention().size();
+  const std::vector<std::string>& names = keypointConvention();
+  const size_t K = names.size();
   std::vector<std::vector<double>> bias_along(K), bias_across(K), bias_err(K);
 
   for (size_t i = 0; i < F; ++i) {
@@ -229,7 +230,6 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
     ++r.evaluated_frames;
     usable[i] = true;
     {
-      const auto& names = keypointConvention();
       const Eigen::Vector2d* w = t.keypoint2d("wrist");
       const Eigen::Vector2d* m = t.keypoint2d("middle_finger_mcp");
       const double hand = w && m ? (*m - *w).norm() : 0;
@@ -281,7 +281,7 @@ EvalResult evaluate(const std::vector<NumberedRecord>& truth, const std::string&
   r.kp3d_mm = {errorStats(e3_all), errorStats(e3_vis), errorStats(e3_occ)};
   for (size_t k = 0; k < K; ++k)
     if (!bias_along[k].empty())
-      r.kp2d_bias.push_back({keypointConvention()[k], static_cast<int>(bias_along[k].size()),
+      r.kp2d_bias.push_back({names[k], static_cast<int>(bias_along[k].size()),
                              medianOf(bias_along[k]), medianOf(bias_across[k]), medianOf(bias_err[k])});
   // Jitter: second differences over three consecutive usable frames.
   std::vector<double> j_all, j_vis, j_occ, tj_all, tj_vis, tj_occ;
